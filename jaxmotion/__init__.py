@@ -1,0 +1,28 @@
+"""jaxmotion: differentiable, batched G1 quartic rational spline motions in JAX.
+
+Quaternions are scalar first (w, x, y, z) throughout; see :func:`wxyz_from_xyzw`.
+"""
+
+from importlib.metadata import PackageNotFoundError, version
+
+from ._diagnostics import G1Check as G1Check
+from ._diagnostics import g1_check as g1_check
+from ._diagnostics import interpolation_error as interpolation_error
+from ._estimate import BesselPositions as BesselPositions
+from ._estimate import LogBessel as LogBessel
+from ._estimate import PositionEstimator as PositionEstimator
+from ._estimate import ProjectedBessel as ProjectedBessel
+from ._estimate import QuaternionEstimator as QuaternionEstimator
+from ._interpolate import interpolate as interpolate
+from ._motion import Motion as Motion
+from ._quaternion import multiply as quaternion_multiply
+from ._quaternion import rotation_matrix as rotation_matrix
+from ._quaternion import wxyz_from_xyzw as wxyz_from_xyzw
+from ._quaternion import xyzw_from_wxyz as xyzw_from_wxyz
+from ._status import PairStatus as PairStatus
+from ._status import describe_status as describe_status
+
+try:
+    __version__ = version("jaxmotion")
+except PackageNotFoundError:  # running from a source tree without installation
+    __version__ = "0.0.0"

@@ -1,0 +1,55 @@
+"""Checks of a built motion: G1 at the knots, interpolation of the poses."""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Float
+
+from ._motion import Motion
+
+
+class G1Check(eqx.Module):
+    """Per interior knot j = 1..2m-1 (shape ``(*batch, 2m-1)``):
+
+    - ``factor``: λ_j, the least-squares ratio X'(j+) ≈ λ_j X'(j-) of the one-sided
+      derivatives of the 12-D image X = (v, vec R);
+    - ``defect``: |X'(j+) - λ_j X'(j-)| / |X'(j+)|, zero for a G1 motion (0 where both
+      derivatives vanish).
+    """
+
+    factor: Float[Array, "*batch knots"]
+    defect: Float[Array, "*batch knots"]
+
+
+def g1_check(motion: Motion) -> G1Check:
+    """G1 factor and relative defect at every interior knot of ``motion`` (see :class:`G1Check`)."""
+    left, right = motion.knot_derivatives()
+    ll = jnp.sum(left * left, axis=-1)
+    ok = ll > 0
+    lam = jnp.where(ok, jnp.sum(left * right, axis=-1) / jnp.where(ok, ll, 1.0), 0.0)
+    res = jnp.linalg.norm(right - lam[..., None] * left, axis=-1)
+    rn = jnp.linalg.norm(right, axis=-1)
+    defect = jnp.where(rn > 0, res / jnp.where(rn > 0, rn, 1.0), res)
+    return G1Check(factor=lam, defect=defect)
+
+
+def interpolation_error(
+    motion: Motion, positions: Float[ArrayLike, "*batch n 3"], quaternions: Float[ArrayLike, "*batch n 4"]
+) -> tuple[Float[Array, "*batch n"], Float[Array, "*batch n"]]:
+    """Errors at the knots: ``(|v(j) - C_j|, rotation angle between R(j) and R(Q_j))``.
+
+    Quaternions may have any norm and sign (compared up to sign).
+    """
+    positions = jnp.asarray(positions, motion.quat_control.dtype)
+    quaternions = jnp.asarray(quaternions, motion.quat_control.dtype)
+    knots = jnp.arange(motion.num_segments + 1, dtype=positions.dtype)
+    pos_err = jnp.linalg.norm(motion.position(knots) - positions, axis=-1)
+    q = motion.quaternion(knots)
+    qn = quaternions / jnp.linalg.norm(quaternions, axis=-1, keepdims=True)
+    # With φ the angle between q and q̂ in R^4, atan2(|q - q̂|, |q + q̂|) = φ/2 and the
+    # rotation angle is 2φ; unlike 2 arccos(q·q̂) this is accurate for tiny angles.
+    sgn = jnp.where(jnp.sum(q * qn, axis=-1, keepdims=True) < 0, -1.0, 1.0)
+    diff = jnp.linalg.norm(q - sgn * qn, axis=-1)
+    summ = jnp.linalg.norm(q + sgn * qn, axis=-1)
+    return pos_err, 4.0 * jnp.arctan2(diff, summ)

@@ -1,0 +1,93 @@
+"""Tangent estimators: derivative data per unit of the (uniform, integer) knot parameter.
+
+Estimators are small immutable objects so that users can plug in their own (subclass
+:class:`PositionEstimator` or :class:`QuaternionEstimator`). All work on axis -2 of
+``(..., N, d)`` arrays, N >= 3.
+"""
+
+from __future__ import annotations
+
+import abc
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from ._quaternion import conjugate, log_unit, multiply
+
+
+def _ghosts(x: Float[Array, "*batch n d"]) -> tuple[Array, Array]:
+    """Values one step before the first and after the last sample, extrapolated by the cubic
+    through the four end samples (the quadratic through three when n == 3)."""
+    if x.shape[-2] >= 4:
+        before = 4.0 * x[..., 0:1, :] - 6.0 * x[..., 1:2, :] + 4.0 * x[..., 2:3, :] - x[..., 3:4, :]
+        after = 4.0 * x[..., -1:, :] - 6.0 * x[..., -2:-1, :] + 4.0 * x[..., -3:-2, :] - x[..., -4:-3, :]
+    else:
+        before = 3.0 * x[..., 0:1, :] - 3.0 * x[..., 1:2, :] + x[..., 2:3, :]
+        after = 3.0 * x[..., -1:, :] - 3.0 * x[..., -2:-1, :] + x[..., -3:-2, :]
+    return before, after
+
+
+def _bessel(x: Float[Array, "*batch n d"]) -> Float[Array, "*batch n d"]:
+    """Local-parabola (Bessel) derivatives at uniform knots, m_j = (x_{j+1} - x_{j-1}) / 2.
+
+    At the ends the same central rule is applied to a ghost sample extrapolated by the
+    cubic through the four end samples: m_0 = (-4 x_0 + 7 x_1 - 4 x_2 + x_3) / 2. Its error
+    has the same leading term as the interior rule; the classic end m_0 = 2Δ_0 - m_1 does
+    not, and leaves about half of the end pairs inadmissible on smooth data (README).
+    """
+    before, after = _ghosts(x)
+    ext = jnp.concatenate([before, x, after], axis=-2)
+    return 0.5 * (ext[..., 2:, :] - ext[..., :-2, :])
+
+
+class PositionEstimator(eqx.Module):
+    """Estimates t_j = dC/dt at every position j."""
+
+    @abc.abstractmethod
+    def __call__(self, positions: Float[Array, "*batch n 3"]) -> Float[Array, "*batch n 3"]:
+        raise NotImplementedError
+
+
+class QuaternionEstimator(eqx.Module):
+    """Estimates u_j = dQ/dt at every unit, sign-aligned quaternion Q_j."""
+
+    @abc.abstractmethod
+    def __call__(self, quaternions: Float[Array, "*batch n 4"]) -> Float[Array, "*batch n 4"]:
+        raise NotImplementedError
+
+
+class BesselPositions(PositionEstimator):
+    """Bessel (local parabola) tangents of the positions, O(h^2)."""
+
+    def __call__(self, positions: Float[Array, "*batch n 3"]) -> Float[Array, "*batch n 3"]:
+        return _bessel(positions)
+
+
+class ProjectedBessel(QuaternionEstimator):
+    """Bessel tangents of the quaternions in R^4, projected onto the tangent space of S^3
+    (NOTES (R1)): u_j = m_j - (m_j · Q_j) Q_j."""
+
+    def __call__(self, quaternions: Float[Array, "*batch n 4"]) -> Float[Array, "*batch n 4"]:
+        m = _bessel(quaternions)
+        return m - jnp.sum(m * quaternions, axis=-1, keepdims=True) * quaternions
+
+
+class LogBessel(QuaternionEstimator):
+    """Angular velocity from the log map (NOTES (R2)): chords ω_{j+1/2} = 2 log(Q_{j+1} Q̄_j),
+    averaged to the knots (ω_j = (ω_{j-1/2} + ω_{j+1/2}) / 2), u_j = ½ (0, ω_j) ⊗ Q_j. At the
+    ends a ghost chord is extrapolated by the quadratic through the three end chords."""
+
+    def __call__(self, quaternions: Float[Array, "*batch n 4"]) -> Float[Array, "*batch n 4"]:
+        q = quaternions
+        half = 2.0 * log_unit(multiply(q[..., 1:, :], conjugate(q[..., :-1, :])))  # (..., n-1, 3)
+        if half.shape[-2] >= 3:  # ghost chords, quadratic through three chords
+            before = 3.0 * half[..., :1, :] - 3.0 * half[..., 1:2, :] + half[..., 2:3, :]
+            after = 3.0 * half[..., -1:, :] - 3.0 * half[..., -2:-1, :] + half[..., -3:-2, :]
+        else:
+            before = 2.0 * half[..., :1, :] - half[..., 1:2, :]
+            after = 2.0 * half[..., -1:, :] - half[..., -2:-1, :]
+        ext = jnp.concatenate([before, half, after], axis=-2)
+        omega = 0.5 * (ext[..., 1:, :] + ext[..., :-1, :])
+        pure = jnp.concatenate([jnp.zeros_like(omega[..., :1]), omega], axis=-1)
+        return 0.5 * multiply(pure, q)

@@ -1,0 +1,162 @@
+"""interpolate: validation -> normalisation and sign alignment -> estimates -> pairs -> Motion."""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Float
+
+from . import _bernstein as bz
+from ._estimate import BesselPositions, PositionEstimator, ProjectedBessel, QuaternionEstimator
+from ._motion import Motion
+from ._pair import solve_pairs, tolerances
+from ._status import ADMISSIBLE_MAX
+from ._validate import prepare_inputs
+
+
+def interpolate(
+    positions: Float[ArrayLike, "*batch n 3"],
+    quaternions: Float[ArrayLike, "*batch n 4"],
+    *,
+    tangents: Float[ArrayLike, "*batch m+1 3"] | None = None,
+    quat_tangents: Float[ArrayLike, "*batch m+1 4"] | None = None,
+    mid_tangents: Float[ArrayLike, "*batch m 3"] | None = None,
+    position_estimator: PositionEstimator = BesselPositions(),
+    quaternion_estimator: QuaternionEstimator = ProjectedBessel(),
+    throw: bool = True,
+) -> Motion:
+    """G1 rational spline motion of degree four through 2m+1 poses (Jüttler, Krajnc, Žagar).
+
+    **Arguments** (leading axes ``*batch`` broadcast; n = 2m+1 odd, n >= 3):
+
+    - ``positions (*batch, n, 3)``: the origins C_j.
+    - ``quaternions (*batch, n, 4)``: orientations Q_j, scalar first (w, x, y, z), any
+      non-zero norm and sign; they are normalised and sign-aligned (Q_{j-1}·Q_j > 0).
+    - ``tangents (*batch, m+1, 3)``: position derivative data t_j at the even poses.
+    - ``quat_tangents (*batch, m+1, 4)``: quaternion derivative data u_j at the even poses,
+      given for the quaternions as passed in (they are scaled and flipped with them).
+    - ``mid_tangents (*batch, m, 3)``: v'(j) at the odd poses, from the left (the right
+      derivative is λ_j times it). All derivatives are per unit of the knot parameter,
+      pose j sitting at t = j.
+    - ``position_estimator``, ``quaternion_estimator``: used where data are missing. The
+      defaults are Bessel (local parabola) tangents for positions and Bessel tangents of
+      the quaternions in R^4 projected onto S^3 (:class:`ProjectedBessel`), both O(h^2) and
+      on the same parameter values, so the ratio |t| : |u| is consistent. ProjectedBessel
+      was picked over the log-map :class:`LogBessel` by measured admissibility: equal on
+      the TUM data, better at the end pairs of smooth data (README, "Tangent estimates").
+      Missing odd-pose tangents are t_j = κ T_j, κ the ratio of the solved quaternion
+      speed to the estimated one at pose j (NOTES), so v and q share the parametrisation.
+    - ``throw``: with concrete inputs, raise ``ValueError`` for NaN/inf values and zero
+      quaternions, naming the argument and index. Under ``jax.jit`` (or ``throw=False``)
+      the affected pairs get ``status == PairStatus.NONFINITE_INPUT`` instead.
+
+    **Returns:** a :class:`Motion` with batch shape ``*batch``. Pairs are solved
+    independently; an inadmissible pair still carries a finite motion through its poses,
+    flagged in ``admissible`` and ``status``.
+
+    The numerator w_j is the paper's cubic, built in a frame centred at the midpoint of
+    the segment's two positions (the paper uses the world origin, which makes its scheme
+    depend on where the origin is), then written as a quartic: w_j = r_j C̄_j + ŵ_j. This
+    makes the motion equivariant under rigid changes of the fixed frame.
+    """
+    pos, quat, t_even, u_even, t_mid = prepare_inputs(
+        positions, quaternions, tangents, quat_tangents, mid_tangents, throw=throw
+    )
+    return _build(pos, quat, t_even, u_even, t_mid, position_estimator, quaternion_estimator)
+
+
+@eqx.filter_jit
+def _build(
+    pos: Array,
+    quat: Array,
+    t_even: Array | None,
+    u_even: Array | None,
+    t_mid: Array | None,
+    position_estimator: PositionEstimator,
+    quaternion_estimator: QuaternionEstimator,
+) -> Motion:
+    dtype = pos.dtype
+    _, tol_c = tolerances(dtype)
+
+    # Normalise and align signs; flip and scale user quaternion tangents with their Q_j.
+    norm = jnp.linalg.norm(quat, axis=-1, keepdims=True)
+    quat = quat / norm
+    dots = jnp.sum(quat[..., 1:, :] * quat[..., :-1, :], axis=-1)
+    flips = jnp.where(dots < 0, -1.0, 1.0).astype(dtype)
+    signs = jnp.concatenate([jnp.ones_like(flips[..., :1]), jnp.cumprod(flips, axis=-1)], axis=-1)
+    quat = quat * signs[..., None]
+    if u_even is not None:
+        u_even = u_even * (signs[..., ::2] / norm[..., ::2, 0])[..., None]
+
+    t_est = position_estimator(pos) if (t_even is None or t_mid is None) else None
+    u_est = quaternion_estimator(quat) if (u_even is None or t_mid is None) else None
+    if t_even is None:
+        t_even = t_est[..., ::2, :]
+    if u_even is None:
+        u_even = u_est[..., ::2, :]
+
+    q0, q1, q2 = quat[..., 0:-1:2, :], quat[..., 1::2, :], quat[..., 2::2, :]
+    params, mid_ctrl, status = solve_pairs(q0, q1, q2, u_even[..., :-1, :], u_even[..., 1:, :])
+    q01, q1r, q12 = mid_ctrl[..., 0, :], mid_ctrl[..., 1, :], mid_ctrl[..., 2, :]
+    seg0 = jnp.stack([q0, q01, q1r], axis=-2)
+    seg1 = jnp.stack([q1r, q12, q2], axis=-2)
+    quat_control = jnp.stack([seg0, seg1], axis=-3)  # (..., m, 2, 3, 4)
+    m = q1.shape[-2]
+    quat_control = quat_control.reshape(quat_control.shape[:-4] + (2 * m, 3, 4))
+
+    if t_mid is None:
+        # t1 = κ T1: κ from the solved left quaternion derivative at the odd pose (NOTES).
+        dq_left = 2.0 * (q1r - q01) / params["rho1"][..., None]
+        u1 = u_est[..., 1::2, :]
+
+        def tangential(x: Array) -> Array:
+            return x - jnp.sum(x * q1, axis=-1, keepdims=True) * q1
+
+        a, b = tangential(dq_left), tangential(u1)
+        bb = jnp.sum(b * b, axis=-1)
+        reg = tol_c * tol_c
+        kappa = (jnp.sum(a * b, axis=-1) + reg) / (bb + reg)
+        kappa = jnp.where(jnp.isfinite(kappa) & (kappa > 0), kappa, 1.0)
+        t_mid = kappa[..., None] * t_est[..., 1::2, :]
+
+    sigma0, sigma2, lam1 = params["sigma0"], params["sigma2"], params["lam1"]
+    c0, c1, c2 = pos[..., 0:-1:2, :], pos[..., 1::2, :], pos[..., 2::2, :]
+    d_start = jnp.stack([sigma0[..., None] * t_even[..., :-1, :], lam1[..., None] * t_mid], axis=-2)
+    d_end = jnp.stack([t_mid, sigma2[..., None] * t_even[..., 1:, :]], axis=-2)
+    c_start = jnp.stack([c0, c1], axis=-2)
+    c_end = jnp.stack([c1, c2], axis=-2)
+    flat = lambda x: x.reshape(x.shape[:-3] + (2 * m, 3))  # noqa: E731
+    numerator = _numerators(quat_control, flat(c_start), flat(c_end), flat(d_start), flat(d_end))
+
+    return Motion(
+        quat_control=quat_control,
+        numerator_control=numerator,
+        rho1=params["rho1"],
+        sigma0=sigma0,
+        sigma2=sigma2,
+        lam1=lam1,
+        admissible=status <= ADMISSIBLE_MAX,
+        status=status,
+    )
+
+
+def _numerators(quat_control: Array, c_a: Array, c_b: Array, d_a: Array, d_b: Array) -> Array:
+    """Quartic numerators w_j (…, 2m, 5, 3) from end positions and end derivatives of v.
+
+    w = r C̄ + ŵ with C̄ = (C_a + C_b)/2 and ŵ the paper's cubic Hermite numerator for the
+    positions relative to C̄, degree-elevated.
+    """
+    p0, p1, p2 = quat_control[..., 0, :], quat_control[..., 1, :], quat_control[..., 2, :]
+    dot = lambda a, b: jnp.sum(a * b, axis=-1, keepdims=True)  # noqa: E731
+    r0, r1, r3, r4 = dot(p0, p0), dot(p0, p1), dot(p1, p2), dot(p2, p2)
+    r2 = (2.0 * dot(p0, p2) + 4.0 * dot(p1, p1)) / 6.0
+    dr0, dr1 = 4.0 * (r1 - r0), 4.0 * (r4 - r3)
+    centre = 0.5 * (c_a + c_b)
+    ra, rb = c_a - centre, c_b - centre
+    w0 = r0 * ra
+    w3 = r4 * rb
+    w1 = w0 + (r0 * d_a + dr0 * ra) / 3.0
+    w2 = w3 - (r4 * d_b + dr1 * rb) / 3.0
+    cubic = jnp.stack([w0, w1, w2, w3], axis=-2)
+    weights = jnp.stack([r0, r1, r2, r3, r4], axis=-2)  # (..., 5, 1)
+    return bz.elevate(cubic) + weights * jnp.expand_dims(centre, -2)

@@ -1,0 +1,185 @@
+"""The Motion pytree: a G1 rational spline motion of degree four, and its evaluation."""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Bool, Float, Int
+
+from . import _bernstein as bz
+from ._quaternion import conjugate, multiply, rotation_matrix
+
+
+def _quad_product(a: Array, b: Array, op) -> Array:
+    """Quartic Bernstein coefficients of op(a(s), b(s)) for quadratics a, b (axis -2)."""
+    w = bz.product_weights(2, 2)
+    terms: list[list[Array]] = [[] for _ in range(5)]
+    for i in range(3):
+        for l in range(3):
+            terms[i + l].append(w[i][l] * op(a[..., i, :], b[..., l, :]))
+    return jnp.stack([sum(t) for t in terms], axis=-2)
+
+
+class Motion(eqx.Module):
+    """A rational spline motion of degree four with 2m segments on the knots 0, 1, ..., 2m.
+
+    Segment j (parameter s = t - j in [0, 1]) has a quadratic quaternion piece q_j with
+    Bézier control points ``quat_control[..., j, :, :]`` (scalar first, not unit) and a
+    trajectory v_j = w_j / |q_j|^2 of the origin, w_j quartic with Bernstein control
+    points ``numerator_control[..., j, :, :]``. The rotation is R(q) = q p q̄ / |q|^2.
+
+    Per pair k (poses 2k, 2k+1, 2k+2): ``rho1`` = ρ_{2k+1}, ``sigma0``, ``sigma2`` = σ at
+    poses 2k and 2k+2 as solved in pair k, ``lam1`` = λ_{2k+1}, ``admissible`` (all four
+    positive) and ``status`` (int8 codes of :class:`jaxmotion.PairStatus`).
+
+    Leading axes of every field are the batch shape. Evaluation methods take parameters
+    ``t`` of any shape (values in [0, 2m]; outside, the end segments are extrapolated) and
+    return ``(*batch, *t.shape, ...)``. Everything is traceable under jit, vmap and grad.
+    """
+
+    quat_control: Float[Array, "*batch segments 3 4"]
+    numerator_control: Float[Array, "*batch segments 5 3"]
+    rho1: Float[Array, "*batch pairs"]
+    sigma0: Float[Array, "*batch pairs"]
+    sigma2: Float[Array, "*batch pairs"]
+    lam1: Float[Array, "*batch pairs"]
+    admissible: Bool[Array, "*batch pairs"]
+    status: Int[Array, "*batch pairs"]
+
+    # --- shape ---------------------------------------------------------------------------
+    @property
+    def num_segments(self) -> int:
+        """2m, the number of segments (the parameter range is [0, 2m])."""
+        return self.quat_control.shape[-3]
+
+    @property
+    def num_pairs(self) -> int:
+        """m, the number of pairs of segments."""
+        return self.num_segments // 2
+
+    @property
+    def batch_shape(self) -> tuple[int, ...]:
+        return self.quat_control.shape[:-3]
+
+    # --- segment lookup ------------------------------------------------------------------
+    def _locate(self, t: ArrayLike) -> tuple[Array, Array]:
+        t = jnp.asarray(t, dtype=self.quat_control.dtype)
+        j = jnp.clip(jnp.floor(t), 0, self.num_segments - 1)
+        return j.astype(jnp.int32), t - j
+
+    def _take(self, arr: Array, j: Array) -> Array:
+        return jnp.take(arr, j, axis=len(self.batch_shape), mode="clip")
+
+    def _pieces(self, j: Array, s: Array) -> tuple[Array, Array, Array, Array]:
+        """(q, q', w, w') of segment(s) j at local parameter s, each (*batch, *s.shape, d)."""
+        qc = self._take(self.quat_control, j)
+        wc = self._take(self.numerator_control, j)
+        q = bz.evaluate(qc, s)
+        dq = bz.evaluate(bz.derivative(qc), s)
+        w = bz.evaluate(wc, s)
+        dw = bz.evaluate(bz.derivative(wc), s)
+        return q, dq, w, dw
+
+    # --- evaluation ----------------------------------------------------------------------
+    def quaternion(self, t: ArrayLike) -> Float[Array, "*batch *t 4"]:
+        """Unit quaternion (scalar first) at parameter(s) t."""
+        j, s = self._locate(t)
+        q = bz.evaluate(self._take(self.quat_control, j), s)
+        return q / jnp.linalg.norm(q, axis=-1, keepdims=True)
+
+    def rotation(self, t: ArrayLike) -> Float[Array, "*batch *t 3 3"]:
+        """Rotation matrix R(t)."""
+        j, s = self._locate(t)
+        return rotation_matrix(bz.evaluate(self._take(self.quat_control, j), s))
+
+    def position(self, t: ArrayLike) -> Float[Array, "*batch *t 3"]:
+        """Position v(t) of the origin of the moving frame."""
+        j, s = self._locate(t)
+        q = bz.evaluate(self._take(self.quat_control, j), s)
+        w = bz.evaluate(self._take(self.numerator_control, j), s)
+        return w / jnp.sum(q * q, axis=-1, keepdims=True)
+
+    def velocity(self, t: ArrayLike) -> Float[Array, "*batch *t 3"]:
+        """Linear velocity v'(t) of the origin, per unit of the knot parameter."""
+        j, s = self._locate(t)
+        return _velocity(*self._pieces(j, s))
+
+    def angular_velocity(self, t: ArrayLike) -> Float[Array, "*batch *t 3"]:
+        """Angular velocity ω = 2 vec(q' q̄) / |q|^2 in the fixed (world) frame, per unit t."""
+        j, s = self._locate(t)
+        q, dq, _, _ = self._pieces(j, s)
+        return _angular_velocity(q, dq)
+
+    def points(self, t: ArrayLike, body_points: ArrayLike) -> Float[Array, "*batch *t *p 3"]:
+        """Trajectories p(t) = v(t) + R(t) p̂ of body points p̂ ``(*p, 3)``."""
+        body_points = jnp.asarray(body_points, dtype=self.quat_control.dtype)
+        pshape = body_points.shape[:-1]
+        flat = body_points.reshape(-1, 3)
+        v = self.position(t)
+        rot = self.rotation(t)
+        moved = jnp.einsum("...ij,pj->...pi", rot, flat)
+        out = jnp.expand_dims(v, -2) + moved
+        return out.reshape(out.shape[:-2] + pshape + (3,))
+
+    # --- exact rational forms -------------------------------------------------------------
+    def weight_control(self) -> Float[Array, "*batch segments 5"]:
+        """Quartic Bernstein coefficients of r_j = |q_j|^2, the common denominator."""
+        dot = lambda a, b: jnp.sum(a * b, axis=-1, keepdims=True)  # noqa: E731
+        return _quad_product(self.quat_control, self.quat_control, dot)[..., 0]
+
+    def point_bezier(self, body_points: ArrayLike) -> Float[Array, "*batch *p segments 5 4"]:
+        """Homogeneous Bézier control points (x, y, z, weight) of body-point trajectories.
+
+        Segment j of the trajectory of p̂ is Σ_k N_k B_k(s) / Σ_k r_k B_k(s) with
+        N_k = W_k + Σ_{i+l=k} c_il vec(P_i p̂ P̄_l), r_k the coefficients of |q_j|^2; the
+        returned last axis is (N_k, r_k). Body points ``(*p, 3)``; p̂ = 0 gives the origin.
+        """
+        qc = self.quat_control
+        body_points = jnp.asarray(body_points, dtype=qc.dtype)
+        pshape = body_points.shape[:-1]
+        flat = body_points.reshape(-1, 3)
+        nb = len(self.batch_shape)
+        pure = jnp.concatenate([jnp.zeros_like(flat[:, :1]), flat], axis=-1)  # (P, 4)
+        pure = pure.reshape((1,) * nb + (flat.shape[0], 1, 1, 4))
+        qc_p = jnp.expand_dims(qc, nb)  # (*batch, 1, seg, 3, 4)
+        left = multiply(qc_p, pure)  # P_i p̂ for every point
+
+        def sandwich(a: Array, b: Array) -> Array:
+            return multiply(a, conjugate(b))[..., 1:]
+
+        rot = _quad_product(left, jnp.broadcast_to(qc_p, left.shape), sandwich)
+        num = jnp.expand_dims(self.numerator_control, nb) + rot
+        weight = jnp.broadcast_to(jnp.expand_dims(self.weight_control(), nb)[..., None], num.shape[:-1] + (1,))
+        out = jnp.concatenate([num, weight], axis=-1)
+        return out.reshape(self.batch_shape + pshape + out.shape[nb + 1 :])
+
+    # --- one-sided derivatives at the knots -----------------------------------------------
+    def knot_derivatives(self) -> tuple[Array, Array]:
+        """Derivatives of the 12-D image X = (v, vec R) at the interior knots 1..2m-1,
+        from the left and from the right: two arrays ``(*batch, 2m-1, 12)``."""
+        n = self.num_segments
+        dtype = self.quat_control.dtype
+        left_j = jnp.arange(0, n - 1, dtype=jnp.int32)
+        right_j = jnp.arange(1, n, dtype=jnp.int32)
+        return (
+            _image_derivative(*self._pieces(left_j, jnp.ones(n - 1, dtype))),
+            _image_derivative(*self._pieces(right_j, jnp.zeros(n - 1, dtype))),
+        )
+
+
+def _velocity(q: Array, dq: Array, w: Array, dw: Array) -> Array:
+    r = jnp.sum(q * q, axis=-1, keepdims=True)
+    dr = 2.0 * jnp.sum(q * dq, axis=-1, keepdims=True)
+    return (dw - dr * w / r) / r
+
+
+def _angular_velocity(q: Array, dq: Array) -> Array:
+    r = jnp.sum(q * q, axis=-1, keepdims=True)
+    return 2.0 * multiply(dq, conjugate(q))[..., 1:] / r
+
+
+def _image_derivative(q: Array, dq: Array, w: Array, dw: Array) -> Array:
+    dv = _velocity(q, dq, w, dw)
+    _, d_rot = jax.jvp(rotation_matrix, (q,), (dq,))
+    return jnp.concatenate([dv, d_rot.reshape(d_rot.shape[:-2] + (9,))], axis=-1)

@@ -1,0 +1,244 @@
+"""The rotation step for pose triples, in closed form (Cramer's rule on a 4x4 system).
+
+For a pair (Q0, Q1, Q2) with quaternion tangents (u0, u2) at its ends, the G1 condition
+of the two quadratic pieces rearranges (NOTES, "One 4x4 linear system") to
+
+    Q2 = a u0 + b u2 + c Q0 + d Q1,
+    λ1 = -c,  σ2 = 2b,  σ0 = 2a / c,  ρ1 = d / (1 - c),
+
+admissible iff a < 0, b > 0, c < 0, d > 0. Every determinant is a pairing of two
+bivectors (2x2 minors), so the kernel is a short, branch-free list of multiply-adds that
+XLA fuses over any batch: no LAPACK call, no loop. Degenerate data (one fixed rotation
+axis, constant orientation, all poses in S) are detected and solved by their closed forms;
+see :class:`jaxmotion.PairStatus`.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+from jaxtyping import Array, Float, Int
+
+from ._status import PairStatus
+
+Vec = tuple[Array, Array, Array, Array]
+
+
+def _split(x: Array) -> Vec:
+    return (x[..., 0], x[..., 1], x[..., 2], x[..., 3])
+
+
+def _dot(a: Vec, b: Vec) -> Array:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]
+
+
+def _norm(a: Vec) -> Array:
+    sq = _dot(a, a)
+    pos = sq > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
+
+
+def _lin(*terms: tuple[Array | float, Vec]) -> Vec:
+    return tuple(sum(c * v[i] for c, v in terms) for i in range(4))  # type: ignore[return-value]
+
+
+def _bivector(x: Vec, y: Vec) -> tuple[Array, ...]:
+    """The six 2x2 minors (01, 02, 03, 12, 13, 23) of the 4x2 matrix [x, y]."""
+    return (
+        x[0] * y[1] - x[1] * y[0],
+        x[0] * y[2] - x[2] * y[0],
+        x[0] * y[3] - x[3] * y[0],
+        x[1] * y[2] - x[2] * y[1],
+        x[1] * y[3] - x[3] * y[1],
+        x[2] * y[3] - x[3] * y[2],
+    )
+
+
+def _wedge(p: tuple[Array, ...], r: tuple[Array, ...]) -> Array:
+    """det[x, y, z, w] from p = bivector(x, y), r = bivector(z, w) (Laplace expansion)."""
+    return p[0] * r[5] - p[1] * r[4] + p[2] * r[3] + p[3] * r[2] - p[4] * r[1] + p[5] * r[0]
+
+
+def det4(x: Vec, y: Vec, z: Vec, w: Vec) -> Array:
+    """Determinant of the 4x4 matrix with columns x, y, z, w."""
+    return _wedge(_bivector(x, y), _bivector(z, w))
+
+
+def cross4(a: Vec, b: Vec, c: Vec) -> Vec:
+    """Generalised cross product n of three 4-vectors: det[a, b, c, x] = n · x."""
+    p = _bivector(a, b)
+    return (
+        -p[3] * c[3] + p[4] * c[2] - p[5] * c[1],
+        p[1] * c[3] - p[2] * c[2] + p[5] * c[0],
+        -p[0] * c[3] + p[2] * c[1] - p[4] * c[0],
+        p[0] * c[2] - p[1] * c[1] + p[3] * c[0],
+    )
+
+
+def _safe_div(num: Array, den: Array, ok: Array) -> Array:
+    """num / den where ok, else 0 — with finite gradients on both sides."""
+    return jnp.where(ok, num / jnp.where(ok, den, 1.0), 0.0)
+
+
+def tolerances(dtype) -> tuple[float, float]:
+    """(singularity tolerance, classification tolerance) for a float dtype.
+
+    A pair is singular when |det[u0, u2, Q0, Q1]| <= 64 eps |u0| |u2|; degenerate data are
+    classified (fixed axis, poses in S, constant) with relative residuals <= sqrt(eps).
+    """
+    eps = float(jnp.finfo(dtype).eps)
+    return 64.0 * eps, eps**0.5
+
+
+def solve_pairs(
+    q0: Float[Array, "*batch 4"],
+    q1: Float[Array, "*batch 4"],
+    q2: Float[Array, "*batch 4"],
+    u0: Float[Array, "*batch 4"],
+    u2: Float[Array, "*batch 4"],
+) -> tuple[dict[str, Array], Float[Array, "*batch 3 4"], Int[Array, " *batch"]]:
+    """Solve the rotation step for a batch of pairs.
+
+    **Arguments:** unit, sign-aligned quaternions ``q0, q1, q2`` (poses 2k, 2k+1, 2k+2) and
+    quaternion tangents ``u0, u2`` at the even poses, all ``(..., 4)``, scalar first.
+
+    **Returns:** ``(params, control, status)``: ``params`` maps ``rho1, sigma0, sigma2,
+    lam1`` to ``(...)`` arrays; ``control (..., 3, 4)`` holds [Q01, ρ1 Q1, Q12], the middle
+    control point of piece 0, the shared knot point and the middle control point of piece 1;
+    ``status (...)`` int8 codes of :class:`PairStatus`.
+    """
+    dtype = q0.dtype
+    tol, tol_c = tolerances(dtype)
+    Q0, Q1, Q2, U0, U2 = map(_split, (q0, q1, q2, u0, u2))
+
+    finite = jnp.ones(q0.shape[:-1], bool)
+    for v in (Q0, Q1, Q2, U0, U2):
+        for comp in v:
+            finite = finite & jnp.isfinite(comp)
+    n_u0, n_u2 = _norm(U0), _norm(U2)
+
+    # Generic: Cramer's rule on Q2 = a u0 + b u2 + c Q0 + d Q1.
+    b_uu = _bivector(U0, U2)
+    b_qq = _bivector(Q0, Q1)
+    det = _wedge(b_uu, b_qq)
+    num_a = _wedge(_bivector(Q2, U2), b_qq)
+    num_b = _wedge(_bivector(U0, Q2), b_qq)
+    num_c = _wedge(b_uu, _bivector(Q2, Q1))
+    num_d = _wedge(b_uu, _bivector(Q0, Q2))
+    scale = n_u0 * n_u2
+    singular = jnp.abs(det) <= tol * scale
+    ok_c = jnp.abs(num_c) > tol * scale
+    ok_dc = jnp.abs(det - num_c) > tol * scale
+    generic_ok = ~singular & ok_c & ok_dc
+    g_lam = _safe_div(-num_c, det, ~singular)
+    g_sigma2 = 2.0 * _safe_div(num_b, det, ~singular)
+    g_sigma0 = 2.0 * _safe_div(num_a, num_c, ok_c)
+    g_rho = _safe_div(num_d, det - num_c, ok_dc)
+
+    # Constant orientation: zero tangents and equal quaternions.
+    d10 = _lin((1.0, Q1), (-1.0, Q0))
+    d20 = _lin((1.0, Q2), (-1.0, Q0))
+    constant = (jnp.maximum(n_u0, n_u2) <= tol_c) & (jnp.maximum(_norm(d10), _norm(d20)) <= tol_c)
+
+    # S = span(u0, Q2 - Q0, u2) and its normal n.
+    n = cross4(U0, d20, U2)
+    n_norm = _norm(n)
+    n_scale = n_u0 * n_u2 * _norm(d20)
+    rank3 = n_norm > tol_c * n_scale
+    n_hat = tuple(_safe_div(c, n_norm, n_norm > 0) for c in n)
+
+    # Poses in S (ρ1 free): choose ρ1 = 1 and solve the paper's 3x3 system in S.
+    in_s = rank3 & (jnp.abs(_dot(n_hat, Q0)) <= tol_c) & (jnp.abs(_dot(n_hat, Q1)) <= tol_c)
+    dq0 = d10
+    dq1 = _lin((1.0, Q2), (-1.0, Q1))
+
+    def vol(a: Vec, b: Vec, c: Vec) -> Array:
+        return det4(a, b, c, n_hat)
+
+    d1 = vol(dq0, dq1, U2)
+    d2 = vol(U0, dq1, U2)
+    d3 = vol(U0, dq0, U2)
+    d4 = vol(U0, dq0, dq1)
+    s_scale = n_u0 * n_u2 * _norm(dq0)
+    ok_d2 = jnp.abs(d2) > tol * s_scale
+    ok_d3 = jnp.abs(d3) > tol * s_scale
+    s_sigma0 = 2.0 * _safe_div(d1, d2, ok_d2)
+    s_sigma2 = 2.0 * _safe_div(d4, d3, ok_d3)
+    s_lam = _safe_div(d2, d3, ok_d3)
+    in_s = in_s & ok_d2 & ok_d3
+
+    # One fixed axis: everything in the plane span(Q0, e), closed form with ρ1 = 1.
+    p1 = _lin((1.0, Q1), (-_dot(Q1, Q0), Q0))
+    p2 = _lin((1.0, Q2), (-_dot(Q2, Q0), Q0))
+    use1 = _norm(p1) >= _norm(p2)
+    perp = tuple(jnp.where(use1, a, b) for a, b in zip(p1, p2))
+    perp_norm = _norm(perp)
+    e = tuple(_safe_div(c, perp_norm, perp_norm > 0) for c in perp)
+
+    def off_plane(v: Vec) -> Array:
+        return _norm(_lin((1.0, v), (-_dot(v, Q0), Q0), (-_dot(v, e), e)))
+
+    planar = (
+        (perp_norm > 0)
+        & (off_plane(Q1) <= tol_c)
+        & (off_plane(Q2) <= tol_c)
+        & (off_plane(U0) <= tol_c * jnp.maximum(n_u0, 1.0))
+        & (off_plane(U2) <= tol_c * jnp.maximum(n_u2, 1.0))
+    )
+    alpha1 = jnp.arctan2(_dot(Q1, e), _dot(Q1, Q0))
+    alpha2 = jnp.arctan2(_dot(Q2, e), _dot(Q2, Q0))
+    tan0 = jnp.tan(0.5 * alpha1)
+    tan1 = jnp.tan(0.5 * (alpha2 - alpha1))
+    tau2 = _lin((-jnp.sin(alpha2), Q0), (jnp.cos(alpha2), e))
+    u0e = _dot(U0, e)
+    u2t = _dot(U2, tau2)
+    ok_t0 = jnp.abs(tan0) > tol
+    ok_u0 = jnp.abs(u0e) > tol * jnp.maximum(n_u0, tol)
+    ok_u2 = jnp.abs(u2t) > tol * jnp.maximum(n_u2, tol)
+    f_lam = jnp.where(ok_t0, _safe_div(tan1, tan0, ok_t0), -1.0)
+    f_sigma0 = jnp.where(ok_u0, 2.0 * _safe_div(tan0, u0e, ok_u0), -1.0)
+    f_sigma2 = jnp.where(ok_u2, 2.0 * _safe_div(tan1, u2t, ok_u2), -1.0)
+    f_q01 = _lin((1.0, Q0), (tan0, e))
+    f_q12 = _lin((1.0, Q2), (-tan1, tau2))
+
+    # Select, in order of precedence: constant, fixed axis, poses in S, generic, fallback.
+    one = jnp.ones_like(det)
+    branches = [  # (condition, rho1, sigma0, sigma2, lam1, code)
+        (constant, one, one, one, one, PairStatus.CONSTANT_ORIENTATION),
+        (planar, one, f_sigma0, f_sigma2, f_lam, PairStatus.FIXED_AXIS),
+        (in_s, one, s_sigma0, s_sigma2, s_lam, PairStatus.POSES_IN_SUBSPACE),
+        (generic_ok, g_rho, g_sigma0, g_sigma2, g_lam, PairStatus.OK),
+    ]
+    rho, sigma0, sigma2, lam = one, one, one, one
+    base = jnp.where(singular, PairStatus.DEGENERATE_SUBSPACE, PairStatus.LAMBDA_NONPOSITIVE)
+    code = base.astype(jnp.int8)
+    taken = jnp.zeros_like(singular)
+    for cond, r, s0, s2, lm, c in branches:
+        pick = cond & ~taken
+        rho = jnp.where(pick, r, rho)
+        sigma0 = jnp.where(pick, s0, sigma0)
+        sigma2 = jnp.where(pick, s2, sigma2)
+        lam = jnp.where(pick, lm, lam)
+        code = jnp.where(pick, jnp.int8(c), code)
+        taken = taken | pick
+
+    # Control points from the parameters, except the closed forms that give them directly.
+    mid = tuple(rho * c for c in Q1)
+    q01 = _lin((1.0, Q0), (0.5 * sigma0, U0))
+    q12 = _lin((1.0, Q2), (-0.5 * sigma2, U2))
+    planar_pick = planar & ~constant
+    const_pick = constant
+    q01 = tuple(jnp.where(planar_pick, f, g) for f, g in zip(f_q01, q01))
+    q12 = tuple(jnp.where(planar_pick, f, g) for f, g in zip(f_q12, q12))
+    q01 = tuple(jnp.where(const_pick, a, b) for a, b in zip(Q0, q01))
+    q12 = tuple(jnp.where(const_pick, a, b) for a, b in zip(Q2, q12))
+
+    # Admissibility of what was taken (the closed forms too).
+    solved = taken
+    code = jnp.where(solved & (sigma0 <= 0) | solved & (sigma2 <= 0), jnp.int8(PairStatus.SIGMA_NONPOSITIVE), code)
+    code = jnp.where(solved & (lam <= 0), jnp.int8(PairStatus.LAMBDA_NONPOSITIVE), code)
+    code = jnp.where(solved & (rho <= 0), jnp.int8(PairStatus.RHO_NONPOSITIVE), code)
+    code = jnp.where(finite, code, jnp.int8(PairStatus.NONFINITE_INPUT))
+
+    control = jnp.stack([jnp.stack(q01, -1), jnp.stack(mid, -1), jnp.stack(q12, -1)], axis=-2)
+    params = {"rho1": rho, "sigma0": sigma0, "sigma2": sigma2, "lam1": lam}
+    return params, control, code

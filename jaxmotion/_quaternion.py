@@ -1,0 +1,94 @@
+"""Quaternions as arrays ``(..., 4)``, scalar first ``(w, x, y, z)``, Hamilton product.
+
+``rotation_matrix(q)`` is the paper's matrix R(q): the map p -> q p q̄ / |q|^2, so it
+accepts quaternions of any non-zero norm. Conversions to and from the scalar-last
+convention of scipy, ROS and TUM files are explicit: :func:`wxyz_from_xyzw` and
+:func:`xyzw_from_wxyz`.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Float
+
+
+def multiply(p: Float[ArrayLike, "*batch 4"], q: Float[ArrayLike, "*batch 4"]) -> Float[Array, "*batch 4"]:
+    """Hamilton product p ⊗ q of scalar-first quaternions (broadcast over batch axes)."""
+    p = jnp.asarray(p)
+    q = jnp.asarray(q)
+    p0, p1, p2, p3 = (p[..., i] for i in range(4))
+    q0, q1, q2, q3 = (q[..., i] for i in range(4))
+    return jnp.stack(
+        [
+            p0 * q0 - p1 * q1 - p2 * q2 - p3 * q3,
+            p0 * q1 + p1 * q0 + p2 * q3 - p3 * q2,
+            p0 * q2 - p1 * q3 + p2 * q0 + p3 * q1,
+            p0 * q3 + p1 * q2 - p2 * q1 + p3 * q0,
+        ],
+        axis=-1,
+    )
+
+
+def conjugate(q: Float[ArrayLike, "*batch 4"]) -> Float[Array, "*batch 4"]:
+    """Quaternion conjugate (w, -x, -y, -z)."""
+    q = jnp.asarray(q)
+    return q * jnp.asarray([1.0, -1.0, -1.0, -1.0], dtype=q.dtype)
+
+
+def rotation_matrix(q: Float[ArrayLike, "*batch 4"]) -> Float[Array, "*batch 3 3"]:
+    """The paper's rotation matrix R(q) = M(q) / |q|^2 for scalar-first q of any norm."""
+    q = jnp.asarray(q)
+    q0, q1, q2, q3 = (q[..., i] for i in range(4))
+    n = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
+    rows = [
+        [q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3, 2 * (q1 * q2 - q0 * q3), 2 * (q1 * q3 + q0 * q2)],
+        [2 * (q1 * q2 + q0 * q3), q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3, 2 * (q2 * q3 - q0 * q1)],
+        [2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1), q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3],
+    ]
+    m = jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
+    return m / n[..., None, None]
+
+
+def rotate(q: Float[ArrayLike, "*batch 4"], p: Float[ArrayLike, "*batch 3"]) -> Float[Array, "*batch 3"]:
+    """Rotate vectors p by q: vec(q p q̄) / |q|^2."""
+    q = jnp.asarray(q)
+    p = jnp.asarray(p)
+    pq = jnp.concatenate([jnp.zeros_like(p[..., :1]), p], axis=-1)
+    out = multiply(multiply(q, pq), conjugate(q))[..., 1:]
+    return out / jnp.sum(q * q, axis=-1, keepdims=True)
+
+
+def wxyz_from_xyzw(q: Float[ArrayLike, "*batch 4"]) -> Float[Array, "*batch 4"]:
+    """Scalar-last (x, y, z, w) — scipy, ROS, TUM — to scalar-first (w, x, y, z)."""
+    return jnp.roll(jnp.asarray(q), 1, axis=-1)
+
+
+def xyzw_from_wxyz(q: Float[ArrayLike, "*batch 4"]) -> Float[Array, "*batch 4"]:
+    """Scalar-first (w, x, y, z) to scalar-last (x, y, z, w) — scipy, ROS, TUM."""
+    return jnp.roll(jnp.asarray(q), -1, axis=-1)
+
+
+def _safe_norm(x: Array, axis: int = -1, keepdims: bool = False) -> Array:
+    """Euclidean norm whose gradient is 0 (not NaN) at x = 0 (the double-where trick)."""
+    sq = jnp.sum(x * x, axis=axis, keepdims=keepdims)
+    pos = sq > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
+
+
+def log_unit(q: Float[ArrayLike, "*batch 4"]) -> Float[Array, "*batch 3"]:
+    """Logarithm of a unit quaternion: the vector θ/2 · axis with q = (cos θ/2, sin θ/2 axis).
+
+    Takes the shorter way (|θ| <= π) by working with the sign-canonical q (w >= 0).
+    Gradient-safe at the identity.
+    """
+    q = jnp.asarray(q)
+    q = jnp.where(q[..., :1] < 0, -q, q)
+    w = q[..., 0]
+    v = q[..., 1:]
+    s = _safe_norm(v)
+    small = s < 1e-6
+    s_safe = jnp.where(small, 1.0, s)
+    half = jnp.arctan2(s, w)
+    # half / sin(half) -> 1 + s^2/6 for small s (w ~ 1).
+    scale = jnp.where(small, (1.0 + s * s / 6.0) / jnp.where(small, w, 1.0), half / s_safe)
+    return v * scale[..., None]

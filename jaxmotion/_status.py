@@ -1,0 +1,44 @@
+"""Per-pair outcome codes of the rotation step."""
+
+from __future__ import annotations
+
+import enum
+
+import numpy as np
+
+
+class PairStatus(enum.IntEnum):
+    """Why a pair (three consecutive poses 2k, 2k+1, 2k+2) is or is not admissible.
+
+    Codes 0-3 are admissible (all of ρ1, σ0, σ2, λ1 positive); codes >= 4 are not, and
+    the pair still carries a finite motion through its poses (except for
+    ``NONFINITE_INPUT``, where the data themselves are missing).
+    """
+
+    OK = 0
+    """Generic data, solved by Cramer's rule on the 4x4 system."""
+    FIXED_AXIS = 1
+    """Rotation about one fixed axis (quaternions in a 2-plane): closed form with ρ1 = 1."""
+    CONSTANT_ORIENTATION = 2
+    """No rotation and zero quaternion tangents: q is constant, σ = λ = ρ1 = 1."""
+    POSES_IN_SUBSPACE = 3
+    """Q0, Q1, Q2 all lie in the 3-space S spanned by u0, Q2-Q0, u2: ρ1 = 1 chosen."""
+    NONFINITE_INPUT = 4
+    """A pose or a tangent of the pair is NaN/inf, or a quaternion is zero."""
+    DEGENERATE_SUBSPACE = 5
+    """[u0, u2, Q0, Q1] is singular and no closed form applies (e.g. a zero tangent u).
+    The pair carries the C0 fallback ρ1 = σ0 = σ2 = λ1 = 1 (not G1 at its knots)."""
+    RHO_NONPOSITIVE = 6
+    """ρ1 <= 0: the middle quaternion would have to be flipped."""
+    LAMBDA_NONPOSITIVE = 7
+    """λ1 <= 0: the quaternion curve has a cusp at the middle pose."""
+    SIGMA_NONPOSITIVE = 8
+    """σ0 <= 0 or σ2 <= 0: a tangent u (and t) would be traversed backwards."""
+
+
+ADMISSIBLE_MAX = PairStatus.POSES_IN_SUBSPACE
+
+
+def describe_status(status) -> list[str]:
+    """Names of the codes in an integer status array (flattened), for reports."""
+    return [PairStatus(int(s)).name for s in np.asarray(status).ravel()]

@@ -1,0 +1,99 @@
+"""Eager validation of user inputs: shapes always, values when the inputs are concrete."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+ZERO_QUATERNION_NORM = 1e-6
+"""Quaternions with |Q| below this are rejected as zero (they define no rotation)."""
+
+
+def _is_concrete(x) -> bool:
+    return not isinstance(x, jax.core.Tracer)
+
+
+def as_float_array(x, name: str, dtype=None) -> jax.Array:
+    try:
+        arr = jnp.asarray(x) if dtype is None else jnp.asarray(x, dtype=dtype)
+    except (TypeError, ValueError) as err:
+        raise TypeError(f"{name}: expected an array of numbers, got {type(x).__name__} ({err})") from None
+    if not jnp.issubdtype(arr.dtype, jnp.floating):
+        if jnp.issubdtype(arr.dtype, jnp.complexfloating) or arr.dtype == jnp.bool_:
+            raise TypeError(f"{name}: expected real floating-point numbers, got dtype {arr.dtype}")
+        arr = arr.astype(jnp.zeros(()).dtype)
+    return arr
+
+
+def _check_finite(arr, name: str, axis_names: str) -> None:
+    if not _is_concrete(arr):
+        return
+    bad = ~np.isfinite(np.asarray(arr))
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise ValueError(f"{name}: non-finite value {np.asarray(arr)[idx]} at index {idx} ({axis_names}); "
+                         "all values must be finite (pass throw=False to get a per-pair status instead)")
+
+
+def prepare_inputs(positions, quaternions, tangents, quat_tangents, mid_tangents, *, throw: bool):
+    """Check shapes (always) and values (when concrete and ``throw``); broadcast batch axes.
+
+    Returns ``(positions, quaternions, tangents, quat_tangents, mid_tangents)`` as arrays of
+    one float dtype and one batch shape (optional ones stay ``None``).
+    """
+    pos = as_float_array(positions, "positions")
+    quat = as_float_array(quaternions, "quaternions")
+    if pos.ndim < 2 or pos.shape[-1] != 3:
+        raise ValueError(f"positions: expected shape (..., n, 3) with n = 2m+1 poses, got {pos.shape}")
+    if quat.ndim < 2 or quat.shape[-1] != 4:
+        raise ValueError(f"quaternions: expected shape (..., n, 4), scalar first (w, x, y, z), got {quat.shape}")
+    n = pos.shape[-2]
+    if quat.shape[-2] != n:
+        raise ValueError(f"quaternions: expected {n} poses to match positions {pos.shape}, got {quat.shape}")
+    if n < 3 or n % 2 == 0:
+        raise ValueError(f"positions: expected an odd number n = 2m+1 >= 3 of poses, got n = {n}"
+                         + ("; drop or add one pose" if n % 2 == 0 and n > 2 else ""))
+    m = (n - 1) // 2
+    optional = {}
+    for name, value, rows, dim in (
+        ("tangents", tangents, m + 1, 3),
+        ("quat_tangents", quat_tangents, m + 1, 4),
+        ("mid_tangents", mid_tangents, m, 3),
+    ):
+        if value is None:
+            optional[name] = None
+            continue
+        arr = as_float_array(value, name)
+        if arr.ndim < 2 or arr.shape[-2:] != (rows, dim):
+            raise ValueError(f"{name}: expected shape (..., {rows}, {dim}) for n = {n} poses, got {arr.shape}")
+        optional[name] = arr
+
+    arrays = [pos, quat] + [a for a in optional.values() if a is not None]
+    try:
+        batch = jnp.broadcast_shapes(*(a.shape[:-2] for a in arrays))
+    except ValueError:
+        shapes = ", ".join(str(a.shape) for a in arrays)
+        raise ValueError(f"positions, quaternions and tangent data: batch axes do not broadcast ({shapes})") from None
+    dtype = jnp.result_type(*arrays)
+
+    def fit(a):
+        return None if a is None else jnp.broadcast_to(a.astype(dtype), batch + a.shape[-2:])
+
+    pos, quat = fit(pos), fit(quat)
+    optional = {k: fit(v) for k, v in optional.items()}
+
+    if throw:
+        _check_finite(pos, "positions", "batch..., pose, coordinate")
+        _check_finite(quat, "quaternions", "batch..., pose, component")
+        for name, arr in optional.items():
+            if arr is not None:
+                _check_finite(arr, name, "batch..., index, coordinate")
+        if _is_concrete(quat):
+            norms = np.linalg.norm(np.asarray(quat), axis=-1)
+            small = norms < ZERO_QUATERNION_NORM
+            if small.any():
+                idx = tuple(int(i) for i in np.argwhere(small)[0])
+                raise ValueError(f"quaternions: zero quaternion (norm {norms[idx]:.3g}) at index {idx} "
+                                 "(batch..., pose); every pose needs an orientation")
+    return pos, quat, optional["tangents"], optional["quat_tangents"], optional["mid_tangents"]
