@@ -15,7 +15,7 @@ from ._estimate import ProjectedBessel as ProjectedBessel
 from ._estimate import QuaternionEstimator as QuaternionEstimator
 from ._interpolate import interpolate as interpolate
 from ._motion import Motion as Motion
-from ._quaternion import multiply as quaternion_multiply
+from ._quaternion import multiply as quaternion_multiply  # noqa: F401
 from ._quaternion import rotation_matrix as rotation_matrix
 from ._quaternion import wxyz_from_xyzw as wxyz_from_xyzw
 from ._quaternion import xyzw_from_wxyz as xyzw_from_wxyz

@@ -1,16 +1,20 @@
-"""The rotation step for pose triples, in closed form (Cramer's rule on a 4x4 system).
+"""The rotation step for pose triples, in closed form.
 
 For a pair (Q0, Q1, Q2) with quaternion tangents (u0, u2) at its ends, the G1 condition
-of the two quadratic pieces rearranges (NOTES, "One 4x4 linear system") to
+of the two quadratic pieces is the paper's system (12). NOTES writes it as one 4x4 system
 
     Q2 = a u0 + b u2 + c Q0 + d Q1,
     λ1 = -c,  σ2 = 2b,  σ0 = 2a / c,  ρ1 = d / (1 - c),
 
-admissible iff a < 0, b > 0, c < 0, d > 0. Every determinant is a pairing of two
-bivectors (2x2 minors), so the kernel is a short, branch-free list of multiply-adds that
-XLA fuses over any batch: no LAPACK call, no loop. Degenerate data (one fixed rotation
-axis, constant orientation, all poses in S) are detected and solved by their closed forms;
-see :class:`jaxmotion.PairStatus`.
+admissible iff a < 0, b > 0, c < 0, d > 0. Solving that system by Cramer's rule directly
+loses digits on dense data (its condition grows like h^-3), so the kernel follows the
+paper's own route, in closed form: an orthonormal basis F of S = span(u0, Q2 - Q0, u2) by
+twice-repeated Gram-Schmidt (a few dot products, no LAPACK), its unit normal n̂ (a
+generalised cross product), ρ1 = n̂·Q0 / n̂·Q1 from (6), and Cramer's rule (12) on the
+3x4 matrix F^T [u0, ΔQ0, ΔQ1, u2]. The whole kernel is a short, branch-free list of
+multiply-adds that XLA fuses over any batch. Degenerate data (one fixed rotation axis,
+constant orientation, all poses in S) are detected and solved by their closed forms; see
+:class:`jaxmotion.PairStatus`.
 """
 
 from __future__ import annotations
@@ -74,6 +78,12 @@ def cross4(a: Vec, b: Vec, c: Vec) -> Vec:
     )
 
 
+def _det3(a: tuple[Array, Array, Array], b: tuple[Array, Array, Array], c: tuple[Array, Array, Array]) -> Array:
+    return (
+        a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0]) + a[2] * (b[0] * c[1] - b[1] * c[0])
+    )
+
+
 def _safe_div(num: Array, den: Array, ok: Array) -> Array:
     """num / den where ok, else 0 — with finite gradients on both sides."""
     return jnp.where(ok, num / jnp.where(ok, den, 1.0), 0.0)
@@ -82,8 +92,9 @@ def _safe_div(num: Array, den: Array, ok: Array) -> Array:
 def tolerances(dtype) -> tuple[float, float]:
     """(singularity tolerance, classification tolerance) for a float dtype.
 
-    A pair is singular when |det[u0, u2, Q0, Q1]| <= 64 eps |u0| |u2|; degenerate data are
-    classified (fixed axis, poses in S, constant) with relative residuals <= sqrt(eps).
+    A determinant of (12) counts as zero when it is <= 64 eps times the product of its
+    columns' norms; degenerate data (S not 3-dimensional, poses in S, one fixed axis,
+    constant orientation) are recognised by relative residuals <= sqrt(eps).
     """
     eps = float(jnp.finfo(dtype).eps)
     return 64.0 * eps, eps**0.5
@@ -116,55 +127,47 @@ def solve_pairs(
             finite = finite & jnp.isfinite(comp)
     n_u0, n_u2 = _norm(U0), _norm(U2)
 
-    # Generic: Cramer's rule on Q2 = a u0 + b u2 + c Q0 + d Q1.
-    b_uu = _bivector(U0, U2)
-    b_qq = _bivector(Q0, Q1)
-    det = _wedge(b_uu, b_qq)
-    num_a = _wedge(_bivector(Q2, U2), b_qq)
-    num_b = _wedge(_bivector(U0, Q2), b_qq)
-    num_c = _wedge(b_uu, _bivector(Q2, Q1))
-    num_d = _wedge(b_uu, _bivector(Q0, Q2))
-    scale = n_u0 * n_u2
-    singular = jnp.abs(det) <= tol * scale
-    ok_c = jnp.abs(num_c) > tol * scale
-    ok_dc = jnp.abs(det - num_c) > tol * scale
-    generic_ok = ~singular & ok_c & ok_dc
-    g_lam = _safe_div(-num_c, det, ~singular)
-    g_sigma2 = 2.0 * _safe_div(num_b, det, ~singular)
-    g_sigma0 = 2.0 * _safe_div(num_a, num_c, ok_c)
-    g_rho = _safe_div(num_d, det - num_c, ok_dc)
-
-    # Constant orientation: zero tangents and equal quaternions.
-    d10 = _lin((1.0, Q1), (-1.0, Q0))
     d20 = _lin((1.0, Q2), (-1.0, Q0))
+    d10 = _lin((1.0, Q1), (-1.0, Q0))
+
+    # Orthonormal basis F = [f1, f2, f3] of S = span(u0, Q2 - Q0, u2): Gram-Schmidt, each
+    # step done twice (stable for the nearly dependent columns of dense data; measured as
+    # accurate as Householder QR, while the unpreconditioned 4x4 Cramer route loses up to
+    # four more digits at h = 0.01). rank3 is False when S is not 3-dimensional.
+    basis: list[Vec] = []
+    residuals = []
+    for v in (U0, d20, U2):
+        size = _norm(v)
+        for _ in range(2):
+            for f in basis:
+                v = _lin((1.0, v), (-_dot(v, f), f))
+        res = _norm(v)
+        residuals.append(res > tol_c * size)
+        basis.append(tuple(_safe_div(c, res, res > 0) for c in v))
+    rank3 = residuals[0] & residuals[1] & residuals[2]
+    n_hat = cross4(*basis)  # unit normal of S: det[F, x] = n_hat · x
+
+    # ρ1 from (6); ρ1 = 1 when Q0 and Q1 both lie in S (ρ1 is then free).
+    nq0, nq1 = _dot(n_hat, Q0), _dot(n_hat, Q1)
+    in_s = rank3 & (jnp.abs(nq0) <= tol_c) & (jnp.abs(nq1) <= tol_c)
+    ok_rho = jnp.abs(nq1) > tol * jnp.abs(nq0)
+    g_rho = jnp.where(in_s, 1.0, _safe_div(nq0, nq1, ok_rho & ~in_s))
+
+    # Cramer's rule (12) on D = F^T [u0, ΔQ0, ΔQ1, u2].
+    mid_g = tuple(g_rho * c for c in Q1)
+    dq0 = _lin((1.0, mid_g), (-1.0, Q0))
+    dq1 = _lin((1.0, Q2), (-1.0, mid_g))
+    cu0, cq0, cq1, cu2 = (tuple(_dot(f, v) for f in basis) for v in (U0, dq0, dq1, U2))
+    d1, d2, d3, d4 = _det3(cq0, cq1, cu2), _det3(cu0, cq1, cu2), _det3(cu0, cq0, cu2), _det3(cu0, cq0, cq1)
+    d_scale = n_u0 * n_u2 * jnp.maximum(_norm(dq0), _norm(dq1))
+    ok_d2 = jnp.abs(d2) > tol * d_scale
+    ok_d3 = jnp.abs(d3) > tol * d_scale
+    generic_ok = rank3 & (ok_rho | in_s) & ok_d2 & ok_d3
+    g_sigma0 = 2.0 * _safe_div(d1, d2, ok_d2)
+    g_sigma2 = 2.0 * _safe_div(d4, d3, ok_d3)
+    g_lam = _safe_div(d2, d3, ok_d3)
+    # Constant orientation: zero tangents and equal quaternions.
     constant = (jnp.maximum(n_u0, n_u2) <= tol_c) & (jnp.maximum(_norm(d10), _norm(d20)) <= tol_c)
-
-    # S = span(u0, Q2 - Q0, u2) and its normal n.
-    n = cross4(U0, d20, U2)
-    n_norm = _norm(n)
-    n_scale = n_u0 * n_u2 * _norm(d20)
-    rank3 = n_norm > tol_c * n_scale
-    n_hat = tuple(_safe_div(c, n_norm, n_norm > 0) for c in n)
-
-    # Poses in S (ρ1 free): choose ρ1 = 1 and solve the paper's 3x3 system in S.
-    in_s = rank3 & (jnp.abs(_dot(n_hat, Q0)) <= tol_c) & (jnp.abs(_dot(n_hat, Q1)) <= tol_c)
-    dq0 = d10
-    dq1 = _lin((1.0, Q2), (-1.0, Q1))
-
-    def vol(a: Vec, b: Vec, c: Vec) -> Array:
-        return det4(a, b, c, n_hat)
-
-    d1 = vol(dq0, dq1, U2)
-    d2 = vol(U0, dq1, U2)
-    d3 = vol(U0, dq0, U2)
-    d4 = vol(U0, dq0, dq1)
-    s_scale = n_u0 * n_u2 * _norm(dq0)
-    ok_d2 = jnp.abs(d2) > tol * s_scale
-    ok_d3 = jnp.abs(d3) > tol * s_scale
-    s_sigma0 = 2.0 * _safe_div(d1, d2, ok_d2)
-    s_sigma2 = 2.0 * _safe_div(d4, d3, ok_d3)
-    s_lam = _safe_div(d2, d3, ok_d3)
-    in_s = in_s & ok_d2 & ok_d3
 
     # One fixed axis: everything in the plane span(Q0, e), closed form with ρ1 = 1.
     p1 = _lin((1.0, Q1), (-_dot(Q1, Q0), Q0))
@@ -201,17 +204,18 @@ def solve_pairs(
     f_q12 = _lin((1.0, Q2), (-tan1, tau2))
 
     # Select, in order of precedence: constant, fixed axis, poses in S, generic, fallback.
-    one = jnp.ones_like(det)
+    one = jnp.ones_like(n_u0)
     branches = [  # (condition, rho1, sigma0, sigma2, lam1, code)
         (constant, one, one, one, one, PairStatus.CONSTANT_ORIENTATION),
         (planar, one, f_sigma0, f_sigma2, f_lam, PairStatus.FIXED_AXIS),
-        (in_s, one, s_sigma0, s_sigma2, s_lam, PairStatus.POSES_IN_SUBSPACE),
+        (generic_ok & in_s, one, g_sigma0, g_sigma2, g_lam, PairStatus.POSES_IN_SUBSPACE),
         (generic_ok, g_rho, g_sigma0, g_sigma2, g_lam, PairStatus.OK),
     ]
     rho, sigma0, sigma2, lam = one, one, one, one
-    base = jnp.where(singular, PairStatus.DEGENERATE_SUBSPACE, PairStatus.LAMBDA_NONPOSITIVE)
+    lam_zero = rank3 & (ok_rho | in_s) & ok_d3 & ~ok_d2  # D2 = 0: λ1 = 0 and σ0 infinite
+    base = jnp.where(lam_zero, PairStatus.LAMBDA_NONPOSITIVE, PairStatus.DEGENERATE_SUBSPACE)
     code = base.astype(jnp.int8)
-    taken = jnp.zeros_like(singular)
+    taken = jnp.zeros_like(rank3)
     for cond, r, s0, s2, lm, c in branches:
         pick = cond & ~taken
         rho = jnp.where(pick, r, rho)

@@ -32,7 +32,7 @@ def multiply(p: Float[ArrayLike, "*batch 4"], q: Float[ArrayLike, "*batch 4"]) -
 def conjugate(q: Float[ArrayLike, "*batch 4"]) -> Float[Array, "*batch 4"]:
     """Quaternion conjugate (w, -x, -y, -z)."""
     q = jnp.asarray(q)
-    return q * jnp.asarray([1.0, -1.0, -1.0, -1.0], dtype=q.dtype)
+    return jnp.concatenate([q[..., :1], -q[..., 1:]], axis=-1)
 
 
 def rotation_matrix(q: Float[ArrayLike, "*batch 4"]) -> Float[Array, "*batch 3 3"]:

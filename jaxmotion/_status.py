@@ -26,7 +26,8 @@ class PairStatus(enum.IntEnum):
     NONFINITE_INPUT = 4
     """A pose or a tangent of the pair is NaN/inf, or a quaternion is zero."""
     DEGENERATE_SUBSPACE = 5
-    """[u0, u2, Q0, Q1] is singular and no closed form applies (e.g. a zero tangent u).
+    """The system (12) is singular and no closed form applies (e.g. a zero tangent u, or
+    Q1 parallel to S so that ρ1 is infinite).
     The pair carries the C0 fallback ρ1 = σ0 = σ2 = λ1 = 1 (not G1 at its knots)."""
     RHO_NONPOSITIVE = 6
     """ρ1 <= 0: the middle quaternion would have to be flipped."""

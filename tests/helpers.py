@@ -1,0 +1,70 @@
+"""Sampled smooth motions with exact derivatives, and reference implementations."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def qmul(p, q):
+    p0, p1, p2, p3 = np.moveaxis(p, -1, 0)
+    q0, q1, q2, q3 = np.moveaxis(q, -1, 0)
+    return np.stack([
+        p0 * q0 - p1 * q1 - p2 * q2 - p3 * q3,
+        p0 * q1 + p1 * q0 + p2 * q3 - p3 * q2,
+        p0 * q2 - p1 * q3 + p2 * q0 + p3 * q1,
+        p0 * q3 + p1 * q2 - p2 * q1 + p3 * q0,
+    ], axis=-1)
+
+
+def qexp(v):
+    """exp of the pure quaternion (0, v): (cos|v|, sin|v| v/|v|)."""
+    a = np.linalg.norm(v, axis=-1, keepdims=True)
+    sinc = np.where(a > 1e-12, np.sin(a) / np.where(a > 1e-12, a, 1.0), 1.0 - a * a / 6)
+    return np.concatenate([np.cos(a), sinc * v], axis=-1)
+
+
+class SmoothMotion:
+    """A random smooth rigid motion: position a trigonometric curve, orientation
+    Q(s) = exp(θ(s)) ⊗ Q_ref with θ a polynomial. Derivatives by complex-step-free
+    central differences of order 8 (accurate to ~1e-13)."""
+
+    def __init__(self, rng: np.random.Generator, scale: float = 1.0):
+        self.a = rng.normal(size=(3, 3)) * scale
+        self.f = rng.uniform(0.5, 2.0, size=(3,))
+        self.c = rng.normal(size=(3, 3)) * 0.8
+        q = rng.normal(size=4)
+        self.qref = q / np.linalg.norm(q)
+
+    def position(self, s):
+        s = np.asarray(s)[..., None]
+        return self.a[0] * np.sin(self.f * s) + self.a[1] * np.cos(0.7 * self.f * s) + self.a[2] * s**2 * 0.3
+
+    def quaternion(self, s):
+        s = np.asarray(s)[..., None]
+        theta = self.c[0] * s + self.c[1] * s**2 * 0.5 + self.c[2] * np.sin(s)
+        return qmul(qexp(0.5 * theta), np.broadcast_to(self.qref, theta.shape[:-1] + (4,)))
+
+    @staticmethod
+    def _diff(f, s, h=1e-3):
+        w = [1 / 280, -4 / 105, 1 / 5, -4 / 5, 0, 4 / 5, -1 / 5, 4 / 105, -1 / 280]
+        return sum(wk * f(s + (k - 4) * h) for k, wk in enumerate(w)) / h
+
+    def samples(self, h: float, n: int, start: float = 0.0):
+        """Poses at s_j = start + j h and exact derivatives per unit knot (d/dj = h d/ds)."""
+        s = start + h * np.arange(n)
+        return (self.position(s), self.quaternion(s),
+                h * self._diff(self.position, s), h * self._diff(self.quaternion, s))
+
+
+def paper_qr_pair(Q0, Q1, Q2, u0, u2):
+    """The paper's own route for one pair, straight from Section 4: QR, (6), (12)."""
+    F, _ = np.linalg.qr(np.stack([u0, Q2 - Q0, u2], axis=1))
+    rho1 = np.linalg.det(np.column_stack([F, Q0])) / np.linalg.det(np.column_stack([F, Q1]))
+    dQ0 = rho1 * Q1 - Q0
+    dQ1 = Q2 - rho1 * Q1
+    D = F.T @ np.stack([u0, dQ0, dQ1, u2], axis=1)
+    Di = [np.linalg.det(np.delete(D, i, axis=1)) for i in range(4)]
+    sigma0 = 2 * Di[0] / Di[1]
+    sigma2 = 2 * Di[3] / Di[2]
+    lam1 = Di[1] / Di[2]
+    return rho1, sigma0, sigma2, lam1

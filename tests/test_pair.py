@@ -1,0 +1,168 @@
+import jax
+import mpmath
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from helpers import SmoothMotion, paper_qr_pair, qexp, qmul
+from jaxmotion import PairStatus
+from jaxmotion._pair import cross4, det4, solve_pairs
+
+
+def _split(x):
+    return tuple(jnp.asarray(x)[..., i] for i in range(4))
+
+
+def test_det4_and_cross4_against_numpy():
+    rng = np.random.default_rng(0)
+    a, b, c, d = rng.normal(size=(4, 20, 4))
+    got = np.asarray(det4(*map(_split, (a, b, c, d))))
+    want = np.linalg.det(np.stack([a, b, c, d], axis=-1))
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+    n = np.stack(cross4(*map(_split, (a, b, c))), axis=-1)
+    np.testing.assert_allclose(np.sum(n * d, axis=-1), want, rtol=1e-12, atol=1e-12)
+
+
+def _smooth_pairs(h, count=200, seed=1):
+    rng = np.random.default_rng(seed)
+    rows = []
+    for _ in range(count):
+        m = SmoothMotion(rng)
+        _, q, _, u = m.samples(h, 3, start=rng.uniform(-1, 1))
+        rows.append((q[0], q[1], q[2], u[0], u[2]))
+    return [np.stack(c) for c in zip(*rows)]
+
+
+def _exact_pair(q0, q1, q2, u0, u2):
+    """50-digit solution of Q2 = a u0 + b u2 + c Q0 + d Q1 -> (ρ1, σ0, σ2, λ1)."""
+    mpmath.mp.dps = 50
+    a = mpmath.matrix([[u0[r], u2[r], q0[r], q1[r]] for r in range(4)])
+    x = mpmath.lu_solve(a, mpmath.matrix([q2[r] for r in range(4)]))
+    aa, b, c, d = x
+    return [float(d / (1 - c)), float(2 * aa / c), float(2 * b), float(-c)]
+
+
+@pytest.mark.parametrize("h", [0.3, 0.1, 0.03])
+def test_closed_form_agrees_with_paper_qr_route(h):
+    q0, q1, q2, u0, u2 = _smooth_pairs(h, count=60)
+    params, control, status = solve_pairs(*map(jnp.asarray, (q0, q1, q2, u0, u2)))
+    assert np.all(np.asarray(status) == PairStatus.OK)
+    ref = np.array([paper_qr_pair(*row) for row in zip(q0, q1, q2, u0, u2)])
+    exact = np.array([_exact_pair(*row) for row in zip(q0, q1, q2, u0, u2)])
+    for k, name in enumerate(["rho1", "sigma0", "sigma2", "lam1"]):
+        ours = np.asarray(params[name])
+        if h >= 0.1:
+            np.testing.assert_allclose(ours, ref[:, k], rtol=1e-7)
+        # The system's condition grows like h^-3 (NOTES): both routes lose digits as h
+        # shrinks; the closed form stays within 30x of Householder QR against 50 digits.
+        err_ours = np.abs(ours - exact[:, k]) / np.abs(exact[:, k])
+        err_qr = np.abs(ref[:, k] - exact[:, k]) / np.abs(exact[:, k])
+        assert err_ours.max() <= 1e-13 + 30 * err_qr.max(), (name, err_ours.max(), err_qr.max())
+        np.testing.assert_allclose(ours, ref[:, k], rtol=1e-12 + 31 * err_qr.max())
+
+
+def test_solution_satisfies_the_g1_equation():
+    q0, q1, q2, u0, u2 = _smooth_pairs(0.2)
+    # Random, non-tangent u: the 4x4 system holds for any data.
+    rng = np.random.default_rng(5)
+    u0 = u0 + 0.1 * rng.normal(size=u0.shape)
+    params, control, status = solve_pairs(*map(jnp.asarray, (q0, q1, q2, u0, u2)))
+    q01, mid, q12 = (np.asarray(control[:, i]) for i in range(3))
+    lam = np.asarray(params["lam1"])[:, None]
+    rho = np.asarray(params["rho1"])[:, None]
+    np.testing.assert_allclose(mid, rho * q1, atol=1e-14)
+    np.testing.assert_allclose(q12 - mid, lam * (mid - q01), atol=1e-12)
+    np.testing.assert_allclose(q01, q0 + 0.5 * np.asarray(params["sigma0"])[:, None] * u0, atol=1e-12)
+    np.testing.assert_allclose(q12, q2 - 0.5 * np.asarray(params["sigma2"])[:, None] * u2, atol=1e-12)
+    ok = np.asarray(status) == PairStatus.OK
+    pos = (np.asarray(params["rho1"]) > 0) & (np.asarray(params["lam1"]) > 0)
+    pos &= (np.asarray(params["sigma0"]) > 0) & (np.asarray(params["sigma2"]) > 0)
+    np.testing.assert_array_equal(ok, pos)
+
+
+def _circle(alphas, axis, q_ref):
+    """Quaternions of rotations about one fixed axis: exp(α axis) ⊗ q_ref; tangents d/dα."""
+    axis = axis / np.linalg.norm(axis)
+    q = np.stack([qmul(qexp(a * axis), q_ref) for a in alphas])
+    du = np.stack([qmul(np.concatenate([[0.0], axis]), qq) for qq in q])
+    return q, du
+
+
+def test_fixed_axis_closed_form_is_exact_rotation_path():
+    rng = np.random.default_rng(2)
+    q_ref = rng.normal(size=4)
+    q_ref /= np.linalg.norm(q_ref)
+    alphas = np.array([0.0, 0.3, 0.75])
+    q, du = _circle(alphas, rng.normal(size=3), q_ref)
+    params, control, status = solve_pairs(*map(jnp.asarray, (q[0], q[1], q[2], 0.4 * du[0], 2.0 * du[2])))
+    assert int(status) == PairStatus.FIXED_AXIS
+    assert float(params["rho1"]) == 1.0
+    np.testing.assert_allclose(float(params["lam1"]), np.tan(0.45 / 2) / np.tan(0.3 / 2), rtol=1e-12)
+    # σ u / 2 reaches the tangent lines' intersection: tan(Δα/2) along the unit tangent
+    np.testing.assert_allclose(float(params["sigma0"]) * 0.4 / 2, np.tan(0.15), rtol=1e-12)
+    np.testing.assert_allclose(float(params["sigma2"]) * 2.0 / 2, np.tan(0.225), rtol=1e-12)
+    # every point of both quadratic pieces lies on the great circle (exact rotation path)
+    q01, mid, q12 = (np.asarray(control[i]) for i in range(3))
+    s = np.linspace(0, 1, 11)[:, None]
+    for a, b, c in ((q[0], q01, mid), (mid, q12, q[2])):
+        pts = (1 - s) ** 2 * a + 2 * s * (1 - s) * b + s**2 * c
+        basis = np.stack([q[0], q[1]], axis=1)
+        proj = basis @ np.linalg.lstsq(basis, pts.T, rcond=None)[0]
+        np.testing.assert_allclose(proj.T, pts, atol=1e-14)
+
+
+def test_constant_orientation():
+    q = np.array([0.5, 0.5, -0.5, 0.5])
+    z = np.zeros(4)
+    params, control, status = solve_pairs(*map(jnp.asarray, (q, q, q, z, z)))
+    assert int(status) == PairStatus.CONSTANT_ORIENTATION
+    np.testing.assert_allclose(np.asarray(control), np.stack([q, q, q]))
+    assert all(float(params[k]) == 1.0 for k in ("rho1", "sigma0", "sigma2", "lam1"))
+
+
+def test_poses_in_subspace_choose_rho_one_and_solve_in_s():
+    # Rotations with axes in the xy-plane and no z-part: every quaternion has q3 = 0,
+    # so Q0, Q1, Q2, u0, u2 all lie in the 3-space S = {q3 = 0}.
+    rng = np.random.default_rng(4)
+    m = SmoothMotion(rng)
+    _, q, _, u = m.samples(0.2, 3)
+    q[..., 3] = 0.0
+    u[..., 3] = 0.0
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    params, control, status = solve_pairs(*map(jnp.asarray, (q[0], q[1], q[2], u[0], u[2])))
+    assert int(status) == PairStatus.POSES_IN_SUBSPACE
+    assert float(params["rho1"]) == 1.0
+    # the paper's 3x3 system with ρ1 = 1 holds in S
+    q01, mid, q12 = (np.asarray(control[i]) for i in range(3))
+    np.testing.assert_allclose(q12 - mid, float(params["lam1"]) * (mid - q01), atol=1e-13)
+    np.testing.assert_allclose(mid, q[1], atol=1e-15)
+
+
+def test_status_explains_failures():
+    q0, q1, q2, u0, u2 = _smooth_pairs(0.2, count=4)
+    bad = [
+        (q0[0], -q1[0], q2[0], u0[0], u2[0]),  # unaligned middle quaternion: ρ1 < 0
+        (q0[1], q1[1], q2[1], -u0[1], u2[1]),  # reversed start tangent
+        (q0[2], q1[2], q2[2], u0[2], -u2[2]),  # reversed end tangent
+        (q0[3], q1[3] * np.nan, q2[3], u0[3], u2[3]),
+        (q0[0], q1[0], q2[0], 0 * u0[0], u2[0]),  # start from rest: singular
+    ]
+    cols = [jnp.asarray(np.stack(c)) for c in zip(*bad)]
+    params, control, status = solve_pairs(*cols)
+    status = [PairStatus(int(s)) for s in np.asarray(status)]
+    assert status[0] == PairStatus.RHO_NONPOSITIVE
+    assert status[1] in (PairStatus.SIGMA_NONPOSITIVE, PairStatus.LAMBDA_NONPOSITIVE)
+    assert status[2] in (PairStatus.SIGMA_NONPOSITIVE, PairStatus.LAMBDA_NONPOSITIVE)
+    assert status[3] == PairStatus.NONFINITE_INPUT
+    assert status[4] == PairStatus.DEGENERATE_SUBSPACE
+    # every pair but the NaN one carries finite values
+    finite = np.isfinite(np.asarray(control)).all(axis=(-1, -2))
+    np.testing.assert_array_equal(finite, [True, True, True, False, True])
+    for k in params:
+        assert np.isfinite(np.asarray(params[k])[[0, 1, 2, 4]]).all()
+
+
+def test_kernel_is_fusable_no_custom_calls():
+    q0, q1, q2, u0, u2 = _smooth_pairs(0.2, count=8)
+    hlo = jax.jit(solve_pairs).lower(*map(jnp.asarray, (q0, q1, q2, u0, u2))).as_text()
+    assert "custom_call" not in hlo and "while" not in hlo
