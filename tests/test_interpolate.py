@@ -1,0 +1,289 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import jaxmotion as jm
+from helpers import SmoothMotion, qexp, qmul
+from jaxmotion import PairStatus
+
+
+def _data(seed=0, h=0.15, n=9, exact=False):
+    m = SmoothMotion(np.random.default_rng(seed))
+    p, q, dp, dq = m.samples(h, n)
+    if exact:
+        return p, q, dict(tangents=dp[::2], quat_tangents=dq[::2], mid_tangents=dp[1::2])
+    return p, q, {}
+
+
+def _knots(motion):
+    return jnp.arange(motion.num_segments + 1, dtype=jnp.float64)
+
+
+@pytest.mark.parametrize("exact", [False, True])
+def test_interpolates_every_pose(exact):
+    p, q, kw = _data(exact=exact)
+    scale = np.where(np.arange(len(q)) % 3 == 0, -2.5, 0.7)[:, None]  # any norm and sign
+    q = q * scale
+    if exact:  # derivative data belong to the quaternions as passed in
+        kw["quat_tangents"] = kw["quat_tangents"] * scale[::2]
+    motion = jm.interpolate(p, q, **kw)
+    assert motion.admissible.all()
+    pos_err, rot_err = jm.interpolation_error(motion, p, q)
+    assert float(pos_err.max()) <= 1e-12 and float(rot_err.max()) <= 1e-12
+    np.testing.assert_allclose(np.asarray(motion.rotation(_knots(motion))),
+                               np.asarray(jm.rotation_matrix(q)), atol=1e-12)
+
+
+def _parallel_positive(a, b):
+    """b = c a with c > 0, up to 1e-10 relative."""
+    c = np.sum(a * b, -1) / np.sum(a * a, -1)
+    np.testing.assert_allclose(b, c[..., None] * a, atol=1e-10 * np.abs(b).max())
+    return c
+
+
+def test_interpolates_tangent_directions_with_positive_factors():
+    p, q, kw = _data(exact=True)
+    motion = jm.interpolate(p, q, **kw)
+    even = jnp.arange(0, motion.num_segments + 1, 2, dtype=jnp.float64)
+    j = jnp.clip(even, 0, motion.num_segments - 1e-300)  # right limits, left at the end
+    from jaxmotion import _bernstein as bz
+
+    seg = jnp.clip(jnp.arange(0, motion.num_segments + 1, 2), 0, motion.num_segments - 1)
+    s = jnp.where(jnp.arange(0, motion.num_segments + 1, 2) == motion.num_segments, 1.0, 0.0)
+    dq = bz.evaluate(bz.derivative(motion.quat_control[seg]), s)
+    del j
+    sig_q = _parallel_positive(np.asarray(kw["quat_tangents"]), np.asarray(dq))
+    sig_v = _parallel_positive(np.asarray(kw["tangents"]), np.asarray(motion.velocity(even)))
+    # one σ for rotation and translation
+    np.testing.assert_allclose(sig_q, sig_v, rtol=1e-10)
+    np.testing.assert_allclose(sig_q[:-1], np.asarray(motion.sigma0), rtol=1e-10)
+    np.testing.assert_allclose(sig_q[-1], np.asarray(motion.sigma2)[-1], rtol=1e-10)
+    # the odd tangents are matched exactly from the left
+    odd = jnp.arange(1, motion.num_segments, 2, dtype=jnp.float64) - 1e-9
+    np.testing.assert_allclose(np.asarray(motion.velocity(odd)), kw["mid_tangents"], rtol=1e-6)
+
+
+@pytest.mark.parametrize("exact", [False, True])
+def test_g1_with_one_factor_for_rotation_and_translation(exact):
+    p, q, kw = _data(seed=3, exact=exact, n=11)
+    motion = jm.interpolate(p, q, **kw)
+    assert motion.admissible.all()
+    left, right = motion.knot_derivatives()
+    left, right = np.asarray(left), np.asarray(right)
+    lam_v = np.sum(left[:, :3] * right[:, :3], -1) / np.sum(left[:, :3] ** 2, -1)
+    lam_r = np.sum(left[:, 3:] * right[:, 3:], -1) / np.sum(left[:, 3:] ** 2, -1)
+    np.testing.assert_allclose(lam_v, lam_r, rtol=1e-10)
+    assert np.all(lam_v > 0)
+    check = jm.g1_check(motion)
+    assert float(check.defect.max()) <= 1e-10
+    # odd knots: λ_{2k+1}; even knots between pairs: σ0(k) / σ2(k-1)
+    np.testing.assert_allclose(np.asarray(check.factor)[0::2], np.asarray(motion.lam1), rtol=1e-10)
+    np.testing.assert_allclose(np.asarray(check.factor)[1::2],
+                               np.asarray(motion.sigma0[1:] / motion.sigma2[:-1]), rtol=1e-10)
+
+
+def test_g1_check_detects_a_kink():
+    p, q, _ = _data()
+    motion = jm.interpolate(p, q)
+    bent = jax.tree_util.tree_map(lambda x: x, motion)
+    nc = motion.numerator_control.at[2, 1].add(0.3)  # move an inner control point
+    bent = jm.Motion(motion.quat_control, nc, motion.rho1, motion.sigma0, motion.sigma2, motion.lam1,
+                     motion.admissible, motion.status)
+    assert float(jm.g1_check(bent).defect[1]) > 1e-3
+
+
+def _random_unit_quaternion(rng):
+    g = rng.normal(size=4)
+    return g / np.linalg.norm(g)
+
+
+def test_equivariant_under_rigid_change_of_fixed_frame():
+    p, q, kw = _data(seed=5, exact=True)
+    motion = jm.interpolate(p, q, **kw)
+    rng = np.random.default_rng(9)
+    g = _random_unit_quaternion(rng)
+    rg = np.asarray(jm.rotation_matrix(g))
+    c = rng.normal(size=3) * 10
+    p2 = p @ rg.T + c
+    q2 = qmul(np.broadcast_to(g, q.shape), q)
+    kw2 = dict(tangents=kw["tangents"] @ rg.T, mid_tangents=kw["mid_tangents"] @ rg.T,
+               quat_tangents=qmul(np.broadcast_to(g, kw["quat_tangents"].shape), kw["quat_tangents"]))
+    moved = jm.interpolate(p2, q2, **kw2)
+    np.testing.assert_allclose(np.asarray(moved.status), np.asarray(motion.status))
+    for name in ("rho1", "sigma0", "sigma2", "lam1"):
+        np.testing.assert_allclose(np.asarray(getattr(moved, name)), np.asarray(getattr(motion, name)), rtol=1e-9)
+    t = jnp.linspace(0, motion.num_segments, 97)
+    np.testing.assert_allclose(np.asarray(moved.position(t)), np.asarray(motion.position(t)) @ rg.T + c, atol=1e-10)
+    np.testing.assert_allclose(np.asarray(moved.rotation(t)), rg @ np.asarray(motion.rotation(t)), atol=1e-10)
+    # default estimates are equivariant too
+    a, b = jm.interpolate(p, q), jm.interpolate(p2, q2)
+    np.testing.assert_allclose(np.asarray(b.position(t)), np.asarray(a.position(t)) @ rg.T + c, atol=1e-10)
+    np.testing.assert_allclose(np.asarray(b.rotation(t)), rg @ np.asarray(a.rotation(t)), atol=1e-10)
+
+
+def test_time_reversal_gives_the_reversed_motion():
+    p, q, _ = _data(seed=7)
+    fwd = jm.interpolate(p, q)
+    rev = jm.interpolate(p[::-1], q[::-1])
+    n = fwd.num_segments
+    t = jnp.linspace(0, n, 101)
+    np.testing.assert_allclose(np.asarray(rev.position(n - t)), np.asarray(fwd.position(t)), atol=1e-11)
+    np.testing.assert_allclose(np.asarray(rev.rotation(n - t)), np.asarray(fwd.rotation(t)), atol=1e-11)
+    np.testing.assert_allclose(np.asarray(rev.lam1[::-1]), 1 / np.asarray(fwd.lam1), rtol=1e-9)
+    np.testing.assert_allclose(np.asarray(rev.sigma0[::-1]), np.asarray(fwd.sigma2), rtol=1e-9)
+
+
+@pytest.mark.parametrize("batch", [(), (1,), (3, 2)])
+def test_batch_axes_equal_one_motion_at_a_time(batch):
+    count = int(np.prod(batch)) if batch else 1
+    rows = [_data(seed=s, n=7) for s in range(count)]
+    p = np.stack([r[0] for r in rows]).reshape(batch + (7, 3))
+    q = np.stack([r[1] for r in rows]).reshape(batch + (7, 4))
+    motion = jm.interpolate(p, q)
+    assert motion.batch_shape == batch and motion.quat_control.shape == batch + (6, 3, 4)
+    assert motion.numerator_control.shape == batch + (6, 5, 3) and motion.rho1.shape == batch + (3,)
+    t = jnp.array([[0.0, 0.5], [3.3, 6.0]])
+    out = np.asarray(motion.position(t)).reshape((count, 2, 2, 3))
+    rot = np.asarray(motion.rotation(t)).reshape((count, 2, 2, 3, 3))
+    for i, (pi, qi, _) in enumerate(rows):
+        single = jm.interpolate(pi, qi)
+        np.testing.assert_allclose(out[i], np.asarray(single.position(t)), rtol=1e-13, atol=1e-14)
+        np.testing.assert_allclose(rot[i], np.asarray(single.rotation(t)), rtol=1e-13, atol=1e-14)
+
+
+def test_vmap_and_jit_match_leading_axes():
+    rows = [_data(seed=s, n=9) for s in range(4)]
+    p = jnp.asarray(np.stack([r[0] for r in rows]))
+    q = jnp.asarray(np.stack([r[1] for r in rows]))
+    direct = jm.interpolate(p, q)
+    vm = jax.vmap(jm.interpolate)(p, q)
+    jt = jax.jit(jm.interpolate)(p, q)
+    for other in (vm, jt):
+        for a, b in zip(jax.tree_util.tree_leaves(direct), jax.tree_util.tree_leaves(other)):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-13, atol=1e-15)
+    t = jnp.linspace(0, 8, 5)
+    np.testing.assert_allclose(np.asarray(jax.vmap(lambda mo: mo.position(t))(direct)),
+                               np.asarray(direct.position(t)), rtol=1e-14)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), h=st.sampled_from([0.05, 0.1, 0.2]),
+       pairs=st.integers(1, 6), batch=st.sampled_from([(), (1,), (3, 2)]))
+def test_property_smooth_samples_interpolate_and_are_g1(seed, h, pairs, batch):
+    rng = np.random.default_rng(seed)
+    n = 2 * pairs + 1
+    count = int(np.prod(batch)) if batch else 1
+    data = [SmoothMotion(rng).samples(h, n) for _ in range(count)]
+    p = np.stack([d[0] for d in data]).reshape(batch + (n, 3))
+    q = np.stack([d[1] for d in data]).reshape(batch + (n, 4))
+    motion = jm.interpolate(p, q)
+    pos_err, rot_err = jm.interpolation_error(motion, p, q)
+    assert float(pos_err.max()) <= 1e-12 and float(rot_err.max()) <= 1e-12
+    assert np.isfinite(np.asarray(motion.quat_control)).all()
+    assert np.isfinite(np.asarray(motion.numerator_control)).all()
+    adm = np.asarray(motion.admissible)
+    np.testing.assert_array_equal(adm, np.asarray(motion.status) <= PairStatus.POSES_IN_SUBSPACE)
+    # G1 wherever both neighbouring pairs are admissible
+    defect = np.asarray(jm.g1_check(motion).defect).reshape((count, 2 * pairs - 1))
+    ok = np.repeat(adm.reshape(count, pairs), 2, axis=-1)
+    knot_ok = ok[:, :-1] & ok[:, 1:]
+    assert np.all(defect[knot_ok] <= 1e-9)
+
+
+def _curve_distance(curve, points, s0, steps=6, d=1e-4):
+    """Distance from each point to the curve s -> curve(s), by Newton steps on the
+    foot-point condition (curve(s) - p) · curve'(s) = 0 started at s0."""
+    s = s0.copy()
+    for _ in range(steps):
+        c, cp, cm = curve(s), curve(s + d), curve(s - d)
+        d1 = (cp - cm) / (2 * d)
+        d2 = (cp - 2 * c + cm) / d**2
+        diff = (c - points).reshape(len(s), -1)
+        d1, d2 = d1.reshape(len(s), -1), d2.reshape(len(s), -1)
+        g = np.sum(diff * d1, -1)
+        dg = np.sum(d1 * d1, -1) + np.sum(diff * d2, -1)
+        s = s - g / dg
+    return np.linalg.norm((curve(s) - points).reshape(len(s), -1), axis=-1)
+
+
+def _max_errors(seed, h, exact):
+    """Geometric errors (the scheme reparametrises): distances of the origin's path, of the
+    rotation path (in matrix space) and of a body point's path to the true ones."""
+    m = SmoothMotion(np.random.default_rng(seed))
+    n = 2 * int(round(1.0 / h)) + 1
+    p, q, dp, dq = m.samples(h, n)
+    kw = dict(tangents=dp[::2], quat_tangents=dq[::2]) if exact else {}
+    motion = jm.interpolate(p, q, **kw)
+    assert motion.admissible.all()
+    fine = np.linspace(0, n - 1, 10 * (n - 1) + 1)
+    s0 = fine * h
+    body = np.array([0.3, -0.2, 0.5])
+    rot = lambda s: np.asarray(jm.rotation_matrix(m.quaternion(s)))  # noqa: E731
+    pos_err = _curve_distance(m.position, np.asarray(motion.position(fine)), s0).max()
+    rot_err = _curve_distance(rot, np.asarray(motion.rotation(fine)), s0).max()
+    body_err = _curve_distance(lambda s: m.position(s) + rot(s) @ body,
+                               np.asarray(motion.points(fine, body[None]))[:, 0], s0).max()
+    return pos_err, rot_err, body_err
+
+
+def test_float32_smoke():
+    p, q, _ = _data(h=0.3)
+    motion = jm.interpolate(np.float32(p), np.float32(q))
+    assert motion.quat_control.dtype == jnp.float32
+    assert motion.admissible.all()
+    pos_err, rot_err = jm.interpolation_error(motion, p, q)
+    assert float(pos_err.max()) <= 1e-5 and float(rot_err.max()) <= 1e-3
+
+
+def test_constant_orientation_gives_cubic_hermite_positions():
+    p, q, _ = _data(n=7)
+    q = np.broadcast_to(q[0], q.shape)
+    motion = jm.interpolate(p, q)
+    assert np.all(np.asarray(motion.status) == PairStatus.CONSTANT_ORIENTATION)
+    t = jnp.linspace(0, 6, 31)
+    np.testing.assert_allclose(np.asarray(motion.quaternion(t)), np.broadcast_to(q[0], (31, 4)), atol=1e-15)
+    pos_err, _ = jm.interpolation_error(motion, p, q)
+    assert float(pos_err.max()) <= 1e-13
+    assert float(jm.g1_check(motion).defect.max()) <= 1e-12
+
+
+def test_fixed_axis_motion_rotates_about_that_axis():
+    axis = np.array([0.2, -0.5, 0.8])
+    axis /= np.linalg.norm(axis)
+    alphas = 0.4 * np.arange(9) + 0.02 * np.arange(9) ** 2
+    q = np.stack([qexp(0.5 * a * axis) for a in alphas])
+    p = np.stack([np.sin(alphas), np.cos(alphas), alphas], -1)
+    motion = jm.interpolate(p, q)
+    assert np.all(np.asarray(motion.status) == PairStatus.FIXED_AXIS)
+    t = jnp.linspace(0, 8, 81)
+    rot = np.asarray(motion.rotation(t))
+    np.testing.assert_allclose(rot @ axis, np.broadcast_to(axis, (81, 3)), atol=1e-13)
+    _, rot_err = jm.interpolation_error(motion, p, q)
+    assert float(rot_err.max()) <= 1e-13
+    assert float(jm.g1_check(motion).defect.max()) <= 1e-10
+
+
+def test_poses_in_subspace_motion():
+    rng = np.random.default_rng(5)
+    p, q, _, _ = SmoothMotion(rng).samples(0.15, 9)
+    q[..., 3] = 0.0  # rotation axes in the xy-plane: every quaternion in {q3 = 0}
+    motion = jm.interpolate(p, q)
+    assert np.all(np.asarray(motion.status) == PairStatus.POSES_IN_SUBSPACE)
+    pos_err, rot_err = jm.interpolation_error(motion, p, q)
+    assert float(max(pos_err.max(), rot_err.max())) <= 1e-12
+    assert float(jm.g1_check(motion).defect.max()) <= 1e-10
+
+
+def test_inadmissible_pair_still_interpolates_and_is_flagged():
+    p, q, kw = _data(exact=True)
+    u = kw["quat_tangents"].copy()
+    u[1] *= -1  # a backwards tangent at pose 2
+    motion = jm.interpolate(p, q, quat_tangents=u)
+    assert not bool(motion.admissible[0]) and not bool(motion.admissible[1])
+    assert bool(motion.admissible[2])
+    pos_err, rot_err = jm.interpolation_error(motion, p, q)
+    assert float(max(pos_err.max(), rot_err.max())) <= 1e-12
+    assert np.isfinite(np.asarray(motion.position(jnp.linspace(0, 8, 41)))).all()
