@@ -1,0 +1,96 @@
+import jax.numpy as jnp
+import numpy as np
+
+import jaxmotion as jm
+from helpers import SmoothMotion
+
+
+def _motion(seed=0, n=9, h=0.2):
+    p, q, _, _ = SmoothMotion(np.random.default_rng(seed)).samples(h, n)
+    return jm.interpolate(p, q), p, q
+
+
+def _fd(f, t, d=1e-6):
+    return (np.asarray(f(t + d)) - np.asarray(f(t - d))) / (2 * d)
+
+
+T = jnp.array([0.1, 0.77, 1.5, 2.9, 4.2, 5.5, 7.99])
+
+
+def test_velocity_matches_finite_differences():
+    motion, _, _ = _motion()
+    np.testing.assert_allclose(np.asarray(motion.velocity(T)), _fd(motion.position, T), rtol=1e-7, atol=1e-9)
+
+
+def test_angular_velocity_is_the_axial_vector_of_dR_RT():
+    motion, _, _ = _motion()
+    dr = _fd(motion.rotation, T)
+    w_hat = dr @ np.swapaxes(np.asarray(motion.rotation(T)), -1, -2)
+    w = np.stack([w_hat[:, 2, 1], w_hat[:, 0, 2], w_hat[:, 1, 0]], -1)
+    np.testing.assert_allclose(np.asarray(motion.angular_velocity(T)), w, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(w_hat, -np.swapaxes(w_hat, -1, -2), atol=1e-8)  # skew
+
+
+def test_quaternion_is_unit_and_consistent_with_rotation():
+    motion, _, _ = _motion()
+    q = np.asarray(motion.quaternion(T))
+    np.testing.assert_allclose(np.linalg.norm(q, axis=-1), 1.0, rtol=1e-15)
+    np.testing.assert_allclose(np.asarray(jm.rotation_matrix(q)), np.asarray(motion.rotation(T)), atol=1e-14)
+
+
+def test_point_bezier_is_the_exact_rational_form_of_point_trajectories():
+    motion, _, _ = _motion()
+    body = np.array([[0.0, 0.0, 0.0], [1.0, -2.0, 0.5], [0.3, 0.3, -0.7]])
+    hom = np.asarray(motion.point_bezier(body))  # (P, 2m, 5, 4)
+    assert hom.shape == (3, motion.num_segments, 5, 4)
+    seg = np.floor(np.asarray(T)).astype(int)
+    s = np.asarray(T) - seg
+    from math import comb
+
+    basis = np.stack([comb(4, k) * s**k * (1 - s) ** (4 - k) for k in range(5)], -1)  # (T, 5)
+    ctrl = hom[:, seg]  # (P, T, 5, 4)
+    val = np.einsum("tk,ptkc->ptc", basis, ctrl)
+    rational = val[..., :3] / val[..., 3:]
+    direct = np.asarray(motion.points(T, body))  # (T, P, 3)
+    np.testing.assert_allclose(np.swapaxes(rational, 0, 1), direct, rtol=1e-12, atol=1e-13)
+    # the weights are the coefficients of |q|^2, positive for these data
+    assert np.all(hom[..., 3] > 0)
+
+
+def test_weight_control_is_squared_norm_of_quaternion_piece():
+    motion, _, _ = _motion()
+    from jaxmotion import _bernstein as bz
+
+    seg = jnp.floor(T).astype(jnp.int32)
+    s = T - seg
+    r = bz.evaluate(motion.weight_control()[seg][..., None], s)[..., 0]
+    q = bz.evaluate(motion.quat_control[seg], s)
+    np.testing.assert_allclose(np.asarray(r), np.asarray(jnp.sum(q * q, -1)), rtol=1e-14)
+
+
+def test_evaluation_shapes_for_parameter_arrays_and_batches():
+    rows = [_motion(seed=s, n=7) for s in range(6)]
+    p = np.stack([r[1] for r in rows]).reshape(2, 3, 7, 3)
+    q = np.stack([r[2] for r in rows]).reshape(2, 3, 7, 4)
+    motion = jm.interpolate(p, q)
+    t = jnp.zeros((4, 5))
+    assert motion.position(t).shape == (2, 3, 4, 5, 3)
+    assert motion.quaternion(t).shape == (2, 3, 4, 5, 4)
+    assert motion.rotation(t).shape == (2, 3, 4, 5, 3, 3)
+    assert motion.velocity(2.5).shape == (2, 3, 3)
+    assert motion.angular_velocity(t).shape == (2, 3, 4, 5, 3)
+    assert motion.points(t, jnp.zeros((7, 2, 3))).shape == (2, 3, 4, 5, 7, 2, 3)
+    assert motion.point_bezier(jnp.zeros((7, 3))).shape == (2, 3, 7, 6, 5, 4)
+
+
+def test_motion_is_a_pytree_through_jit_and_grad():
+    motion, _, _ = _motion()
+
+    import equinox as eqx
+
+    @eqx.filter_jit
+    def energy(mo):
+        return jnp.sum(mo.velocity(T) ** 2) + jnp.sum(mo.angular_velocity(T) ** 2)
+
+    g = eqx.filter_grad(energy)(motion)  # float leaves get gradients; flags and codes do not
+    assert np.isfinite(np.asarray(g.quat_control)).all() and np.abs(np.asarray(g.numerator_control)).sum() > 0
