@@ -10,7 +10,7 @@ from helpers import SmoothMotion, qexp
 T = jnp.linspace(0.05, 5.95, 13)
 
 
-def check_grads(f, args, eps=1e-5, rtol=2e-5, seed=0):
+def check_grads(f, args, eps=2e-6, rtol=2e-5, seed=0):
     """Forward and reverse mode against Richardson-extrapolated central differences along
     random directions (the construction is strongly nonlinear in q and u, whose system has
     condition ~6 h^-3, so plain differences need tiny steps)."""
