@@ -10,7 +10,7 @@ from . import _bernstein as bz
 from ._estimate import BesselPositions, PositionEstimator, ProjectedBessel, QuaternionEstimator
 from ._motion import Motion
 from ._pair import solve_pairs, tolerances
-from ._status import ADMISSIBLE_MAX
+from ._status import ADMISSIBLE_MAX, PairStatus
 from ._validate import prepare_inputs
 
 
@@ -127,6 +127,14 @@ def _build(
     c_end = jnp.stack([c1, c2], axis=-2)
     flat = lambda x: x.reshape(x.shape[:-3] + (2 * m, 3))  # noqa: E731
     numerator = _numerators(quat_control, flat(c_start), flat(c_end), flat(d_start), flat(d_end))
+
+    # A pair whose positions or tangent data are NaN/inf is flagged like bad quaternions.
+    def pair_finite(x: Array) -> Array:
+        x = x.reshape(x.shape[:-3] + (m, -1))
+        return jnp.all(jnp.isfinite(x), axis=-1)
+
+    finite = pair_finite(quat_control) & pair_finite(numerator)
+    status = jnp.where(finite, status, jnp.int8(PairStatus.NONFINITE_INPUT))
 
     return Motion(
         quat_control=quat_control,
