@@ -3,9 +3,9 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+from helpers import SmoothMotion, qexp
 
 import jaxmotion as jm
-from helpers import SmoothMotion, qexp
 
 T = jnp.linspace(0.05, 5.95, 13)
 

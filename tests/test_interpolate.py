@@ -2,11 +2,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import SmoothMotion, qexp, qmul
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import jaxmotion as jm
-from helpers import SmoothMotion, qexp, qmul
 from jaxmotion import PairStatus
 
 
@@ -47,14 +47,13 @@ def _parallel_positive(a, b):
 def test_interpolates_tangent_directions_with_positive_factors():
     p, q, kw = _data(exact=True)
     motion = jm.interpolate(p, q, **kw)
-    even = jnp.arange(0, motion.num_segments + 1, 2, dtype=jnp.float64)
-    j = jnp.clip(even, 0, motion.num_segments - 1e-300)  # right limits, left at the end
     from jaxmotion import _bernstein as bz
 
+    even = jnp.arange(0, motion.num_segments + 1, 2, dtype=jnp.float64)
+    # q' at the even knots: right limits, the left limit at the end
     seg = jnp.clip(jnp.arange(0, motion.num_segments + 1, 2), 0, motion.num_segments - 1)
     s = jnp.where(jnp.arange(0, motion.num_segments + 1, 2) == motion.num_segments, 1.0, 0.0)
     dq = bz.evaluate(bz.derivative(motion.quat_control[seg]), s)
-    del j
     sig_q = _parallel_positive(np.asarray(kw["quat_tangents"]), np.asarray(dq))
     sig_v = _parallel_positive(np.asarray(kw["tangents"]), np.asarray(motion.velocity(even)))
     # one σ for rotation and translation
@@ -88,7 +87,6 @@ def test_g1_with_one_factor_for_rotation_and_translation(exact):
 def test_g1_check_detects_a_kink():
     p, q, _ = _data()
     motion = jm.interpolate(p, q)
-    bent = jax.tree_util.tree_map(lambda x: x, motion)
     nc = motion.numerator_control.at[2, 1].add(0.3)  # move an inner control point
     bent = jm.Motion(motion.quat_control, nc, motion.rho1, motion.sigma0, motion.sigma2, motion.lam1,
                      motion.admissible, motion.status)

@@ -1,8 +1,8 @@
 import jax.numpy as jnp
 import numpy as np
+from helpers import SmoothMotion
 
 import jaxmotion as jm
-from helpers import SmoothMotion
 
 
 def _motion(seed=0, n=9, h=0.2):

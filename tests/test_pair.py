@@ -1,10 +1,10 @@
 import jax
-import mpmath
 import jax.numpy as jnp
+import mpmath
 import numpy as np
 import pytest
-
 from helpers import SmoothMotion, paper_qr_pair, qexp, qmul
+
 from jaxmotion import PairStatus
 from jaxmotion._pair import cross4, det4, solve_pairs
 

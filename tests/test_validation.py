@@ -2,9 +2,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import SmoothMotion
 
 import jaxmotion as jm
-from helpers import SmoothMotion
 
 
 def _poses(n=7):
