@@ -131,9 +131,10 @@ def solve_pairs(
     d10 = _lin((1.0, Q1), (-1.0, Q0))
 
     # Orthonormal basis F = [f1, f2, f3] of S = span(u0, Q2 - Q0, u2): Gram-Schmidt, each
-    # step done twice (stable for the nearly dependent columns of dense data; measured as
-    # accurate as Householder QR, while the unpreconditioned 4x4 Cramer route loses up to
-    # four more digits at h = 0.01). rank3 is False when S is not 3-dimensional.
+    # step done twice (stable for the nearly dependent columns of dense data; measured
+    # within 30x of Householder QR against 50 digits, while the unpreconditioned 4x4 Cramer
+    # route loses up to four more digits at h = 0.01). rank3 is False when S is not
+    # 3-dimensional.
     basis: list[Vec] = []
     residuals = []
     for v in (U0, d20, U2):
