@@ -15,12 +15,21 @@ from ._estimate import ProjectedBessel as ProjectedBessel
 from ._estimate import QuaternionEstimator as QuaternionEstimator
 from ._interpolate import interpolate as interpolate
 from ._motion import Motion as Motion
+from ._objectives import AccelerationEnergy as AccelerationEnergy
+from ._objectives import AdmissibilityBarrier as AdmissibilityBarrier
+from ._objectives import AngularAcceleration as AngularAcceleration
+from ._objectives import G2Defect as G2Defect
+from ._objectives import Objective as Objective
+from ._objectives import TangentCloseness as TangentCloseness
 from ._quaternion import multiply as quaternion_multiply  # noqa: F401
 from ._quaternion import rotation_matrix as rotation_matrix
 from ._quaternion import wxyz_from_xyzw as wxyz_from_xyzw
 from ._quaternion import xyzw_from_wxyz as xyzw_from_wxyz
 from ._status import PairStatus as PairStatus
 from ._status import describe_status as describe_status
+from ._tune import TuningReport as TuningReport
+from ._tune import default_objectives as default_objectives
+from ._tune import tune as tune
 
 try:
     __version__ = version("jaxmotion")

@@ -75,26 +75,50 @@ def _build(
     position_estimator: PositionEstimator,
     quaternion_estimator: QuaternionEstimator,
 ) -> Motion:
-    dtype = pos.dtype
-    _, tol_c = tolerances(dtype)
-
-    # Normalise and align signs; flip and scale user quaternion tangents with their Q_j.
-    norm = jnp.linalg.norm(quat, axis=-1, keepdims=True)
-    quat = quat / norm
-    dots = jnp.sum(quat[..., 1:, :] * quat[..., :-1, :], axis=-1)
-    flips = jnp.where(dots < 0, -1.0, 1.0).astype(dtype)
-    signs = jnp.concatenate([jnp.ones_like(flips[..., :1]), jnp.cumprod(flips, axis=-1)], axis=-1)
-    quat = quat * signs[..., None]
+    quat, signs, norm = align_quaternions(quat)
     if u_even is not None:
         u_even = u_even * (signs[..., ::2] / norm[..., ::2, 0])[..., None]
-
     t_est = position_estimator(pos) if (t_even is None or t_mid is None) else None
     u_est = quaternion_estimator(quat) if (u_even is None or t_mid is None) else None
     if t_even is None:
         t_even = t_est[..., ::2, :]
     if u_even is None:
         u_even = u_est[..., ::2, :]
+    if t_mid is None:
+        motion, _ = assemble(pos, quat, t_even, u_even, None, t_est[..., 1::2, :], u_est[..., 1::2, :])
+    else:
+        motion, _ = assemble(pos, quat, t_even, u_even, t_mid)
+    return motion
 
+
+def align_quaternions(quat: Array) -> tuple[Array, Array, Array]:
+    """Normalise and sign-align (Q_{j-1}·Q_j > 0): returns (unit quaternions, signs (…, n),
+    norms (…, n, 1)) such that unit = signs * quat / norms."""
+    norm = jnp.linalg.norm(quat, axis=-1, keepdims=True)
+    quat = quat / norm
+    dots = jnp.sum(quat[..., 1:, :] * quat[..., :-1, :], axis=-1)
+    flips = jnp.where(dots < 0, -1.0, 1.0).astype(quat.dtype)
+    signs = jnp.concatenate([jnp.ones_like(flips[..., :1]), jnp.cumprod(flips, axis=-1)], axis=-1)
+    return quat * signs[..., None], signs, norm
+
+
+def assemble(
+    pos: Float[Array, "*batch n 3"],
+    quat: Float[Array, "*batch n 4"],
+    t_even: Float[Array, "*batch m+1 3"],
+    u_even: Float[Array, "*batch m+1 4"],
+    t_mid: Float[Array, "*batch m 3"] | None,
+    t_mid_estimate: Float[Array, "*batch m 3"] | None = None,
+    u_mid_estimate: Float[Array, "*batch m 4"] | None = None,
+) -> tuple[Motion, Array]:
+    """The construction from complete tangent data (unit, sign-aligned ``quat``).
+
+    With ``t_mid=None`` the odd-pose tangents are t_j = κ T_j from the estimates T_j
+    (``t_mid_estimate``) and U_j (``u_mid_estimate``), NOTES' rule. Returns the motion and
+    the odd-pose tangents used. Differentiable in every argument.
+    """
+    dtype = pos.dtype
+    _, tol_c = tolerances(dtype)
     q0, q1, q2 = quat[..., 0:-1:2, :], quat[..., 1::2, :], quat[..., 2::2, :]
     params, mid_ctrl, status = solve_pairs(q0, q1, q2, u_even[..., :-1, :], u_even[..., 1:, :])
     q01, q1r, q12 = mid_ctrl[..., 0, :], mid_ctrl[..., 1, :], mid_ctrl[..., 2, :]
@@ -107,17 +131,16 @@ def _build(
     if t_mid is None:
         # t1 = κ T1: κ from the solved left quaternion derivative at the odd pose (NOTES).
         dq_left = 2.0 * (q1r - q01) / params["rho1"][..., None]
-        u1 = u_est[..., 1::2, :]
 
         def tangential(x: Array) -> Array:
             return x - jnp.sum(x * q1, axis=-1, keepdims=True) * q1
 
-        a, b = tangential(dq_left), tangential(u1)
+        a, b = tangential(dq_left), tangential(u_mid_estimate)
         bb = jnp.sum(b * b, axis=-1)
         reg = tol_c * tol_c
         kappa = (jnp.sum(a * b, axis=-1) + reg) / (bb + reg)
         kappa = jnp.where(jnp.isfinite(kappa) & (kappa > 0), kappa, 1.0)
-        t_mid = kappa[..., None] * t_est[..., 1::2, :]
+        t_mid = kappa[..., None] * t_mid_estimate
 
     sigma0, sigma2, lam1 = params["sigma0"], params["sigma2"], params["lam1"]
     c0, c1, c2 = pos[..., 0:-1:2, :], pos[..., 1::2, :], pos[..., 2::2, :]
@@ -136,7 +159,7 @@ def _build(
     finite = pair_finite(quat_control) & pair_finite(numerator)
     status = jnp.where(finite, status, jnp.int8(PairStatus.NONFINITE_INPUT))
 
-    return Motion(
+    motion = Motion(
         quat_control=quat_control,
         numerator_control=numerator,
         rho1=params["rho1"],
@@ -146,6 +169,7 @@ def _build(
         admissible=status <= ADMISSIBLE_MAX,
         status=status,
     )
+    return motion, t_mid
 
 
 def _numerators(quat_control: Array, c_a: Array, c_b: Array, d_a: Array, d_b: Array) -> Array:

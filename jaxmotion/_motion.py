@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -36,6 +38,7 @@ class Motion(eqx.Module):
     Leading axes of every field are the batch shape. Evaluation methods take parameters
     ``t`` of any shape (values in [0, 2m]; outside, the end segments are extrapolated) and
     return ``(*batch, *t.shape, ...)``. Everything is traceable under jit, vmap and grad.
+    ``tuning`` is None, or the :class:`jaxmotion.TuningReport` of :func:`jaxmotion.tune`.
     """
 
     quat_control: Float[Array, "*batch segments 3 4"]
@@ -46,6 +49,7 @@ class Motion(eqx.Module):
     lam1: Float[Array, "*batch pairs"]
     admissible: Bool[Array, "*batch pairs"]
     status: Int[Array, "*batch pairs"]
+    tuning: Any = None  # a jaxmotion.TuningReport for motions made by jaxmotion.tune
 
     # --- shape ---------------------------------------------------------------------------
     @property

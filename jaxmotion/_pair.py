@@ -89,6 +89,23 @@ def _safe_div(num: Array, den: Array, ok: Array) -> Array:
     return jnp.where(ok, num / jnp.where(ok, den, 1.0), 0.0)
 
 
+def _fence(components: tuple[Array, ...]) -> Array:
+    """Pack scalar fields into one ``(..., k)`` array behind a fusion fence.
+
+    XLA CPU fuses a stack/concatenate of the kernel's outputs together with the kernel's
+    whole expression DAG and then re-emits that DAG per output element: stacking the four
+    parameters of 4 pairs took 0.26 s instead of 0.1 ms, and jacobians of the tuning
+    objectives seconds (measured, jax 0.10). A one-hot sum (elementwise) followed by a
+    product with the identity matrix (a dot, which XLA does not fuse into loops) avoids it
+    for 2k^2 flops per element.
+    """
+    k = len(components)
+    dtype = components[0].dtype
+    eye = jnp.eye(k, dtype=dtype)
+    onehot = sum(c[..., None] * eye[i].reshape((1,) * c.ndim + (k,)) for i, c in enumerate(components))
+    return onehot @ eye
+
+
 def tolerances(dtype) -> tuple[float, float]:
     """(singularity tolerance, classification tolerance) for a float dtype.
 
@@ -244,6 +261,7 @@ def solve_pairs(
     code = jnp.where(solved & (rho <= 0), jnp.int8(PairStatus.RHO_NONPOSITIVE), code)
     code = jnp.where(finite, code, jnp.int8(PairStatus.NONFINITE_INPUT))
 
-    control = jnp.stack([jnp.stack(q01, -1), jnp.stack(mid, -1), jnp.stack(q12, -1)], axis=-2)
-    params = {"rho1": rho, "sigma0": sigma0, "sigma2": sigma2, "lam1": lam}
+    packed = _fence((*q01, *mid, *q12, rho, sigma0, sigma2, lam))
+    control = packed[..., :12].reshape(packed.shape[:-1] + (3, 4))
+    params = {"rho1": packed[..., 12], "sigma0": packed[..., 13], "sigma2": packed[..., 14], "lam1": packed[..., 15]}
     return params, control, code

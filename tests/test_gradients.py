@@ -3,33 +3,11 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
-from helpers import SmoothMotion, qexp
+from helpers import SmoothMotion, check_grads, qexp
 
 import jaxmotion as jm
 
 T = jnp.linspace(0.05, 5.95, 13)
-
-
-def check_grads(f, args, eps=2e-6, rtol=2e-5, seed=0):
-    """Forward and reverse mode against Richardson-extrapolated central differences along
-    random directions (the construction is strongly nonlinear in q and u, whose system has
-    condition ~6 h^-3, so plain differences need tiny steps)."""
-    rng = np.random.default_rng(seed)
-    for _ in range(2):
-        dirs = tuple(jnp.asarray(rng.normal(size=a.shape)) for a in args)
-
-        def line(e):
-            return f(*(a + e * d for a, d in zip(args, dirs)))
-
-        d1 = (line(eps) - line(-eps)) / (2 * eps)
-        d2 = (line(eps / 2) - line(-eps / 2)) / eps
-        fd = float((4 * d2 - d1) / 3)
-        _, jvp = jax.jvp(line, (0.0,), (1.0,))
-        grads = jax.grad(f, argnums=tuple(range(len(args))))(*args)
-        vjp = sum(float(jnp.sum(g * d)) for g, d in zip(grads, dirs))
-        for name, val in (("jvp", float(jvp)), ("vjp", vjp)):
-            assert np.isfinite(val), name
-            np.testing.assert_allclose(val, fd, rtol=rtol, atol=1e-9, err_msg=name)
 
 
 def _objective(p, q, **kw):

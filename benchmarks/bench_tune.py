@@ -1,0 +1,158 @@
+"""Tuning on real and smooth data: admissible shares, energy, held-out deviation, timings.
+
+    python benchmarks/bench_tune.py            # everything (about 15 minutes on 2 cores)
+    python benchmarks/bench_tune.py --quick    # strides 10 and 50, smaller batches
+
+Prints the tables quoted in the README ("Tuning") and writes ``bench_tune.json``.
+All figures come from this one run: ``interpolate`` (default estimates) and ``tune``
+(default options) on the same data.
+
+- TUM freiburg1_xyz (motion capture, 100 Hz, bundled): admissible share before/after at
+  strides 1, 10, 50; interpolation error; G1 defect at knots between admissible pairs.
+- Held-out poses: the motion is built from every second sample and evaluated halfway
+  between knots, where the left-out samples are (position error, rotation angle).
+- Smooth noise-free motions (tests/helpers.py) where the estimates are admissible:
+  acceleration energy before/after.
+- Timings (compile apart): 1000 motions of 21 poses in one batched call; one motion of
+  2001 poses.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+import jaxmotion as jm  # noqa: E402
+from jaxmotion._formats import load_example  # noqa: E402
+from jaxmotion._quaternion import multiply  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from helpers import SmoothMotion  # noqa: E402
+
+
+def g1_defect_between_admissible(motion: jm.Motion) -> float:
+    d = np.asarray(jm.g1_check(motion).defect)
+    adm = np.asarray(motion.admissible)
+    seg = np.repeat(adm, 2, axis=-1)
+    ok = seg[..., 1:] & seg[..., :-1]
+    return float(d[ok].max()) if ok.any() else float("nan")
+
+
+def held_out(motion: jm.Motion, positions: np.ndarray, quaternions: np.ndarray) -> tuple[float, float]:
+    """Median position error and rotation angle at the left-out samples 1, 3, 5, ..."""
+    t = jnp.arange(motion.num_segments) + 0.5
+    pe = np.linalg.norm(np.asarray(motion.position(t)) - positions[..., 1::2, :], axis=-1)
+    q = np.asarray(motion.quaternion(t))
+    qt = quaternions[..., 1::2, :] / np.linalg.norm(quaternions[..., 1::2, :], axis=-1, keepdims=True)
+    rel = np.asarray(multiply(jnp.asarray(q), jnp.asarray(qt * np.array([1, -1, -1, -1]))))
+    ang = 2 * np.arctan2(np.linalg.norm(rel[..., 1:], axis=-1), np.abs(rel[..., 0]))
+    return float(np.median(pe)), float(np.median(ang))
+
+
+def timed(f):
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(f())
+    return out, time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--json", default="bench_tune.json")
+    args = ap.parse_args()
+    results: dict = {"device": str(jax.devices()[0]), "tum": [], "held_out": [], "smooth": {}, "timing": {}}
+
+    print("TUM freiburg1_xyz: admissible pairs, default estimates -> tuned")
+    print(f"{'stride':>6} {'pairs':>6} {'before':>8} {'after':>8} {'interp err':>11} {'G1 defect':>10} {'time s':>7}")
+    for stride in (10, 50) if args.quick else (1, 10, 50):
+        poses = load_example(stride)
+        p, q = poses.positions, poses.quaternions
+        before = float(np.mean(np.asarray(jm.interpolate(p, q).admissible)))
+        mo, secs = timed(lambda: jm.tune(p, q))
+        err = max(float(jnp.max(e)) for e in jm.interpolation_error(mo, p, q))
+        row = dict(stride=stride, pairs=mo.num_pairs, before=before, after=float(np.mean(np.asarray(mo.admissible))),
+                   interpolation_error=err, g1_defect=g1_defect_between_admissible(mo), seconds=secs,
+                   status=np.bincount(np.asarray(mo.status), minlength=9).tolist())
+        results["tum"].append(row)
+        print(f"{stride:>6} {row['pairs']:>6} {100 * before:>7.1f}% {100 * row['after']:>7.2f}% "
+              f"{err:>11.1e} {row['g1_defect']:>10.1e} {secs:>7.1f}")
+
+    print("\nHeld-out poses (motion from every second sample; median error at the others)")
+    print(f"{'data':>22} {'adm. before':>12} {'adm. after':>11} {'pos before':>11} {'pos after':>10} "
+          f"{'rot before':>11} {'rot after':>10}")
+    cases = []
+    for stride in (10, 50) if args.quick else (1, 10, 50):
+        poses = load_example(stride)
+        n = (len(poses.times) - 1) // 4 * 4 + 1
+        cases.append((f"TUM stride {stride}", poses.positions[:n], poses.quaternions[:n]))
+    rng = np.random.default_rng(7)
+    motions = [SmoothMotion(rng) for _ in range(20)]
+    smooth = [m.samples(0.05, 41) for m in motions]
+    cases.append(("smooth h=0.05 (20x)", np.stack([s[0] for s in smooth]), np.stack([s[1] for s in smooth])))
+    for name, p, q in cases:
+        pe, qe = p[..., ::2, :], q[..., ::2, :]
+        base = jm.interpolate(pe, qe)
+        tuned = jm.tune(pe, qe)
+        hb, ht = held_out(base, p, q), held_out(tuned, p, q)
+        row = dict(data=name, admissible_before=float(np.mean(np.asarray(base.admissible))),
+                   admissible_after=float(np.mean(np.asarray(tuned.admissible))),
+                   position_before=hb[0], position_after=ht[0], rotation_before=hb[1], rotation_after=ht[1])
+        results["held_out"].append(row)
+        print(f"{name:>22} {100 * row['admissible_before']:>11.1f}% {100 * row['admissible_after']:>10.1f}% "
+              f"{hb[0]:>11.2e} {ht[0]:>10.2e} {hb[1]:>11.2e} {ht[1]:>10.2e}")
+
+    print("\nSmooth motions where the estimates are admissible: acceleration energy")
+    rng = np.random.default_rng(8)
+    data = [SmoothMotion(rng).samples(0.2, 21) for _ in range(50)]
+    p = np.stack([d[0] for d in data])
+    q = np.stack([d[1] for d in data])
+    keep = np.all(np.asarray(jm.interpolate(p, q).admissible), axis=-1)
+    p, q = p[keep], q[keep]
+    energy = jm.AccelerationEnergy()
+    tuned = jm.tune(p, q, objectives=(energy, jm.AdmissibilityBarrier(), jm.TangentCloseness()))
+    e0, e1 = np.asarray(tuned.tuning.objective_initial), np.asarray(tuned.tuning.objective_final)
+    ratio = e1 / e0
+    results["smooth"] = dict(motions=int(keep.sum()), objective_ratio_median=float(np.median(ratio)),
+                             objective_ratio_max=float(np.max(ratio)),
+                             all_admissible=bool(np.all(np.asarray(tuned.admissible))))
+    print(f"  {int(keep.sum())} motions of 21 poses, h = 0.2: objective after/before median {np.median(ratio):.3f}, "
+          f"max {np.max(ratio):.3f}; all pairs admissible after: {results['smooth']['all_admissible']}")
+
+    print("\nTiming (default options; compile reported apart)")
+    full = load_example(1)
+    count = 100 if args.quick else 1000
+    starts = 2 * np.arange(count)
+    idx = starts[:, None] + np.arange(21)[None]
+    bp, bq = np.asarray(full.positions)[idx], np.asarray(full.quaternions)[idx]
+    _, first = timed(lambda: jm.tune(bp, bq).quat_control)
+    _, second = timed(lambda: jm.tune(bp, bq).quat_control)
+    pairs = count * 10
+    results["timing"]["batch"] = dict(motions=count, poses=21, first_call_s=first, run_s=second,
+                                      compile_s=first - second, per_motion_ms=1e3 * second / count,
+                                      per_pair_ms=1e3 * second / pairs)
+    print(f"  {count} motions x 21 poses: run {second:.2f} s ({1e3 * second / count:.2f} ms/motion, "
+          f"{1e3 * second / pairs:.3f} ms/pair), compile {first - second:.1f} s")
+    n = 2001
+    lp, lq = np.asarray(full.positions)[:n], np.asarray(full.quaternions)[:n]
+    _, first = timed(lambda: jm.tune(lp, lq).quat_control)
+    _, second = timed(lambda: jm.tune(lp, lq).quat_control)
+    results["timing"]["long"] = dict(poses=n, first_call_s=first, run_s=second, compile_s=first - second,
+                                     per_pair_ms=1e3 * second / (n // 2))
+    print(f"  1 motion x {n} poses: run {second:.2f} s ({1e3 * second / (n // 2):.2f} ms/pair), "
+          f"compile {first - second:.1f} s")
+
+    Path(args.json).write_text(json.dumps(results, indent=1))
+    print(f"\nwrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,70 @@
+"""Getting into the admissible set: a forward sweep of per-pair closed forms.
+
+Admissibility of pair k depends only on its quaternions and the quaternion tangents u at
+its two even poses (NOTES: Q2 = a u0 + b u2 + c Q0 + d Q1, admissible iff a < 0, b > 0,
+c < 0, d > 0). Given u0, *every* choice ρ1 > 0, σ0 > 0, λ1 > 0, σ2 > 0 is realised by
+exactly one end tangent,
+
+    u2 = 2 (Q2 - Q12) / σ2,   Q12 = ρ1 Q1 + λ1 (ρ1 Q1 - Q01),   Q01 = Q0 + σ0 u0 / 2,
+
+because Q0, Q01, ρ1 Q1, Q12, Q2 then lie in Q0 + span(u0, Q2 - Q0, u2). So the admissible
+set is never empty for a pair with a usable u0, and a sweep from the first pair to the
+last that keeps each estimated u2 when its pair is admissible, and otherwise replaces it by
+the tangent that realises the pair's own parameters with the bad ones reset to 1 (and all
+clamped to [1/bound, bound]), makes every pair admissible. A changed u2 is the start
+tangent of the next pair, which the sweep checks next: admissible pairs stay admissible.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float
+
+from ._pair import solve_pairs
+from ._status import ADMISSIBLE_MAX, PairStatus
+
+
+def repair_parameter(x: Array, bound: float) -> Array:
+    """x clamped to [1/bound, bound]; 1 where x is not a positive finite number."""
+    good = jnp.isfinite(x) & (x > 0)
+    return jnp.where(good, jnp.clip(jnp.where(good, x, 1.0), 1.0 / bound, bound), 1.0)
+
+
+def sweep_quat_tangents(
+    quat: Float[Array, "*batch n 4"],
+    u_even: Float[Array, "*batch m+1 4"],
+    *,
+    bound: float = 10.0,
+    pair_mask: Bool[Array, "*batch m"] | None = None,
+) -> tuple[Float[Array, "*batch m+1 4"], Bool[Array, "*batch m"]]:
+    """Admissible quaternion tangents at the even poses, changed only where needed.
+
+    ``quat``: unit, sign-aligned quaternions; ``u_even``: initial tangents. Pairs outside
+    ``pair_mask`` (default: all pairs) are left as they are. Returns the tangents and a
+    mask of the pairs whose end tangent was replaced. Pairs that cannot be repaired
+    (non-finite data, a degenerate u0) keep their status; see :func:`solve_pairs`.
+    """
+    m = quat.shape[-2] // 2
+    if pair_mask is None:
+        pair_mask = jnp.ones(quat.shape[:-2] + (m,), bool)
+    move = lambda x: jnp.moveaxis(x, -2, 0)  # noqa: E731
+    q0s, q1s, q2s = move(quat[..., 0:-1:2, :]), move(quat[..., 1::2, :]), move(quat[..., 2::2, :])
+    u2s = move(u_even[..., 1:, :])
+    masks = jnp.moveaxis(pair_mask, -1, 0)
+
+    def step(u0: Array, xs: tuple[Array, ...]) -> tuple[Array, tuple[Array, Array]]:
+        q0, q1, q2, u2, active = xs
+        params, _, status = solve_pairs(q0, q1, q2, u0, u2)
+        bad = active & (status > ADMISSIBLE_MAX) & (status != PairStatus.NONFINITE_INPUT)
+        sigma0, sigma2, lam1, rho1 = (repair_parameter(params[k], bound) for k in ("sigma0", "sigma2", "lam1", "rho1"))
+        q01 = q0 + 0.5 * sigma0[..., None] * u0
+        mid = rho1[..., None] * q1
+        q12 = mid + lam1[..., None] * (mid - q01)
+        u2_new = 2.0 * (q2 - q12) / sigma2[..., None]
+        u2_out = jnp.where(bad[..., None], u2_new, u2)
+        return u2_out, (u2_out, bad)
+
+    _, (u2_out, changed) = jax.lax.scan(step, u_even[..., 0, :], (q0s, q1s, q2s, u2s, masks))
+    u_out = jnp.concatenate([u_even[..., :1, :], jnp.moveaxis(u2_out, 0, -2)], axis=-2)
+    return u_out, jnp.moveaxis(changed, 0, -1)

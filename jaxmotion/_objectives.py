@@ -1,0 +1,214 @@
+"""Objectives for tuning the free tangent data, as residual vectors.
+
+Every objective is a small immutable object whose call returns a 1-D residual vector; the
+value it names is the weighted sum of squares ``weight * sum(residuals**2)``. They compose
+by concatenation, so least-squares solvers (``optx.LevenbergMarquardt``) and minimisers
+(``optx.BFGS``, which minimise the sum of squares) both apply.
+
+Smoothness is measured on the 12-D image X = (v, L vec R) of the motion, i.e. with the
+metric ⟨X, X⟩ = |v|^2 + tr(R J R^T), J = L^2 I (NOTES, "Smoothness objectives"): ``L``
+(``length_scale``) is the size of the body whose points should move smoothly, in the units
+of the positions. Integrals use Gauss–Legendre quadrature on every segment (``nodes`` points, default 8).
+"""
+
+from __future__ import annotations
+
+import abc
+from typing import ClassVar
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float
+
+from . import _bernstein as bz
+from ._motion import Motion, _angular_velocity
+from ._quaternion import rotation_matrix
+
+class TuningState(eqx.Module):
+    """What an objective sees: the motion built from the current tangent data, that data,
+    and the reference (initial) estimates, for one motion or window of m pairs.
+
+    ``tangents (n, 3)``: t_j at every pose; ``quat_tangents (m+1, 4)``: u_j at the even
+    poses; ``*_reference``: the initial estimates; ``*_scale``: typical magnitudes (scalars);
+    ``pair_mask (m,)``: pairs that count (False for padding).
+    """
+
+    motion: Motion
+    quaternions: Float[Array, "n 4"]
+    tangents: Float[Array, "n 3"]
+    quat_tangents: Float[Array, "m+1 4"]
+    tangents_reference: Float[Array, "n 3"]
+    quat_tangents_reference: Float[Array, "m+1 4"]
+    tangent_scale: Float[Array, ""]
+    quat_tangent_scale: Float[Array, ""]
+    pair_mask: Bool[Array, " m"]
+
+    @property
+    def segment_mask(self) -> Bool[Array, " 2m"]:
+        return jnp.repeat(self.pair_mask, 2)
+
+    @property
+    def pose_mask(self) -> Bool[Array, " n"]:
+        """Poses of counted pairs."""
+        seg = self.segment_mask
+        return jnp.concatenate([seg[:1], seg]) | jnp.concatenate([seg, seg[-1:]])
+
+    @property
+    def even_mask(self) -> Bool[Array, " m+1"]:
+        return self.pose_mask[::2]
+
+
+class Objective(eqx.Module):
+    """Base class: ``objective(state) -> residuals (k,)``; value = weight * |residuals|^2.
+
+    ``normalised = True`` (smoothness energies) makes :func:`jaxmotion.tune` divide the
+    objective by its value at the start of tuning, so that weights are relative.
+    """
+
+    weight: eqx.AbstractVar[float]
+    normalised: eqx.AbstractClassVar[bool]
+
+    @abc.abstractmethod
+    def residuals(self, state: TuningState) -> Float[Array, " k"]:
+        """Unweighted residuals."""
+
+    def __call__(self, state: TuningState) -> Float[Array, " k"]:
+        return jnp.sqrt(self.weight) * self.residuals(state)
+
+    def value(self, state: TuningState) -> Float[Array, ""]:
+        r = self(state)
+        return jnp.sum(r * r)
+
+
+def _segment_image(qc: Array, wc: Array, s: Array, length_scale: float) -> Array:
+    q = bz.evaluate(qc, s)
+    v = bz.evaluate(wc, s) / jnp.sum(q * q, axis=-1, keepdims=True)
+    rot = rotation_matrix(q).reshape(q.shape[:-1] + (9,))
+    return jnp.concatenate([v, length_scale * rot], axis=-1)
+
+
+def image_jets(motion: Motion, s: Float[Array, " k"], length_scale: float) -> tuple[Array, Array, Array]:
+    """(X, X', X'') of the 12-D image on every segment at local parameters ``s``:
+    three arrays ``(2m, k, 12)``. ``motion`` must be unbatched."""
+
+    def one(qc: Array, wc: Array, si: Array) -> tuple[Array, Array, Array]:
+        f = lambda x: _segment_image(qc, wc, x, length_scale)  # noqa: E731
+        df = lambda x: jax.jvp(f, (x,), (jnp.ones_like(x),))[1]  # noqa: E731
+        x, dx = jax.jvp(f, (si,), (jnp.ones_like(si),))
+        return x, dx, jax.jvp(df, (si,), (jnp.ones_like(si),))[1]
+
+    over_s = jax.vmap(one, in_axes=(None, None, 0))
+    return jax.vmap(over_s, in_axes=(0, 0, None))(motion.quat_control, motion.numerator_control, s)
+
+
+def _quadrature(dtype, nodes: int) -> tuple[Array, Array]:
+    x, w = np.polynomial.legendre.leggauss(nodes)
+    return jnp.asarray(0.5 * (x + 1.0), dtype), jnp.asarray(0.5 * w, dtype)
+
+
+class AccelerationEnergy(Objective):
+    """E1 = Σ_segments ∫ |X''|^2 dt: acceleration energy of the points of a body of size
+    ``length_scale`` (NOTES' E1 with M = 1, J = L^2 I). Depends on the parametrisation."""
+
+    normalised: ClassVar[bool] = True
+    weight: float = 1.0
+    length_scale: float = 1.0
+    nodes: int = eqx.field(static=True, default=8)
+
+    def residuals(self, state: TuningState) -> Array:
+        nodes, weights = _quadrature(state.tangents.dtype, self.nodes)
+        _, _, ddx = image_jets(state.motion, nodes, self.length_scale)
+        r = ddx * jnp.sqrt(weights)[None, :, None]
+        return jnp.where(state.segment_mask[:, None, None], r, 0.0).reshape(-1)
+
+
+class AngularAcceleration(Objective):
+    """Σ_segments ∫ |ω'|^2 dt, ω the angular velocity (world frame, per unit knot parameter)."""
+
+    normalised: ClassVar[bool] = True
+    weight: float = 1.0
+    nodes: int = eqx.field(static=True, default=8)
+
+    def residuals(self, state: TuningState) -> Array:
+        nodes, weights = _quadrature(state.tangents.dtype, self.nodes)
+
+        def omega(qc: Array, s: Array) -> Array:
+            return _angular_velocity(bz.evaluate(qc, s), bz.evaluate(bz.derivative(qc), s))
+
+        def domega(qc: Array, s: Array) -> Array:
+            return jax.jvp(lambda x: omega(qc, x), (s,), (jnp.ones_like(s),))[1]
+
+        d = jax.vmap(jax.vmap(domega, in_axes=(None, 0)), in_axes=(0, None))(state.motion.quat_control, nodes)
+        r = d * jnp.sqrt(weights)[None, :, None]
+        return jnp.where(state.segment_mask[:, None, None], r, 0.0).reshape(-1)
+
+
+class G2Defect(Objective):
+    """J2 = Σ_knots |K(j+) - K(j-)|^2, K = (X'' - ⟨X'', T⟩ T) / |X'|^2 the curvature vector of
+    the 12-D image (T = X'/|X'|), over the interior knots of counted pairs."""
+
+    normalised: ClassVar[bool] = True
+    weight: float = 1.0
+    length_scale: float = 1.0
+
+    def residuals(self, state: TuningState) -> Array:
+        dtype = state.tangents.dtype
+        ends = jnp.asarray([0.0, 1.0], dtype)
+        _, dx, ddx = image_jets(state.motion, ends, self.length_scale)
+        sq = jnp.sum(dx * dx, axis=-1, keepdims=True)
+        ok = sq > 0
+        sq = jnp.where(ok, sq, 1.0)
+        k = jnp.where(ok, (ddx - jnp.sum(ddx * dx, axis=-1, keepdims=True) * dx / sq) / sq, 0.0)
+        jump = k[1:, 0] - k[:-1, 1]  # (2m-1, 12): right limit minus left limit at knots 1..2m-1
+        seg = state.segment_mask
+        return jnp.where((seg[1:] & seg[:-1])[:, None], jump, 0.0).reshape(-1)
+
+
+def _barrier_residual(x: Array, margin: float) -> Array:
+    """(x - 1)/sqrt(x): zero at 1, squared it grows like 1/x as x -> 0+ and like x for large x.
+    Continued linearly (with its slope at ``margin``) below ``margin``, so it stays finite
+    with a finite gradient everywhere (values ~ -1/sqrt(margin) and below outside)."""
+    xm = jnp.maximum(x, margin)
+    inside = (xm - 1.0) / jnp.sqrt(xm)
+    slope = (margin + 1.0) / (2.0 * margin**1.5)
+    outside = (margin - 1.0) / margin**0.5 + slope * (x - margin)
+    return jnp.where(x >= margin, inside, outside)
+
+
+class AdmissibilityBarrier(Objective):
+    """Keeps every pair admissible once it is: a barrier on ρ1, σ0, σ2, λ1 > 0 of each
+    counted pair, ``(x - 1)/sqrt(x)`` per parameter (squared: ~1/x near the boundary; it also
+    pulls the parameters towards 1, where the pieces are evenly parametrised)."""
+
+    normalised: ClassVar[bool] = False
+    weight: float = 1e-2
+    margin: float = 1e-4
+
+    def residuals(self, state: TuningState) -> Array:
+        mo = state.motion
+        x = jnp.stack([mo.rho1, mo.sigma0, mo.sigma2, mo.lam1], axis=-1)
+        r = _barrier_residual(x, self.margin)
+        return jnp.where(state.pair_mask[:, None], r, 0.0).reshape(-1)
+
+
+class TangentCloseness(Objective):
+    """Closeness to the initial estimates: |t - t̂|^2 / s_t^2 + |P(u - û)|^2 / s_u^2 +
+    ``radial`` |Q·(u - û)|^2 / s_u^2 (P removes the component along Q, which does not change
+    the kinematic tangent), with s_t, s_u typical magnitudes of the estimates."""
+
+    normalised: ClassVar[bool] = False
+    weight: float = 1e-2
+    radial: float = 1e-2
+
+    def residuals(self, state: TuningState) -> Array:
+        dt = (state.tangents - state.tangents_reference) / state.tangent_scale
+        du = (state.quat_tangents - state.quat_tangents_reference) / state.quat_tangent_scale
+        q = state.quaternions[::2]
+        along = jnp.sum(du * q, axis=-1, keepdims=True)
+        perp = du - along * q
+        dt = jnp.where(state.pose_mask[:, None], dt, 0.0)
+        keep = state.even_mask[:, None]
+        perp, along = jnp.where(keep, perp, 0.0), jnp.where(keep, along, 0.0)
+        return jnp.concatenate([dt.reshape(-1), perp.reshape(-1), np.sqrt(self.radial) * along.reshape(-1)])

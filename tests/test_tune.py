@@ -1,0 +1,163 @@
+"""tune: admissibility on real data, exactness, objective decrease, batching, gradients."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+import pytest
+from helpers import SmoothMotion, check_grads
+
+import jaxmotion as jm
+from jaxmotion._formats import load_example
+from jaxmotion._interpolate import align_quaternions, assemble
+from jaxmotion._objectives import TuningState
+
+N = 41  # poses per excerpt: one compiled shape for every stride
+STRIDES = (1, 10, 50)
+
+
+def _excerpt(stride: int):
+    poses = load_example(stride)
+    return np.asarray(poses.positions[:N]), np.asarray(poses.quaternions[:N])
+
+
+@pytest.fixture(scope="module")
+def tum():
+    data = [_excerpt(s) for s in STRIDES]
+    p = np.stack([d[0] for d in data])
+    q = np.stack([d[1] for d in data])
+    return p, q, jm.tune(p, q)
+
+
+@pytest.fixture(scope="module")
+def tum_single():
+    p, q = _excerpt(10)
+    return p, q, jm.tune(p, q)
+
+
+def test_real_data_becomes_admissible_and_stays_exact(tum):
+    p, q, mo = tum
+    before = np.asarray(jm.interpolate(p, q).admissible)
+    after = np.asarray(mo.admissible)
+    assert before.mean() < 0.8  # the raw estimates fail on this real data ...
+    assert after.mean(axis=-1).min() >= 0.99, after.mean(axis=-1)  # ... tuning fixes it, at every stride
+    pos_err, rot_err = jm.interpolation_error(mo, p, q)
+    assert float(jnp.max(pos_err)) <= 1e-9 and float(jnp.max(rot_err)) <= 1e-9
+    defect = np.asarray(jm.g1_check(mo).defect)
+    assert defect.max() <= 1e-8, defect.max()
+
+
+def test_tuning_keeps_admissible_pairs_and_reduces_its_objective(tum):
+    p, q, mo = tum
+    before = np.asarray(jm.interpolate(p, q).admissible)
+    after = np.asarray(mo.admissible)
+    assert not np.any(before & ~after)
+    rep = mo.tuning
+    np.testing.assert_allclose(np.asarray(rep.admissible_estimates), before.mean(axis=-1))
+    assert np.all(np.asarray(rep.objective_final) < np.asarray(rep.objective_initial))
+    assert np.all(np.asarray(rep.step_fraction) > 0)
+
+
+def test_reported_tangents_rebuild_the_tuned_motion(tum):
+    p, q, mo = tum
+    rep = mo.tuning
+    # the report speaks of the quaternions as passed in: flip some signs to check that
+    again = jm.interpolate(p, q, tangents=rep.tangents, quat_tangents=rep.quat_tangents,
+                           mid_tangents=rep.mid_tangents)
+    for field in ("quat_control", "numerator_control", "sigma0", "lam1", "rho1"):
+        np.testing.assert_allclose(getattr(again, field), getattr(mo, field), rtol=1e-9, atol=1e-12)
+
+
+def test_batched_tuning_equals_tuning_each_motion_alone(tum, tum_single):
+    _, _, batched = tum
+    _, _, single = tum_single
+    i = STRIDES.index(10)
+    np.testing.assert_allclose(batched.quat_control[i], single.quat_control, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(batched.numerator_control[i], single.numerator_control, rtol=1e-10, atol=1e-12)
+    assert int(batched.tuning.steps[i]) == int(single.tuning.steps)
+
+
+def test_fixed_derivative_data_is_kept(tum_single):
+    p, q, _ = tum_single
+    t_fixed = np.asarray(jm.BesselPositions()(jnp.asarray(p)))[::2] * 1.1
+    mo = jm.tune(p, q, tangents=t_fixed, max_steps=5, passes=1)
+    np.testing.assert_array_equal(np.asarray(mo.tuning.tangents), t_fixed)
+
+
+def test_smooth_data_gets_smoother():
+    # noise-free data where the estimates are already admissible: smoothness energy drops
+    rng = np.random.default_rng(3)
+    p, q, _, _ = SmoothMotion(rng).samples(0.2, 11)
+    assert np.all(np.asarray(jm.interpolate(p, q).admissible))
+    objective = jm.AccelerationEnergy()
+    mo = jm.tune(p, q, objectives=(objective, jm.AdmissibilityBarrier(), jm.TangentCloseness()))
+    assert np.all(np.asarray(mo.admissible))
+    assert float(mo.tuning.objective_final) < float(mo.tuning.objective_initial)
+
+
+def test_minimisers_plug_in():
+    rng = np.random.default_rng(4)
+    p, q, _, _ = SmoothMotion(rng).samples(0.3, 7)
+    mo = jm.tune(p, q, solver=optx.BFGS(rtol=1e-6, atol=1e-8), max_steps=20)
+    assert float(mo.tuning.objective_final) <= float(mo.tuning.objective_initial)
+    assert np.all(np.asarray(mo.admissible))
+
+
+def test_bad_options_are_rejected():
+    p, q, _, _ = SmoothMotion(np.random.default_rng(5)).samples(0.3, 7)
+    with pytest.raises(TypeError, match="objectives"):
+        jm.tune(p, q, objectives=("smooth",))
+    with pytest.raises(TypeError, match="solver"):
+        jm.tune(p, q, solver="lm")
+    with pytest.raises(ValueError, match="window"):
+        jm.tune(p, q, window=0)
+
+
+# --- gradients of the tuning objectives, through the construction ------------------------
+
+def _window(seed=6, n=9, h=0.3):
+    p, q, dp, dq = SmoothMotion(np.random.default_rng(seed)).samples(h, n)
+    quat, _, _ = align_quaternions(jnp.asarray(q))
+    return jnp.asarray(p), quat, jnp.asarray(dp), jnp.asarray(dq[::2])
+
+
+def _total(objectives, pos, quat, t, u, t_ref, u_ref):
+    mo, _ = assemble(pos, quat, t[::2], u, t[1::2])
+    m = quat.shape[0] // 2
+    state = TuningState(mo, quat, t, u, t_ref, u_ref, jnp.asarray(1.0), jnp.asarray(0.1), jnp.ones(m, bool))
+    return sum(o.value(state) for o in objectives), mo
+
+
+OBJECTIVES = (jm.AccelerationEnergy(length_scale=0.5), jm.AngularAcceleration(), jm.G2Defect(),
+              jm.AdmissibilityBarrier(), jm.TangentCloseness())
+
+
+@pytest.mark.parametrize("objective", OBJECTIVES, ids=lambda o: type(o).__name__)
+def test_objective_gradients_match_finite_differences(objective):
+    pos, quat, t, u = _window()
+    t_ref, u_ref = t * 1.05, u * 0.95
+
+    def f(t, u):
+        return _total((objective,), pos, quat, t, u, t_ref, u_ref)[0]
+
+    check_grads(f, (t, u), rtol=1e-4)
+
+
+def test_barrier_is_finite_with_finite_gradient_across_the_boundary():
+    pos, quat, t, u = _window()
+    barrier = (jm.AdmissibilityBarrier(),)
+    # u2 -> u2 + μ Q2 shifts c = -λ1 of pair 1 linearly (NOTES): λ1 crosses zero at some μ > 0
+    direction = jnp.zeros_like(u).at[1].set(quat[2])
+
+    def along(e):
+        return _total(barrier, pos, quat, t, u + e * direction, t, u)
+
+    es = np.linspace(0.0, 8.0, 81)
+    adm = np.array([bool(np.all(np.asarray(along(e)[1].admissible))) for e in es])
+    assert adm[0] and not adm[-1]
+    cross = es[np.argmin(adm)]
+    for e in (cross - 0.25, cross, cross + 0.25, es[-1]):
+        val, grad = jax.value_and_grad(lambda x: along(x)[0])(e)
+        assert np.isfinite(float(val)) and np.isfinite(float(grad)), e
+    # near the boundary, inside, the gradient still matches finite differences
+    check_grads(lambda x: along(x)[0], (jnp.asarray(cross - 0.5),), rtol=1e-4)
