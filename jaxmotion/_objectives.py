@@ -26,6 +26,7 @@ from . import _bernstein as bz
 from ._motion import Motion, _angular_velocity
 from ._quaternion import rotation_matrix
 
+
 class TuningState(eqx.Module):
     """What an objective sees: the motion built from the current tangent data, that data,
     and the reference (initial) estimates, for one motion or window of m pairs.

@@ -170,7 +170,8 @@ def _interleave(even: Array, odd: Array) -> Array:
     return out.at[::2].set(even).at[1::2].set(odd)
 
 
-def _typical(x: Array, mask: Array | None = None) -> Array:
+def _typical(x: Array) -> Array:
+    """Median norm of the rows of x (their mean if the median is 0; 1 if all are 0)."""
     size = jnp.linalg.norm(x, axis=-1)
     med = jnp.median(size)
     return jnp.where(med > 0, med, jnp.where(jnp.max(size) > 0, jnp.mean(size), 1.0))
@@ -180,7 +181,6 @@ def _tune_one(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, config: _Confi
     """Tune one motion: pos (n, 3), quat (n, 4) as given."""
     n = pos.shape[0]
     m = n // 2
-    quat_in = quat
     quat, signs, norm = align_quaternions(quat)
     t_est = config.position_estimator(pos)
     u_est = config.quaternion_estimator(quat)
@@ -257,7 +257,6 @@ def _tune_one(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, config: _Confi
         mid_tangents=t[1::2],
         quat_tangents=u * (signs[::2] * norm[::2, 0])[:, None],
     )
-    del quat_in
     return eqx.tree_at(lambda mo: mo.tuning, motion, report, is_leaf=lambda x: x is None)
 
 
@@ -317,7 +316,9 @@ def _window_pass(pos, quat, t, u, t_ref, u_ref, fixed_t, fixed_u, scales, layout
     free_u = free_pose[:, ::2] & ~gather(fixed_u, even_src)
 
     solve = lambda *a: _solve_window(*a, scales=scales, config=config)  # noqa: E731
-    new_t, new_u, steps, good = jax.vmap(solve)(w_pos, w_quat, w_t, w_u, w_tref, w_uref, free_t, free_u, layout["pair_valid"])
+    new_t, new_u, steps, good = jax.vmap(solve)(
+        w_pos, w_quat, w_t, w_u, w_tref, w_uref, free_t, free_u, layout["pair_valid"]
+    )
 
     # Scatter the free entries back (each belongs to exactly one window).
     dest_t = jnp.where(free_t, pose_src, n).reshape(-1)
