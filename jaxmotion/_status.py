@@ -35,6 +35,9 @@ class PairStatus(enum.IntEnum):
     """λ1 <= 0: the quaternion curve has a cusp at the middle pose."""
     SIGMA_NONPOSITIVE = 8
     """σ0 <= 0 or σ2 <= 0: a tangent u (and t) would be traversed backwards."""
+    PADDING = 9
+    """Not a pair of the motion: padding past its length in a ragged batch (``tune(...,
+    lengths=...)``); its values are placeholders."""
 
 
 ADMISSIBLE_MAX = PairStatus.POSES_IN_SUBSPACE

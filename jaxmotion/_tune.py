@@ -40,6 +40,7 @@ from ._objectives import (
     TangentCloseness,
     TuningState,
 )
+from ._status import PairStatus
 from ._validate import prepare_inputs
 
 
@@ -83,7 +84,7 @@ def tune(
     objectives: Sequence[Objective] | None = None,
     solver: optx.AbstractLeastSquaresSolver | optx.AbstractMinimiser | None = None,
     max_steps: int = 50,
-    window: int = 8,
+    window: int = 10,
     passes: int = 2,
     tangents: Float[ArrayLike, "*batch m+1 3"] | None = None,
     quat_tangents: Float[ArrayLike, "*batch m+1 4"] | None = None,
@@ -91,6 +92,7 @@ def tune(
     position_estimator: PositionEstimator = BesselPositions(),
     quaternion_estimator: QuaternionEstimator = ProjectedBessel(),
     bound: float = 10.0,
+    lengths: Int[ArrayLike, "*batch"] | None = None,
     throw: bool = True,
 ) -> Motion:
     """A G1 quartic rational spline motion through 2m+1 poses with tuned tangent data.
@@ -109,11 +111,17 @@ def tune(
     - ``tangents``, ``quat_tangents``, ``mid_tangents``: derivative data the user fixes;
       what is given is kept as is, what is missing is estimated and tuned.
     - ``bound``: phase 1 clamps the parameters of a repaired pair to [1/bound, bound].
+    - ``lengths (*batch)``: for ragged batches, the number of poses of each motion (odd,
+      >= 3, <= n); poses past it are padding, ignored (any values, NaN included). Pairs past
+      it get ``status == PairStatus.PADDING``. Each motion is tuned as it would be alone
+      (same windows, same result) with the default estimators.
 
     **Returns:** a :class:`Motion` whose ``tuning`` field is a :class:`TuningReport`.
     Pairs that stay inadmissible keep a status that says why (non-finite data, a degenerate
     subspace that the sweep could not leave).
     """
+    if lengths is not None:
+        lengths, positions, quaternions = _pad_ragged(lengths, positions, quaternions)
     pos, quat, t_even, u_even, t_mid = prepare_inputs(
         positions, quaternions, tangents, quat_tangents, mid_tangents, throw=throw
     )
@@ -141,7 +149,50 @@ def tune(
         position_estimator=position_estimator,
         quaternion_estimator=quaternion_estimator,
     )
-    return _tune_batch(pos, quat, t_even, u_even, t_mid, config)
+    n = pos.shape[-2]
+    lengths = jnp.full(batch, n, jnp.int32) if lengths is None else jnp.broadcast_to(lengths, batch)
+    return _tune_batch(pos, quat, t_even, u_even, t_mid, lengths, config)
+
+
+def _pad_ragged(lengths, positions, quaternions):
+    """Check ``lengths`` and overwrite the padding with the last valid pose (so that
+    validation sees finite data)."""
+    positions = jnp.asarray(positions)
+    quaternions = jnp.asarray(quaternions)
+    n = positions.shape[-2]
+    lengths = jnp.asarray(lengths)
+    if not jnp.issubdtype(lengths.dtype, jnp.integer):
+        raise TypeError(f"lengths must be integers (poses per motion), got dtype {lengths.dtype}")
+    if lengths.shape != positions.shape[:-2]:
+        raise ValueError(f"lengths must have the batch shape {positions.shape[:-2]}, got {lengths.shape}")
+    if not isinstance(lengths, jax.core.Tracer):
+        bad = np.flatnonzero((np.asarray(lengths) < 3) | (np.asarray(lengths) > n) | (np.asarray(lengths) % 2 == 0))
+        if bad.size:
+            i = np.unravel_index(bad[0], lengths.shape)
+            raise ValueError(
+                f"lengths{[int(k) for k in i]} = {int(np.asarray(lengths)[i])}: each motion needs an odd number of poses "
+                f"between 3 and {n} (the padded length)"
+            )
+    idx = jnp.arange(n).reshape((1,) * lengths.ndim + (n,))
+    last = jnp.clip(lengths - 1, 0, n - 1)[..., None]
+    src = jnp.minimum(idx, last)
+    take = lambda x: jnp.take_along_axis(x, jnp.broadcast_to(src[..., None], x.shape[:-1] + (1,)), axis=-2)  # noqa: E731
+    return lengths.astype(jnp.int32), take(positions), take(quaternions)
+
+
+def _extend_past(x: Array, last: Array) -> Array:
+    """Rows past index ``last`` of x (n, d): row last+1 is the ghost the estimators use at an
+    end (cubic through the last four rows; quadratic through three), the rest mirror the
+    motion about ``last``."""
+    n = x.shape[0]
+    idx = jnp.arange(n)
+    row = lambda k: x[jnp.clip(last - k, 0, n - 1)]  # noqa: E731
+    cubic = 4.0 * row(0) - 6.0 * row(1) + 4.0 * row(2) - row(3)
+    quadratic = 3.0 * row(0) - 3.0 * row(1) + row(2)
+    ghost = jnp.where(last >= 3, cubic, quadratic)
+    mirror = x[jnp.clip(2 * last - idx, 0, n - 1)]
+    out = jnp.where((idx > last)[:, None], mirror, x)
+    return jnp.where((idx == last + 1)[:, None], ghost[None], out)
 
 
 class _Config(eqx.Module):
@@ -156,11 +207,11 @@ class _Config(eqx.Module):
 
 
 @eqx.filter_jit
-def _tune_batch(pos, quat, t_even, u_even, t_mid, config: _Config) -> Motion:
+def _tune_batch(pos, quat, t_even, u_even, t_mid, lengths, config: _Config) -> Motion:
     batch = pos.shape[:-2]
     flat = lambda x: None if x is None else x.reshape((-1,) + x.shape[len(batch) :])  # noqa: E731
-    fn = lambda p, q, te, ue, tm: _tune_one(p, q, te, ue, tm, config)  # noqa: E731
-    out = jax.vmap(fn)(flat(pos), flat(quat), flat(t_even), flat(u_even), flat(t_mid))
+    fn = lambda p, q, te, ue, tm, ln: _tune_one(p, q, te, ue, tm, ln, config)  # noqa: E731
+    out = jax.vmap(fn)(flat(pos), flat(quat), flat(t_even), flat(u_even), flat(t_mid), lengths.reshape(-1))
     return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), out)
 
 
@@ -170,20 +221,29 @@ def _interleave(even: Array, odd: Array) -> Array:
     return out.at[::2].set(even).at[1::2].set(odd)
 
 
-def _typical(x: Array) -> Array:
-    """Median norm of the rows of x (their mean if the median is 0; 1 if all are 0)."""
-    size = jnp.linalg.norm(x, axis=-1)
-    med = jnp.median(size)
-    return jnp.where(med > 0, med, jnp.where(jnp.max(size) > 0, jnp.mean(size), 1.0))
+def _typical(x: Array, valid: Array) -> Array:
+    """Median norm of the valid rows of x (their mean if the median is 0; 1 if all are 0)."""
+    size = jnp.where(valid, jnp.linalg.norm(x, axis=-1), jnp.nan)
+    med = jnp.nanmedian(size)
+    mean = jnp.nanmean(size)
+    return jnp.where(med > 0, med, jnp.where(mean > 0, mean, 1.0))
 
 
-def _tune_one(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, config: _Config) -> Motion:
-    """Tune one motion: pos (n, 3), quat (n, 4) as given."""
+def _tune_one(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, length, config: _Config) -> Motion:
+    """Tune one motion: pos (n, 3), quat (n, 4) as given, the first ``length`` poses valid."""
     n = pos.shape[0]
     m = n // 2
+    last = length - 1
+    valid_pairs = last // 2
+    pair_mask = jnp.arange(m) < valid_pairs
+    pose_valid = jnp.arange(n) <= last
     quat, signs, norm = align_quaternions(quat)
+    # Past the end: the estimators' own end ghost, then a mirror image (finite, non-degenerate).
+    pos = _extend_past(pos, last)
+    quat_ext = _extend_past(quat, last)
     t_est = config.position_estimator(pos)
-    u_est = config.quaternion_estimator(quat)
+    u_est = config.quaternion_estimator(quat_ext)
+    quat = quat_ext / jnp.linalg.norm(quat_ext, axis=-1, keepdims=True)
     if u_even_fixed is not None:
         u_ref = u_even_fixed * (signs[::2] / norm[::2, 0])[:, None]
     else:
@@ -192,7 +252,7 @@ def _tune_one(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, config: _Confi
 
     motion_est, _ = assemble(pos, quat, t_ref_even, u_ref, t_mid_fixed, t_est[1::2], u_est[1::2])
     if u_even_fixed is None:
-        u_start, _ = sweep_quat_tangents(quat, u_ref, bound=config.bound)
+        u_start, _ = sweep_quat_tangents(quat, u_ref, bound=config.bound, pair_mask=pair_mask)
     else:
         u_start = u_ref
     motion_start, t_mid_start = assemble(pos, quat, t_ref_even, u_start, t_mid_fixed, t_est[1::2], u_est[1::2])
@@ -206,28 +266,31 @@ def _tune_one(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, config: _Confi
         fixed_t = fixed_t.at[1::2].set(True)
     fixed_u = jnp.full((m + 1,), u_even_fixed is not None)
 
-    scales = (_typical(t_est), _typical(u_est - jnp.sum(u_est * quat, -1, keepdims=True) * quat))
-    full_mask = jnp.ones((m,), bool)
+    u_kin = u_est - jnp.sum(u_est * quat, -1, keepdims=True) * quat
+    scales = (_typical(t_est, pose_valid), _typical(u_kin, pose_valid))
 
     def total(t: Array, u: Array) -> Array:
         mo, _ = assemble(pos, quat, t[::2], u, t[1::2])
-        state = TuningState(mo, quat, t, u, t_ref, u_ref, *scales, full_mask)
+        state = TuningState(mo, quat, t, u, t_ref, u_ref, *scales, pair_mask)
         return sum(o.value(state) for o in config.objectives)
 
     width = min(config.window, m)
     layouts = [_window_layout(n, width, 0), _window_layout(n, width, width // 2 if width > 1 else 0)]
-    count = max(len(lay["starts"]) for lay in layouts)
+    count = max(len(lay["start"]) for lay in layouts)
     layouts = [_pad_layout(lay, count) for lay in layouts]
     stacked = {k: jnp.asarray(np.stack([lay[k] for lay in layouts])) for k in layouts[0]}
 
     def one_pass(carry, p):
         t, u, steps, ok = carry
         layout = {k: v[p % 2] for k, v in stacked.items()}
-        t, u, st, good = _window_pass(pos, quat, t, u, t_ref, u_ref, fixed_t, fixed_u, scales, layout, config)
+        # When one window holds the whole motion, a shifted pass would only add a boundary.
+        active = (p == 0) | (valid_pairs > width)
+        t, u, st, good = _window_pass(
+            pos, quat, t, u, t_ref, u_ref, fixed_t, fixed_u, scales, layout, valid_pairs, active, config
+        )
         return (t, u, steps + st.astype(steps.dtype), ok & good), None
 
     init = (t_start, u_start, jnp.zeros((), jnp.int32), jnp.ones((), bool))
-    # One window holds the whole motion: a second pass would only add a boundary.
     passes = config.passes if m > width else min(config.passes, 1)
     (t, u, steps, ok), _ = jax.lax.scan(one_pass, init, jnp.arange(passes))
 
@@ -240,18 +303,21 @@ def _tune_one(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, config: _Confi
         return assemble(pos, quat, tt[::2], uu, tt[1::2])[0]
 
     trial = jax.vmap(build)(fractions)
-    keeps = jnp.all(trial.admissible | ~motion_start.admissible[None], axis=-1)
+    keeps = jnp.all(trial.admissible | ~motion_start.admissible[None] | ~pair_mask[None], axis=-1)
     pick = jnp.argmax(keeps)
     frac = fractions[pick]
     t, u = t_start + frac * (t - t_start), u_start + frac * (u - u_start)
     motion, _ = assemble(pos, quat, t[::2], u, t[1::2])
+    status = jnp.where(pair_mask, motion.status, jnp.int8(PairStatus.PADDING))
+    motion = eqx.tree_at(lambda mo: (mo.status, mo.admissible), motion, (status, motion.admissible & pair_mask))
+    share = jnp.sum(motion_est.admissible & pair_mask) / jnp.maximum(valid_pairs, 1)
 
     report = TuningReport(
         successful=ok,
         steps=steps,
         objective_initial=total(t_start, u_start),
         objective_final=total(t, u),
-        admissible_estimates=jnp.mean(motion_est.admissible.astype(pos.dtype)),
+        admissible_estimates=share.astype(pos.dtype),
         step_fraction=frac,
         tangents=t[::2],
         mid_tangents=t[1::2],
@@ -262,7 +328,7 @@ def _tune_one(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, config: _Confi
 
 def _window_layout(n: int, width: int, offset: int) -> dict[str, np.ndarray]:
     """Static index arrays of one pass: windows of ``width`` pairs starting at ``offset``
-    (plus a head window before it), padded at the motion's end by mirrored poses."""
+    (plus a head window before it); poses past the end are read mirrored."""
     m = n // 2
     starts = list(range(offset, m, width))
     if offset > 0:
@@ -270,38 +336,39 @@ def _window_layout(n: int, width: int, offset: int) -> dict[str, np.ndarray]:
     starts = np.asarray(starts)
     ends = np.append(starts[1:], m)
     pose_idx = 2 * starts[:, None] + np.arange(2 * width + 1)[None]  # (w, 2W+1)
-    pose_valid = pose_idx <= 2 * ends[:, None]
     mirrored = pose_idx > n - 1
-    pose_src = np.where(mirrored, 2 * (n - 1) - pose_idx, pose_idx)
-    boundary = (pose_idx == 2 * starts[:, None]) | (pose_idx == 2 * ends[:, None])
-    motion_end = (pose_idx == 0) | (pose_idx == n - 1)
     return {
-        "starts": starts,
-        "pose_src": pose_src,
+        "start": starts,
+        "end": ends,
+        "pose_idx": pose_idx,
+        "pose_src": np.where(mirrored, 2 * (n - 1) - pose_idx, pose_idx),
         "sign": np.where(mirrored, -1.0, 1.0),
-        "free": pose_valid & (~boundary | motion_end),
-        "pair_valid": (starts[:, None] + np.arange(width)[None]) < ends[:, None],
     }
 
 
 def _pad_layout(layout: dict[str, np.ndarray], count: int) -> dict[str, np.ndarray]:
-    """Append windows that change nothing (no free tangent, no counted pair)."""
-    extra = count - len(layout["starts"])
+    """Append empty windows (start = end: no free tangent, no counted pair)."""
+    extra = count - len(layout["start"])
     if extra == 0:
         return layout
-    out = {}
-    for k, v in layout.items():
-        filler = v[:1].repeat(extra, axis=0)
-        if k in ("free", "pair_valid"):
-            filler = np.zeros_like(filler)
-        out[k] = np.concatenate([v, filler])
+    out = {k: np.concatenate([v, v[-1:].repeat(extra, axis=0)]) for k, v in layout.items()}
+    out["start"][-extra:] = out["end"][-extra:]
     return out
 
 
-def _window_pass(pos, quat, t, u, t_ref, u_ref, fixed_t, fixed_u, scales, layout, config):
+def _window_pass(pos, quat, t, u, t_ref, u_ref, fixed_t, fixed_u, scales, layout, valid_pairs, active, config):
+    """One pass over the windows of ``layout`` for a motion of ``valid_pairs`` pairs;
+    nothing moves unless ``active``."""
     n = pos.shape[0]
     m = n // 2
-    pose_src, free_pose = layout["pose_src"], layout["free"]
+    pose_src, pose_idx = layout["pose_src"], layout["pose_idx"]
+    start = layout["start"][:, None]
+    end = jnp.minimum(layout["end"], valid_pairs)[:, None]
+    nonempty = active & (start < end)
+    boundary = (pose_idx == 2 * start) | (pose_idx == 2 * end)
+    motion_end = (pose_idx == 0) | (pose_idx == 2 * valid_pairs)
+    free_pose = nonempty & (pose_idx <= 2 * end) & (~boundary | motion_end)
+    pair_valid = nonempty & (start + jnp.arange(pose_idx.shape[1] // 2)[None] < end)
     sign = layout["sign"].astype(pos.dtype)[..., None]
     even_src = pose_src[:, ::2] // 2
 
@@ -316,16 +383,15 @@ def _window_pass(pos, quat, t, u, t_ref, u_ref, fixed_t, fixed_u, scales, layout
     free_u = free_pose[:, ::2] & ~gather(fixed_u, even_src)
 
     solve = lambda *a: _solve_window(*a, scales=scales, config=config)  # noqa: E731
-    new_t, new_u, steps, good = jax.vmap(solve)(
-        w_pos, w_quat, w_t, w_u, w_tref, w_uref, free_t, free_u, layout["pair_valid"]
-    )
+    new_t, new_u, steps, good = jax.vmap(solve)(w_pos, w_quat, w_t, w_u, w_tref, w_uref, free_t, free_u, pair_valid)
 
     # Scatter the free entries back (each belongs to exactly one window).
     dest_t = jnp.where(free_t, pose_src, n).reshape(-1)
     dest_u = jnp.where(free_u, even_src, m + 1).reshape(-1)
     t = t.at[dest_t].set((new_t * sign).reshape(-1, 3), mode="drop")
     u = u.at[dest_u].set((new_u * sign[:, ::2]).reshape(-1, 4), mode="drop")
-    return t, u, jnp.max(steps), jnp.all(good)
+    steps = jnp.max(jnp.where(nonempty[:, 0], steps, 0))
+    return t, u, steps, jnp.all(good | ~nonempty[:, 0])
 
 
 def _solve_window(pos, quat, t0, u0, t_ref, u_ref, free_t, free_u, pair_mask, *, scales, config: _Config):

@@ -161,3 +161,23 @@ def test_barrier_is_finite_with_finite_gradient_across_the_boundary():
         assert np.isfinite(float(val)) and np.isfinite(float(grad)), e
     # near the boundary, inside, the gradient still matches finite differences
     check_grads(lambda x: along(x)[0], (jnp.asarray(cross - 0.5),), rtol=1e-4)
+
+
+def test_ragged_batch_equals_each_motion_alone():
+    p41, q41 = _excerpt(10)
+    p21, q21 = _excerpt(50)
+    p21, q21 = p21[:21], q21[:21]
+    pad_p = np.concatenate([p21, np.full((20, 3), np.nan)])
+    pad_q = np.concatenate([q21, np.full((20, 4), np.nan)])
+    batch = jm.tune(np.stack([p41, pad_p]), np.stack([q41, pad_q]), lengths=np.array([41, 21]))
+    alone = jm.tune(p21, q21)
+    np.testing.assert_allclose(batch.quat_control[1, :20], alone.quat_control, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(batch.numerator_control[1, :20], alone.numerator_control, rtol=1e-9, atol=1e-12)
+    status = np.asarray(batch.status[1])
+    assert np.all(status[10:] == jm.PairStatus.PADDING) and not np.any(np.asarray(batch.admissible[1, 10:]))
+    np.testing.assert_array_equal(status[:10], np.asarray(alone.status))
+    assert np.isfinite(np.asarray(batch.quat_control)).all()
+    full = jm.tune(p41, q41)
+    np.testing.assert_allclose(batch.quat_control[0], full.quat_control, rtol=1e-9, atol=1e-12)
+    with pytest.raises(ValueError, match=r"lengths\[1\] = 20"):
+        jm.tune(np.stack([p41, pad_p]), np.stack([q41, pad_q]), lengths=np.array([41, 20]))
