@@ -29,6 +29,7 @@ from ._status import PairStatus as PairStatus
 from ._status import describe_status as describe_status
 from ._tune import TuningReport as TuningReport
 from ._tune import default_objectives as default_objectives
+from ._tune import default_solver as default_solver
 from ._tune import tune as tune
 
 try:

@@ -8,7 +8,10 @@ by concatenation, so least-squares solvers (``optx.LevenbergMarquardt``) and min
 Smoothness is measured on the 12-D image X = (v, L vec R) of the motion, i.e. with the
 metric ⟨X, X⟩ = |v|^2 + tr(R J R^T), J = L^2 I (NOTES, "Smoothness objectives"): ``L``
 (``length_scale``) is the size of the body whose points should move smoothly, in the units
-of the positions. Integrals use Gauss–Legendre quadrature on every segment (``nodes`` points, default 8).
+of the positions. Integrals use Gauss–Legendre quadrature on every segment (``nodes``
+points, default 4: exact for polynomial integrands of degree 7; the integrands here are
+polynomial up to the variation of |q|^2, and on the TUM data 4 and 8 points gave tuned
+motions equal to 1e-11).
 """
 
 from __future__ import annotations
@@ -116,7 +119,7 @@ class AccelerationEnergy(Objective):
     normalised: ClassVar[bool] = True
     weight: float = 1.0
     length_scale: float = 1.0
-    nodes: int = eqx.field(static=True, default=8)
+    nodes: int = eqx.field(static=True, default=4)
 
     def residuals(self, state: TuningState) -> Array:
         nodes, weights = _quadrature(state.tangents.dtype, self.nodes)
@@ -130,7 +133,7 @@ class AngularAcceleration(Objective):
 
     normalised: ClassVar[bool] = True
     weight: float = 1.0
-    nodes: int = eqx.field(static=True, default=8)
+    nodes: int = eqx.field(static=True, default=4)
 
     def residuals(self, state: TuningState) -> Array:
         nodes, weights = _quadrature(state.tangents.dtype, self.nodes)

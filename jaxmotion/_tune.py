@@ -25,6 +25,7 @@ from collections.abc import Sequence
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import lineax as lx
 import numpy as np
 import optimistix as optx
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
@@ -72,6 +73,13 @@ class TuningReport(eqx.Module):
     quat_tangents: Float[Array, "*batch m+1 4"]
 
 
+def default_solver() -> optx.LevenbergMarquardt:
+    """Levenberg–Marquardt (rtol 1e-4, atol 1e-8) on the normal equations by Cholesky:
+    measured 2x faster than the QR default of optimistix on 10-pair windows (the QR forms
+    Q of a ~1100 x 107 matrix every step), same result to 1e-12."""
+    return optx.LevenbergMarquardt(rtol=1e-4, atol=1e-8, linear_solver=lx.Normal(lx.Cholesky()))
+
+
 def default_objectives() -> tuple[Objective, ...]:
     """Acceleration energy (weight 1, normalised), barrier (1e-2), closeness (1e-2)."""
     return (AccelerationEnergy(), AdmissibilityBarrier(), TangentCloseness())
@@ -83,7 +91,7 @@ def tune(
     *,
     objectives: Sequence[Objective] | None = None,
     solver: optx.AbstractLeastSquaresSolver | optx.AbstractMinimiser | None = None,
-    max_steps: int = 50,
+    max_steps: int = 20,
     window: int = 10,
     passes: int = 2,
     tangents: Float[ArrayLike, "*batch m+1 3"] | None = None,
@@ -93,6 +101,7 @@ def tune(
     quaternion_estimator: QuaternionEstimator = ProjectedBessel(),
     bound: float = 10.0,
     lengths: Int[ArrayLike, "*batch"] | None = None,
+    chunk: int = 64,
     throw: bool = True,
 ) -> Motion:
     """A G1 quartic rational spline motion through 2m+1 poses with tuned tangent data.
@@ -105,7 +114,7 @@ def tune(
       them, or the solver may leave the admissible set (the final check then shortens its
       step).
     - ``solver``: any optimistix least-squares solver or minimiser (default
-      ``optx.LevenbergMarquardt(rtol=1e-4, atol=1e-8)``); ``max_steps`` per window and pass.
+      :func:`default_solver`); ``max_steps`` per window and pass.
     - ``window``: pairs per window (boundary tangents fixed within a pass); ``passes``:
       1 or more, alternate passes shift the windows by ``window // 2``.
     - ``tangents``, ``quat_tangents``, ``mid_tangents``: derivative data the user fixes;
@@ -115,6 +124,8 @@ def tune(
       >= 3, <= n); poses past it are padding, ignored (any values, NaN included). Pairs past
       it get ``status == PairStatus.PADDING``. Each motion is tuned as it would be alone
       (same windows, same result) with the default estimators.
+    - ``chunk``: at most this many windows are solved at once (vectorised); the rest run
+      in sequence. Bounds the memory (~30 MB per window of 10 pairs in float64).
 
     **Returns:** a :class:`Motion` whose ``tuning`` field is a :class:`TuningReport`.
     Pairs that stay inadmissible keep a status that says why (non-finite data, a degenerate
@@ -131,11 +142,13 @@ def tune(
     if not objectives or not all(isinstance(o, Objective) for o in objectives):
         raise TypeError(f"objectives must be a non-empty sequence of jaxmotion.Objective, got {objectives!r}")
     if solver is None:
-        solver = optx.LevenbergMarquardt(rtol=1e-4, atol=1e-8)
+        solver = default_solver()
     if not isinstance(solver, (optx.AbstractLeastSquaresSolver, optx.AbstractMinimiser)):
         raise TypeError(f"solver must be an optimistix least-squares solver or minimiser, got {solver!r}")
-    if int(window) < 1 or int(passes) < 0 or int(max_steps) < 1:
-        raise ValueError(f"need window >= 1, passes >= 0, max_steps >= 1; got {window}, {passes}, {max_steps}")
+    if int(window) < 1 or int(passes) < 0 or int(max_steps) < 1 or int(chunk) < 1:
+        raise ValueError(
+            f"need window >= 1, passes >= 0, max_steps >= 1, chunk >= 1; got {window}, {passes}, {max_steps}, {chunk}"
+        )
     batch = pos.shape[:-2]
     bshape = lambda x, tail: None if x is None else jnp.broadcast_to(x, batch + x.shape[-tail:])  # noqa: E731
     t_even, u_even, t_mid = bshape(t_even, 2), bshape(u_even, 2), bshape(t_mid, 2)
@@ -146,6 +159,7 @@ def tune(
         window=int(window),
         passes=int(passes),
         bound=float(bound),
+        chunk=int(chunk),
         position_estimator=position_estimator,
         quaternion_estimator=quaternion_estimator,
     )
@@ -170,8 +184,8 @@ def _pad_ragged(lengths, positions, quaternions):
         if bad.size:
             i = np.unravel_index(bad[0], lengths.shape)
             raise ValueError(
-                f"lengths{[int(k) for k in i]} = {int(np.asarray(lengths)[i])}: each motion needs an odd number of poses "
-                f"between 3 and {n} (the padded length)"
+                f"lengths{[int(k) for k in i]} = {int(np.asarray(lengths)[i])}: each motion needs an odd "
+                f"number of poses between 3 and {n} (the padded length)"
             )
     idx = jnp.arange(n).reshape((1,) * lengths.ndim + (n,))
     last = jnp.clip(lengths - 1, 0, n - 1)[..., None]
@@ -202,6 +216,7 @@ class _Config(eqx.Module):
     window: int = eqx.field(static=True)
     passes: int = eqx.field(static=True)
     bound: float = eqx.field(static=True)
+    chunk: int = eqx.field(static=True)
     position_estimator: PositionEstimator
     quaternion_estimator: QuaternionEstimator
 
@@ -210,8 +225,12 @@ class _Config(eqx.Module):
 def _tune_batch(pos, quat, t_even, u_even, t_mid, lengths, config: _Config) -> Motion:
     batch = pos.shape[:-2]
     flat = lambda x: None if x is None else x.reshape((-1,) + x.shape[len(batch) :])  # noqa: E731
-    fn = lambda p, q, te, ue, tm, ln: _tune_one(p, q, te, ue, tm, ln, config)  # noqa: E731
-    out = jax.vmap(fn)(flat(pos), flat(quat), flat(t_even), flat(u_even), flat(t_mid), lengths.reshape(-1))
+    fn = lambda a: _tune_one(*a, config)  # noqa: E731
+    n = pos.shape[-2]
+    width = min(config.window, n // 2)
+    windows = len(_window_layout(n, width, 0)["start"]) + (1 if n // 2 > width and config.passes > 1 else 0)
+    args = (flat(pos), flat(quat), flat(t_even), flat(u_even), flat(t_mid), lengths.reshape(-1))
+    out = jax.lax.map(fn, args, batch_size=max(1, config.chunk // windows))
     return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), out)
 
 
@@ -275,14 +294,17 @@ def _tune_one(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, length, config
         return sum(o.value(state) for o in config.objectives)
 
     width = min(config.window, m)
-    layouts = [_window_layout(n, width, 0), _window_layout(n, width, width // 2 if width > 1 else 0)]
+    passes = config.passes if m > width else min(config.passes, 1)
+    layouts = [_window_layout(n, width, 0)]
+    if passes > 1:
+        layouts.append(_window_layout(n, width, width // 2 if width > 1 else 0))
     count = max(len(lay["start"]) for lay in layouts)
     layouts = [_pad_layout(lay, count) for lay in layouts]
     stacked = {k: jnp.asarray(np.stack([lay[k] for lay in layouts])) for k in layouts[0]}
 
     def one_pass(carry, p):
         t, u, steps, ok = carry
-        layout = {k: v[p % 2] for k, v in stacked.items()}
+        layout = {k: v[p % len(layouts)] for k, v in stacked.items()}
         # When one window holds the whole motion, a shifted pass would only add a boundary.
         active = (p == 0) | (valid_pairs > width)
         t, u, st, good = _window_pass(
@@ -291,7 +313,6 @@ def _tune_one(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, length, config
         return (t, u, steps + st.astype(steps.dtype), ok & good), None
 
     init = (t_start, u_start, jnp.zeros((), jnp.int32), jnp.ones((), bool))
-    passes = config.passes if m > width else min(config.passes, 1)
     (t, u, steps, ok), _ = jax.lax.scan(one_pass, init, jnp.arange(passes))
 
     # Keep every pair admissible that was admissible at the start.
@@ -383,7 +404,8 @@ def _window_pass(pos, quat, t, u, t_ref, u_ref, fixed_t, fixed_u, scales, layout
     free_u = free_pose[:, ::2] & ~gather(fixed_u, even_src)
 
     solve = lambda *a: _solve_window(*a, scales=scales, config=config)  # noqa: E731
-    new_t, new_u, steps, good = jax.vmap(solve)(w_pos, w_quat, w_t, w_u, w_tref, w_uref, free_t, free_u, pair_valid)
+    args = (w_pos, w_quat, w_t, w_u, w_tref, w_uref, free_t, free_u, pair_valid)
+    new_t, new_u, steps, good = jax.lax.map(lambda a: solve(*a), args, batch_size=config.chunk)
 
     # Scatter the free entries back (each belongs to exactly one window).
     dest_t = jnp.where(free_t, pose_src, n).reshape(-1)
