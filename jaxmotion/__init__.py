@@ -13,6 +13,10 @@ from ._estimate import LogBessel as LogBessel
 from ._estimate import PositionEstimator as PositionEstimator
 from ._estimate import ProjectedBessel as ProjectedBessel
 from ._estimate import QuaternionEstimator as QuaternionEstimator
+from ._formats import Poses as Poses
+from ._formats import read_csv as read_csv
+from ._formats import read_euroc as read_euroc
+from ._formats import read_tum as read_tum
 from ._interpolate import interpolate as interpolate
 from ._motion import Motion as Motion
 from ._objectives import AccelerationEnergy as AccelerationEnergy

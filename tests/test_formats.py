@@ -1,0 +1,57 @@
+"""Pose-file readers against hand-checked rows, and their error messages."""
+
+import numpy as np
+import pytest
+
+import jaxmotion as jm
+
+
+def test_tum_reader_converts_scalar_last_to_scalar_first():
+    poses = jm.read_tum(jm._formats.example_path())
+    # first data row of the bundled file, checked by hand:
+    # 1305031098.6659 1.3563 0.6305 1.6380 0.6132 0.5962 -0.3311 -0.3986
+    np.testing.assert_allclose(poses.times[0], 1305031098.6659)
+    np.testing.assert_allclose(poses.positions[0], [1.3563, 0.6305, 1.6380])
+    np.testing.assert_allclose(poses.quaternions[0], [-0.3986, 0.6132, 0.5962, -0.3311])
+
+
+def test_euroc_reader(tmp_path):
+    f = tmp_path / "data.csv"
+    f.write_text(
+        "#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z [], v_x\n"
+        "1403636579758555392,4.688319,-1.786938,0.783338,0.534108,-0.153029,-0.827383,-0.082152,0.1\n"
+        "1403636579763555584,4.688177,-1.786770,0.787350,0.534640,-0.152990,-0.826976,-0.082863,0.1\n"
+    )
+    poses = jm.read_euroc(f)
+    np.testing.assert_allclose(poses.times, [1403636579.758555392, 1403636579.763555584])
+    np.testing.assert_allclose(poses.positions[1], [4.688177, -1.786770, 0.787350])
+    np.testing.assert_allclose(poses.quaternions[0], [0.534108, -0.153029, -0.827383, -0.082152])
+    f.write_text("1403636579758555392,4.688319,-1.786938\n")
+    with pytest.raises(ValueError, match=r"data.csv:1: expected at least 8"):
+        jm.read_euroc(f)
+
+
+@pytest.mark.parametrize("header,row", [
+    ("t,x,y,z,qw,qx,qy,qz", "0.5,1,2,3,0.5,0.5,-0.5,0.5"),
+    ("x,y,z,qx,qy,qz,qw,time", "1,2,3,0.5,-0.5,0.5,0.5,0.5"),
+])
+def test_csv_reader_by_header(tmp_path, header, row):
+    f = tmp_path / "poses.csv"
+    f.write_text(header + "\n" + row + "\n")
+    poses = jm.read_csv(f)
+    np.testing.assert_allclose(poses.times, [0.5])
+    np.testing.assert_allclose(poses.positions, [[1, 2, 3]])
+    np.testing.assert_allclose(poses.quaternions, [[0.5, 0.5, -0.5, 0.5]])
+
+
+def test_csv_reader_errors(tmp_path):
+    f = tmp_path / "bad.csv"
+    f.write_text("x,y,z,qx,qy,qz\n1,2,3,0,0,0\n")
+    with pytest.raises(ValueError, match=r"bad.csv:1: .*lacks column\(s\) qw"):
+        jm.read_csv(f)
+    f.write_text("x,y,z,qw,qx,qy,qz\n1,2,3,1,0,0,0\n1,2,3,1,0,zero,0\n")
+    with pytest.raises(ValueError, match=r"bad.csv:3: expected numbers"):
+        jm.read_csv(f)
+    f.write_text("x,y,z,qw,qx,qy,qz\n1,2,3,1,0,0\n")
+    with pytest.raises(ValueError, match=r"bad.csv:2: expected 7 columns"):
+        jm.read_csv(f)
