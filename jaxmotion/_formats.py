@@ -18,6 +18,15 @@ class Poses(NamedTuple):
     quaternions: np.ndarray
 
 
+def _data_lines(path: str | os.PathLike):
+    """(line number, stripped text) of the lines that are neither blank nor ``#`` comments."""
+    with open(path, encoding="utf-8") as fh:
+        for lineno, line in enumerate(fh, start=1):
+            text = line.strip()
+            if text and not text.startswith("#"):
+                yield lineno, text
+
+
 def read_tum(path: str | os.PathLike) -> Poses:
     """Read a TUM trajectory file: lines ``timestamp tx ty tz qx qy qz qw`` (scalar last).
 
@@ -25,19 +34,11 @@ def read_tum(path: str | os.PathLike) -> Poses:
     file and line for a malformed line.
     """
     rows = []
-    with open(path, encoding="utf-8") as fh:
-        for lineno, line in enumerate(fh, start=1):
-            text = line.strip()
-            if not text or text.startswith("#"):
-                continue
-            fields = text.replace(",", " ").split()
-            if len(fields) != 8:
-                raise ValueError(f"{path}:{lineno}: expected 8 columns 'timestamp tx ty tz qx qy qz qw', "
-                                 f"got {len(fields)}")
-            try:
-                rows.append([float(f) for f in fields])
-            except ValueError:
-                raise ValueError(f"{path}:{lineno}: expected numbers, got {text!r}") from None
+    for lineno, text in _data_lines(path):
+        fields = text.replace(",", " ").split()
+        if len(fields) != 8:
+            raise ValueError(f"{path}:{lineno}: expected 8 columns 'timestamp tx ty tz qx qy qz qw', got {len(fields)}")
+        rows.append(_numbers(path, lineno, fields, text))
     data = np.asarray(rows, dtype=np.float64).reshape(-1, 8)
     xyzw = data[:, 4:8]
     return Poses(times=data[:, 0], positions=data[:, 1:4], quaternions=np.roll(xyzw, 1, axis=-1))
@@ -71,16 +72,12 @@ def read_euroc(path: str | os.PathLike) -> Poses:
     extra columns (velocities, biases) are ignored; ``#`` lines (the header) are skipped.
     """
     rows = []
-    with open(path, encoding="utf-8") as fh:
-        for lineno, line in enumerate(fh, start=1):
-            text = line.strip()
-            if not text or text.startswith("#"):
-                continue
-            fields = [f.strip() for f in text.split(",")]
-            if len(fields) < 8:
-                raise ValueError(f"{path}:{lineno}: expected at least 8 comma-separated columns "
-                                 f"'timestamp, p_x, p_y, p_z, q_w, q_x, q_y, q_z', got {len(fields)}")
-            rows.append(_numbers(path, lineno, fields[:8], text))
+    for lineno, text in _data_lines(path):
+        fields = [f.strip() for f in text.split(",")]
+        if len(fields) < 8:
+            raise ValueError(f"{path}:{lineno}: expected at least 8 comma-separated columns "
+                             f"'timestamp, p_x, p_y, p_z, q_w, q_x, q_y, q_z', got {len(fields)}")
+        rows.append(_numbers(path, lineno, fields[:8], text))
     data = np.asarray(rows, dtype=np.float64).reshape(-1, 8)
     return Poses(times=data[:, 0] * 1e-9, positions=data[:, 1:4], quaternions=data[:, 4:8])
 
