@@ -77,7 +77,7 @@ def _build(
 ) -> Motion:
     quat, signs, norm = align_quaternions(quat)
     if u_even is not None:
-        u_even = u_even * (signs[..., ::2] / norm[..., ::2, 0])[..., None]
+        u_even = align_quat_tangents(u_even, signs, norm)
     t_est = position_estimator(pos) if (t_even is None or t_mid is None) else None
     u_est = quaternion_estimator(quat) if (u_even is None or t_mid is None) else None
     if t_even is None:
@@ -100,6 +100,12 @@ def align_quaternions(quat: Array) -> tuple[Array, Array, Array]:
     flips = jnp.where(dots < 0, -1.0, 1.0).astype(quat.dtype)
     signs = jnp.concatenate([jnp.ones_like(flips[..., :1]), jnp.cumprod(flips, axis=-1)], axis=-1)
     return quat * signs[..., None], signs, norm
+
+
+def align_quat_tangents(u_even: Array, signs: Array, norm: Array) -> Array:
+    """Even-pose quaternion tangents given for the quaternions as passed in, flipped and
+    scaled with them (``signs``, ``norm`` from :func:`align_quaternions`)."""
+    return u_even * (signs[..., ::2] / norm[..., ::2, 0])[..., None]
 
 
 def assemble(

@@ -30,9 +30,9 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
-from ._estimate import BesselPositions, PositionEstimator, ProjectedBessel, QuaternionEstimator
+from ._estimate import BesselPositions, PositionEstimator, ProjectedBessel, QuaternionEstimator, _ghosts
 from ._feasibility import sweep_quat_tangents
-from ._interpolate import align_quaternions, assemble
+from ._interpolate import align_quat_tangents, align_quaternions, assemble
 from ._motion import Motion
 from ._objectives import (
     AccelerationEnergy,
@@ -200,10 +200,8 @@ def _extend_past(x: Array, last: Array) -> Array:
     motion about ``last``."""
     n = x.shape[0]
     idx = jnp.arange(n)
-    row = lambda k: x[jnp.clip(last - k, 0, n - 1)]  # noqa: E731
-    cubic = 4.0 * row(0) - 6.0 * row(1) + 4.0 * row(2) - row(3)
-    quadratic = 3.0 * row(0) - 3.0 * row(1) + row(2)
-    ghost = jnp.where(last >= 3, cubic, quadratic)
+    tail = x[jnp.clip(last + jnp.arange(-3, 1), 0, n - 1)]  # rows last-3 .. last
+    ghost = jnp.where(last >= 3, _ghosts(tail)[1][0], _ghosts(tail[1:])[1][0])
     mirror = x[jnp.clip(2 * last - idx, 0, n - 1)]
     out = jnp.where((idx > last)[:, None], mirror, x)
     return jnp.where((idx == last + 1)[:, None], ghost[None], out)
@@ -226,9 +224,7 @@ def _tune_batch(pos, quat, t_even, u_even, t_mid, lengths, config: _Config) -> M
     batch = pos.shape[:-2]
     flat = lambda x: None if x is None else x.reshape((-1,) + x.shape[len(batch) :])  # noqa: E731
     fn = lambda a: _tune_one(*a, config)  # noqa: E731
-    n = pos.shape[-2]
-    width = min(config.window, n // 2)
-    windows = len(_window_layout(n, width, 0)["start"]) + (1 if n // 2 > width and config.passes > 1 else 0)
+    _, windows = _pass_layouts(pos.shape[-2], config)
     args = (flat(pos), flat(quat), flat(t_even), flat(u_even), flat(t_mid), lengths.reshape(-1))
     out = jax.lax.map(fn, args, batch_size=max(1, config.chunk // windows))
     return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), out)
@@ -264,17 +260,17 @@ def _tune_one(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, length, config
     u_est = config.quaternion_estimator(quat_ext)
     quat = quat_ext / jnp.linalg.norm(quat_ext, axis=-1, keepdims=True)
     if u_even_fixed is not None:
-        u_ref = u_even_fixed * (signs[::2] / norm[::2, 0])[:, None]
+        u_ref = align_quat_tangents(u_even_fixed, signs, norm)
     else:
         u_ref = u_est[::2]
     t_ref_even = t_est[::2] if t_even_fixed is None else t_even_fixed
 
-    motion_est, _ = assemble(pos, quat, t_ref_even, u_ref, t_mid_fixed, t_est[1::2], u_est[1::2])
+    motion_est, t_mid_est = assemble(pos, quat, t_ref_even, u_ref, t_mid_fixed, t_est[1::2], u_est[1::2])
     if u_even_fixed is None:
         u_start, _ = sweep_quat_tangents(quat, u_ref, bound=config.bound, pair_mask=pair_mask)
-    else:
-        u_start = u_ref
-    motion_start, t_mid_start = assemble(pos, quat, t_ref_even, u_start, t_mid_fixed, t_est[1::2], u_est[1::2])
+        motion_start, t_mid_start = assemble(pos, quat, t_ref_even, u_start, t_mid_fixed, t_est[1::2], u_est[1::2])
+    else:  # nothing for the sweep to change
+        u_start, motion_start, t_mid_start = u_ref, motion_est, t_mid_est
     t_ref = _interleave(t_ref_even, t_est[1::2] if t_mid_fixed is None else t_mid_fixed)
     t_start = _interleave(t_ref_even, t_mid_start)
 
@@ -289,22 +285,16 @@ def _tune_one(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, length, config
     scales = (_typical(t_est, pose_valid), _typical(u_kin, pose_valid))
 
     def total(t: Array, u: Array) -> Array:
-        mo, _ = assemble(pos, quat, t[::2], u, t[1::2])
-        state = TuningState(mo, quat, t, u, t_ref, u_ref, *scales, pair_mask)
+        state = _state(pos, quat, t, u, t_ref, u_ref, scales, pair_mask)
         return sum(o.value(state) for o in config.objectives)
 
     width = min(config.window, m)
+    layouts, _ = _pass_layouts(n, config)
     passes = config.passes if m > width else min(config.passes, 1)
-    layouts = [_window_layout(n, width, 0)]
-    if passes > 1:
-        layouts.append(_window_layout(n, width, width // 2 if width > 1 else 0))
-    count = max(len(lay["start"]) for lay in layouts)
-    layouts = [_pad_layout(lay, count) for lay in layouts]
-    stacked = {k: jnp.asarray(np.stack([lay[k] for lay in layouts])) for k in layouts[0]}
 
     def one_pass(carry, p):
         t, u, steps, ok = carry
-        layout = {k: v[p % len(layouts)] for k, v in stacked.items()}
+        layout = {k: jnp.asarray(v)[p % len(v)] for k, v in layouts.items()}
         # When one window holds the whole motion, a shifted pass would only add a boundary.
         active = (p == 0) | (valid_pairs > width)
         t, u, st, good = _window_pass(
@@ -328,7 +318,7 @@ def _tune_one(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, length, config
     pick = jnp.argmax(keeps)
     frac = fractions[pick]
     t, u = t_start + frac * (t - t_start), u_start + frac * (u - u_start)
-    motion, _ = assemble(pos, quat, t[::2], u, t[1::2])
+    motion = jax.tree_util.tree_map(lambda x: x[pick], trial)
     status = jnp.where(pair_mask, motion.status, jnp.int8(PairStatus.PADDING))
     motion = eqx.tree_at(lambda mo: (mo.status, mo.admissible), motion, (status, motion.admissible & pair_mask))
     share = jnp.sum(motion_est.admissible & pair_mask) / jnp.maximum(valid_pairs, 1)
@@ -345,6 +335,19 @@ def _tune_one(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, length, config
         quat_tangents=u * (signs[::2] * norm[::2, 0])[:, None],
     )
     return eqx.tree_at(lambda mo: mo.tuning, motion, report, is_leaf=lambda x: x is None)
+
+
+def _pass_layouts(n: int, config: _Config) -> tuple[dict[str, np.ndarray], int]:
+    """The window layouts of the passes (one, or two with the second shifted by half a
+    window), padded to a common window count and stacked on a leading axis; and that count."""
+    m = n // 2
+    width = min(config.window, m)
+    layouts = [_window_layout(n, width, 0)]
+    if config.passes > 1 and m > width:
+        layouts.append(_window_layout(n, width, width // 2 if width > 1 else 0))
+    count = max(len(lay["start"]) for lay in layouts)
+    layouts = [_pad_layout(lay, count) for lay in layouts]
+    return {k: np.stack([lay[k] for lay in layouts]) for k in layouts[0]}, count
 
 
 def _window_layout(n: int, width: int, offset: int) -> dict[str, np.ndarray]:
@@ -416,6 +419,12 @@ def _window_pass(pos, quat, t, u, t_ref, u_ref, fixed_t, fixed_u, scales, layout
     return t, u, steps, jnp.all(good | ~nonempty[:, 0])
 
 
+def _state(pos, quat, t, u, t_ref, u_ref, scales, pair_mask) -> TuningState:
+    """The motion built from tangents t (n, 3), u (m+1, 4), with what objectives compare it to."""
+    motion, _ = assemble(pos, quat, t[::2], u, t[1::2])
+    return TuningState(motion, quat, t, u, t_ref, u_ref, *scales, pair_mask)
+
+
 def _solve_window(pos, quat, t0, u0, t_ref, u_ref, free_t, free_u, pair_mask, *, scales, config: _Config):
     s_t, s_u = scales
     ft = free_t[:, None].astype(pos.dtype)
@@ -426,9 +435,7 @@ def _solve_window(pos, quat, t0, u0, t_ref, u_ref, free_t, free_u, pair_mask, *,
         return t0 + ft * s_t * xt, u0 + fu * s_u * xu
 
     def states(x):
-        t, u = tangents(x)
-        mo, _ = assemble(pos, quat, t[::2], u, t[1::2])
-        return TuningState(mo, quat, t, u, t_ref, u_ref, s_t, s_u, pair_mask)
+        return _state(pos, quat, *tangents(x), t_ref, u_ref, scales, pair_mask)
 
     x0 = (jnp.zeros_like(t0), jnp.zeros_like(u0))
     state0 = states(x0)
