@@ -112,6 +112,13 @@ def _quadrature(dtype, nodes: int) -> tuple[Array, Array]:
     return jnp.asarray(0.5 * (x + 1.0), dtype), jnp.asarray(0.5 * w, dtype)
 
 
+def _integral_residuals(values: Array, weights: Array, state: TuningState) -> Array:
+    """Residuals whose squares sum to the quadrature of |values|^2 over the counted segments;
+    ``values (2m, nodes, d)`` at the nodes, ``weights (nodes,)``."""
+    r = values * jnp.sqrt(weights)[None, :, None]
+    return jnp.where(state.segment_mask[:, None, None], r, 0.0).reshape(-1)
+
+
 class AccelerationEnergy(Objective):
     """E1 = Σ_segments ∫ |X''|^2 dt: acceleration energy of the points of a body of size
     ``length_scale`` (NOTES' E1 with M = 1, J = L^2 I). Depends on the parametrisation."""
@@ -124,8 +131,7 @@ class AccelerationEnergy(Objective):
     def residuals(self, state: TuningState) -> Array:
         nodes, weights = _quadrature(state.tangents.dtype, self.nodes)
         _, _, ddx = image_jets(state.motion, nodes, self.length_scale)
-        r = ddx * jnp.sqrt(weights)[None, :, None]
-        return jnp.where(state.segment_mask[:, None, None], r, 0.0).reshape(-1)
+        return _integral_residuals(ddx, weights, state)
 
 
 class AngularAcceleration(Objective):
@@ -145,8 +151,7 @@ class AngularAcceleration(Objective):
             return jax.jvp(lambda x: omega(qc, x), (s,), (jnp.ones_like(s),))[1]
 
         d = jax.vmap(jax.vmap(domega, in_axes=(None, 0)), in_axes=(0, None))(state.motion.quat_control, nodes)
-        r = d * jnp.sqrt(weights)[None, :, None]
-        return jnp.where(state.segment_mask[:, None, None], r, 0.0).reshape(-1)
+        return _integral_residuals(d, weights, state)
 
 
 class G2Defect(Objective):
