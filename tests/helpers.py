@@ -92,3 +92,22 @@ def check_grads(f, args, eps=2e-6, rtol=2e-5, seed=0):
         for name, val in (("jvp", float(jvp)), ("vjp", vjp)):
             assert np.isfinite(val), name
             np.testing.assert_allclose(val, fd, rtol=rtol, atol=1e-9, err_msg=name)
+
+
+def closest_distance(curve, t_centre, target, *, rounds: int = 6, k: int = 41):
+    """min over t in [t_centre - 1/2, t_centre + 1/2] of dist(curve(t), target), by nested grids.
+
+    ``curve(t) -> (..., len(t), d)`` with batch axes matching ``t_centre (..., P)`` and
+    ``target (..., P, d)``; returns ``(..., P)``. Each round shrinks the window around the best
+    sample by (k-1)/2, so the parameter is resolved to about 20^-rounds.
+    """
+    centre = np.asarray(t_centre, dtype=np.float64)
+    half = 0.5
+    for _ in range(rounds):
+        grid = centre[..., None] + np.linspace(-half, half, k)  # (..., P, k)
+        shape = grid.shape
+        values = np.asarray(curve(grid.reshape(shape[:-2] + (-1,)))).reshape(shape + (-1,))
+        dist = np.linalg.norm(values - np.asarray(target)[..., None, :], axis=-1)
+        best = np.take_along_axis(grid, dist.argmin(axis=-1)[..., None], axis=-1)[..., 0]
+        centre, half = best, 2 * half / (k - 1)
+    return dist.min(axis=-1)

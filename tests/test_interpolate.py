@@ -2,7 +2,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import SmoothMotion, qexp, qmul
+from helpers import SmoothMotion, closest_distance, qexp, qmul
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -285,3 +285,38 @@ def test_inadmissible_pair_still_interpolates_and_is_flagged():
     pos_err, rot_err = jm.interpolation_error(motion, p, q)
     assert float(max(pos_err.max(), rot_err.max())) <= 1e-12
     assert np.isfinite(np.asarray(motion.position(jnp.linspace(0, 8, 41)))).all()
+
+
+@pytest.mark.parametrize("exact", [False, True])
+def test_convergence_orders_as_h_goes_to_zero(exact):
+    """Geometric distance of the true half-step poses to the interpolant, 6 smooth motions of
+    21 poses each, h = 0.1 ... 0.0125. With the default estimates the origin path converges
+    like h^4 (NOTES; measured 4.36), rotation and a body point's path like h^3 (3.26, 3.43).
+    Exact even tangents with estimated odd ones mix accuracies: 3.34, 3.23, 3.39."""
+    motions = [SmoothMotion(np.random.default_rng(40 + i)) for i in range(6)]
+    tt = np.arange(0.5, 20, 1.0)
+    body = np.array([0.3, -0.2, 0.5])
+    hs = np.array([0.1, 0.05, 0.025, 0.0125])
+    errors = []
+    for h in hs:
+        data = [m.samples(h, 21, start=0.3 * i) for i, m in enumerate(motions)]
+        pos, quat = np.array([d[0] for d in data]), np.array([d[1] for d in data])
+        kw = dict(tangents=np.array([d[2][::2] for d in data]), quat_tangents=np.array([d[3][::2] for d in data]))
+        motion = jm.interpolate(pos, quat, **(kw if exact else {}))
+        true_pos = np.array([m.position(0.3 * i + h * tt) for i, m in enumerate(motions)])
+        true_quat = np.array([m.quaternion(0.3 * i + h * tt) for i, m in enumerate(motions)])
+        true_body = true_pos + np.einsum("kpij,j->kpi", np.asarray(jm.rotation_matrix(jnp.asarray(true_quat))), body)
+        sign = np.sign(np.sum(np.asarray(jax.vmap(lambda mm: mm.quaternion(tt))(motion)) * true_quat, -1))[..., None]
+
+        def per_motion(f):
+            return lambda t: jax.vmap(f)(motion, jnp.asarray(t))
+
+        centre = np.broadcast_to(tt, true_pos.shape[:2])
+        errors.append([np.median(closest_distance(per_motion(f), centre, target)) for f, target in (
+            (lambda mm, t: mm.position(t), true_pos),
+            (lambda mm, t: mm.quaternion(t), true_quat * sign),
+            (lambda mm, t: mm.points(t, body), true_body),
+        )])
+    orders = np.polyfit(np.log(hs), np.log(np.array(errors)), 1)[0]
+    assert orders[0] >= (3.1 if exact else 3.7), orders
+    assert orders[1] >= 2.7 and orders[2] >= 2.7, orders
