@@ -17,7 +17,7 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 import jaxmotion as jm  # noqa: E402
-from jaxmotion._formats import load_example  # noqa: E402
+from jaxmotion._examples import load_example  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from helpers import SmoothMotion  # noqa: E402

@@ -32,7 +32,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxmotion as jm  # noqa: E402
-from jaxmotion._formats import load_example  # noqa: E402
+from jaxmotion._examples import load_example  # noqa: E402
 from jaxmotion._quaternion import multiply  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))

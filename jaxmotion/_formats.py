@@ -1,12 +1,24 @@
-"""Pose files. Readers return scalar-first quaternions; conversions are explicit."""
+"""Pose files: readers (TUM, EuRoC, CSV with a header) and the CSV writer.
+
+Readers return scalar-first quaternions; conversions from scalar-last files are explicit.
+A bad row is a ``ValueError`` naming the file, the line and what was expected.
+"""
 
 from __future__ import annotations
 
 import os
-from importlib.resources import files
+from array import array
+from collections.abc import Callable, Iterator
 from typing import NamedTuple
 
 import numpy as np
+
+from ._atomic import atomic_write
+
+Progress = Callable[[float], None]
+"""Called with the fraction (0..1) of the file read so far."""
+
+ZERO_QUATERNION_NORM = 1e-6  # the same threshold as the eager checks of interpolate
 
 
 class Poses(NamedTuple):
@@ -18,100 +30,123 @@ class Poses(NamedTuple):
     quaternions: np.ndarray
 
 
-def _data_lines(path: str | os.PathLike):
+def _data_lines(path: str | os.PathLike, progress: Progress | None = None) -> Iterator[tuple[int, str]]:
     """(line number, stripped text) of the lines that are neither blank nor ``#`` comments."""
+    size = max(os.path.getsize(path), 1)
     with open(path, encoding="utf-8") as fh:
+        done = 0
         for lineno, line in enumerate(fh, start=1):
+            if progress is not None:
+                done += len(line)
+                if lineno % 65536 == 0:
+                    progress(min(done / size, 1.0))
             text = line.strip()
             if text and not text.startswith("#"):
                 yield lineno, text
-
-
-def read_tum(path: str | os.PathLike) -> Poses:
-    """Read a TUM trajectory file: lines ``timestamp tx ty tz qx qy qz qw`` (scalar last).
-
-    Lines starting with ``#`` and blank lines are skipped. Raises ``ValueError`` naming the
-    file and line for a malformed line.
-    """
-    rows = []
-    for lineno, text in _data_lines(path):
-        fields = text.replace(",", " ").split()
-        if len(fields) != 8:
-            raise ValueError(f"{path}:{lineno}: expected 8 columns 'timestamp tx ty tz qx qy qz qw', got {len(fields)}")
-        rows.append(_numbers(path, lineno, fields, text))
-    data = np.asarray(rows, dtype=np.float64).reshape(-1, 8)
-    xyzw = data[:, 4:8]
-    return Poses(times=data[:, 0], positions=data[:, 1:4], quaternions=np.roll(xyzw, 1, axis=-1))
-
-
-def example_path() -> str:
-    """Path of the bundled TUM freiburg1_xyz ground truth (CC BY 4.0, see the file header)."""
-    return str(files("jaxmotion") / "data" / "tum_freiburg1_xyz.txt")
-
-
-def load_example(stride: int = 1) -> Poses:
-    """The bundled TUM trajectory, every ``stride``-th pose, trimmed to an odd count."""
-    poses = read_tum(example_path())
-    sel = slice(None, None, stride)
-    t, p, q = poses.times[sel], poses.positions[sel], poses.quaternions[sel]
-    n = len(t) - (1 - len(t) % 2)
-    return Poses(t[:n], p[:n], q[:n])
+    if progress is not None:
+        progress(1.0)
 
 
 def _numbers(path, lineno: int, fields: list[str], text: str) -> list[float]:
     try:
-        return [float(f) for f in fields]
+        values = [float(f) for f in fields]
     except ValueError:
         raise ValueError(f"{path}:{lineno}: expected numbers, got {text!r}") from None
+    if not all(np.isfinite(values)):
+        raise ValueError(f"{path}:{lineno}: expected finite numbers, got {text!r} (NaN or inf); "
+                         "remove the line or fill in the pose")
+    return values
 
 
-def read_euroc(path: str | os.PathLike) -> Poses:
+def _poses(path, rows: array, ncols: int, linenos: array, time_col: int | None, pos_cols, quat_cols) -> Poses:
+    """Split the flat rows into Poses (times 0, 1, 2, ... without a time column); reject
+    zero quaternions by line."""
+    data = np.frombuffer(rows, dtype=np.float64).reshape(-1, ncols)
+    quats = data[:, quat_cols]
+    norms = np.linalg.norm(quats, axis=-1)
+    small = np.flatnonzero(norms < ZERO_QUATERNION_NORM)
+    if small.size:
+        i = int(small[0])
+        raise ValueError(f"{path}:{linenos[i]}: zero quaternion (norm {norms[i]:.3g}); "
+                         "every pose needs an orientation (a unit quaternion)")
+    times = np.arange(len(data), dtype=np.float64) if time_col is None else data[:, time_col].copy()
+    return Poses(times=times, positions=data[:, pos_cols].copy(), quaternions=quats.copy())
+
+
+def read_tum(path: str | os.PathLike, *, progress: Progress | None = None) -> Poses:
+    """Read a TUM trajectory file: lines ``timestamp tx ty tz qx qy qz qw`` (scalar last).
+
+    Lines starting with ``#`` and blank lines are skipped. Quaternions are returned scalar
+    first. Raises ``ValueError`` naming the file and line for a malformed line, a non-finite
+    number or a zero quaternion.
+    """
+    rows, linenos = array("d"), array("q")
+    for lineno, text in _data_lines(path, progress):
+        fields = text.replace(",", " ").split()
+        if len(fields) != 8:
+            raise ValueError(f"{path}:{lineno}: expected 8 columns 'timestamp tx ty tz qx qy qz qw', got {len(fields)}")
+        rows.extend(_numbers(path, lineno, fields, text))
+        linenos.append(lineno)
+    return _poses(path, rows, 8, linenos, 0, [1, 2, 3], [7, 4, 5, 6])
+
+
+def read_euroc(path: str | os.PathLike, *, progress: Progress | None = None) -> Poses:
     """Read EuRoC ground truth CSV: ``timestamp, p_x, p_y, p_z, q_w, q_x, q_y, q_z, ...``.
 
     Timestamps in nanoseconds (returned in seconds), quaternions scalar first as in the file;
     extra columns (velocities, biases) are ignored; ``#`` lines (the header) are skipped.
     """
-    rows = []
-    for lineno, text in _data_lines(path):
+    rows, linenos = array("d"), array("q")
+    for lineno, text in _data_lines(path, progress):
         fields = [f.strip() for f in text.split(",")]
         if len(fields) < 8:
             raise ValueError(f"{path}:{lineno}: expected at least 8 comma-separated columns "
                              f"'timestamp, p_x, p_y, p_z, q_w, q_x, q_y, q_z', got {len(fields)}")
-        rows.append(_numbers(path, lineno, fields[:8], text))
-    data = np.asarray(rows, dtype=np.float64).reshape(-1, 8)
-    return Poses(times=data[:, 0] * 1e-9, positions=data[:, 1:4], quaternions=data[:, 4:8])
+        rows.extend(_numbers(path, lineno, fields[:8], text))
+        linenos.append(lineno)
+    poses = _poses(path, rows, 8, linenos, 0, [1, 2, 3], [4, 5, 6, 7])
+    return poses._replace(times=poses.times * 1e-9)
 
 
 _SCALAR_FIRST = ("x", "y", "z", "qw", "qx", "qy", "qz")
-_SCALAR_LAST = ("x", "y", "z", "qx", "qy", "qz", "qw")
 _TIME_NAMES = ("t", "time", "timestamp")
 
 
-def read_csv(path: str | os.PathLike) -> Poses:
+def read_csv(path: str | os.PathLike, *, progress: Progress | None = None) -> Poses:
     """Read a CSV file whose first line names its columns: ``x,y,z`` and ``qw,qx,qy,qz`` (any
     order, so scalar-first and scalar-last files both work), optionally a time column ``t``,
     ``time`` or ``timestamp`` (seconds; else times are 0, 1, 2, ...). Other columns are ignored."""
-    with open(path, encoding="utf-8") as fh:
-        lines = fh.read().splitlines()
-    if not lines or not lines[0].strip():
+    lines = _data_lines(path, progress)
+    first = next(lines, None)
+    if first is None or first[0] != 1:
         raise ValueError(f"{path}:1: expected a header naming the columns, e.g. 'x,y,z,qw,qx,qy,qz'")
-    names = [c.strip().lower() for c in lines[0].lstrip("#").split(",")]
+    header = first[1]
+    names = [c.strip().lower() for c in header.split(",")]
     missing = [c for c in _SCALAR_FIRST if c not in names]
     if missing:
-        raise ValueError(f"{path}:1: header {lines[0]!r} lacks column(s) {', '.join(missing)}; "
+        raise ValueError(f"{path}:1: header {header!r} lacks column(s) {', '.join(missing)}; "
                          f"expected 'x,y,z,qw,qx,qy,qz' or 'x,y,z,qx,qy,qz,qw' (optionally a time column)")
-    cols = [names.index(c) for c in _SCALAR_FIRST]
     tcol = next((names.index(c) for c in _TIME_NAMES if c in names), None)
-    rows, times = [], []
-    for lineno, line in enumerate(lines[1:], start=2):
-        text = line.strip()
-        if not text or text.startswith("#"):
-            continue
+    rows, linenos = array("d"), array("q")
+    for lineno, text in lines:
         fields = [f.strip() for f in text.split(",")]
         if len(fields) != len(names):
             raise ValueError(f"{path}:{lineno}: expected {len(names)} columns as in the header, got {len(fields)}")
-        vals = _numbers(path, lineno, fields, text)
-        rows.append([vals[c] for c in cols])
-        times.append(vals[tcol] if tcol is not None else float(len(times)))
-    data = np.asarray(rows, dtype=np.float64).reshape(-1, 7)
-    return Poses(times=np.asarray(times, dtype=np.float64), positions=data[:, :3], quaternions=data[:, 3:])
+        rows.extend(_numbers(path, lineno, fields, text))
+        linenos.append(lineno)
+    cols = [names.index(c) for c in _SCALAR_FIRST]
+    return _poses(path, rows, len(names), linenos, tcol, cols[:3], cols[3:])
+
+
+CSV_HEADER = "t,x,y,z,qw,qx,qy,qz"
+
+
+def write_csv(path: str | os.PathLike, poses: Poses) -> None:
+    """Write poses as CSV with header ``t,x,y,z,qw,qx,qy,qz`` (scalar first), 17 significant
+    digits, atomically (the file appears complete or not at all). :func:`read_csv` reads it
+    back exactly."""
+    times = np.asarray(poses.times, dtype=np.float64).reshape(-1, 1)
+    data = np.hstack([times, np.asarray(poses.positions, np.float64), np.asarray(poses.quaternions, np.float64)])
+    with atomic_write(path, "w") as fh:
+        fh.write(CSV_HEADER + "\n")
+        np.savetxt(fh, data, delimiter=",", fmt="%.17g")

@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 
 import jaxmotion as jm
+import jaxmotion._examples  # noqa: F401  (jm._examples.example_path)
 
 
 def test_tum_reader_converts_scalar_last_to_scalar_first():
-    poses = jm.read_tum(jm._formats.example_path())
+    poses = jm.read_tum(jm._examples.example_path())
     # first data row of the bundled file, checked by hand:
     # 1305031098.6659 1.3563 0.6305 1.6380 0.6132 0.5962 -0.3311 -0.3986
     np.testing.assert_allclose(poses.times[0], 1305031098.6659)
@@ -55,3 +56,51 @@ def test_csv_reader_errors(tmp_path):
     f.write_text("x,y,z,qw,qx,qy,qz\n1,2,3,1,0,0\n")
     with pytest.raises(ValueError, match=r"bad.csv:2: expected 7 columns"):
         jm.read_csv(f)
+
+
+def test_readers_reject_nonfinite_and_zero_quaternions_by_line(tmp_path):
+    f = tmp_path / "t.txt"
+    f.write_text("# c\n0 1 2 3 0 0 0 1\n1 1 2 inf 0 0 0 1\n")
+    with pytest.raises(ValueError, match=r"t.txt:3: expected finite numbers"):
+        jm.read_tum(f)
+    f.write_text("0 1 2 3 0 0 0 1\n\n1 1 2 3 0 0 0 1e-9\n")
+    with pytest.raises(ValueError, match=r"t.txt:3: zero quaternion"):
+        jm.read_tum(f)
+    f = tmp_path / "e.csv"
+    f.write_text("#timestamp,p_x,p_y,p_z,q_w,q_x,q_y,q_z\n1,0,0,0,1,0,0,0\n2,0,0,0,0,0,0,0\n")
+    with pytest.raises(ValueError, match=r"e.csv:3: zero quaternion"):
+        jm.read_euroc(f)
+
+
+def test_csv_writer_round_trips_exactly(tmp_path):
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(9, 4))
+    poses = jm.Poses(np.cumsum(rng.uniform(0.01, 1, 9)), rng.normal(size=(9, 3)) * 1e3,
+                     q / np.linalg.norm(q, axis=-1, keepdims=True))
+    f = tmp_path / "p.csv"
+    jm.write_csv(f, poses)
+    assert f.read_text().splitlines()[0] == "t,x,y,z,qw,qx,qy,qz"
+    back = jm.read_csv(f)
+    for a, b in zip(back, poses):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_progress_reaches_one(tmp_path):
+    seen = []
+    jm.read_tum(jm._examples.example_path(), progress=seen.append)
+    assert seen and seen[-1] == 1.0 and all(0 <= x <= 1 for x in seen)
+
+
+def test_atomic_write_leaves_no_partial_file(tmp_path):
+    from jaxmotion._atomic import atomic_write
+
+    target = tmp_path / "out.txt"
+    target.write_text("old")
+    with pytest.raises(RuntimeError):
+        with atomic_write(target, "w") as fh:
+            fh.write("half")
+            raise RuntimeError("interrupted")
+    assert target.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["out.txt"]
+    with atomic_write(target, "w") as fh:
+        fh.write("new")
+    assert target.read_text() == "new" and oct(target.stat().st_mode & 0o777) != oct(0o600)

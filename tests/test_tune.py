@@ -8,7 +8,7 @@ import pytest
 from helpers import SmoothMotion, check_grads
 
 import jaxmotion as jm
-from jaxmotion._formats import load_example
+from jaxmotion._examples import load_example
 from jaxmotion._interpolate import align_quaternions, assemble
 from jaxmotion._objectives import TuningState
 
