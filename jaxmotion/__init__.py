@@ -17,6 +17,7 @@ from ._formats import Poses as Poses
 from ._formats import read_csv as read_csv
 from ._formats import read_euroc as read_euroc
 from ._formats import read_tum as read_tum
+from ._formats import write_csv as write_csv
 from ._interpolate import interpolate as interpolate
 from ._motion import Motion as Motion
 from ._objectives import AccelerationEnergy as AccelerationEnergy
@@ -31,6 +32,9 @@ from ._quaternion import wxyz_from_xyzw as wxyz_from_xyzw
 from ._quaternion import xyzw_from_wxyz as xyzw_from_wxyz
 from ._status import PairStatus as PairStatus
 from ._status import describe_status as describe_status
+from ._storage import StoredMotion as StoredMotion
+from ._storage import read_motion as read_motion
+from ._storage import write_motion as write_motion
 from ._tune import TuningReport as TuningReport
 from ._tune import default_objectives as default_objectives
 from ._tune import default_solver as default_solver

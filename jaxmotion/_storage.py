@@ -1,0 +1,137 @@
+"""Motion files: a built Motion and its input poses as NPZ or JSON, and the loader.
+
+Schema (format ``"jaxmotion.motion"``, version 1). Arrays, with ``*batch`` the motion's
+batch shape (empty for one motion), m pairs, 2m segments, n = 2m+1 poses:
+
+=====================  ==========================  =============================================
+key                    shape                       meaning (as the :class:`Motion` attributes)
+=====================  ==========================  =============================================
+``quat_control``       (*batch, 2m, 3, 4)          Bézier control quaternions, scalar first
+``numerator_control``  (*batch, 2m, 5, 3)          Bernstein coefficients of w_j (v = w/|q|^2)
+``rho1``, ``sigma0``,  (*batch, m)                 the pair parameters ρ1, σ0, σ2, λ1
+``sigma2``, ``lam1``
+``admissible``         (*batch, m) bool            all four parameters positive
+``status``             (*batch, m) int             :class:`PairStatus` codes
+``times``              (*batch, n)   (optional)    input timestamps, seconds
+``positions``          (*batch, n, 3)   (optional) input positions C_j
+``quaternions``        (*batch, n, 4)   (optional) input quaternions Q_j, scalar first
+=====================  ==========================  =============================================
+
+plus ``format`` and ``version``. NPZ stores the arrays as they are (dtype kept); JSON stores
+nested lists of numbers printed with 17 significant digits, so float64 round-trips exactly.
+The tuning report of :func:`tune` is not stored.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from ._atomic import atomic_write
+from ._formats import Poses
+from ._motion import Motion
+
+FORMAT = "jaxmotion.motion"
+VERSION = 1
+_FIELDS = ("quat_control", "numerator_control", "rho1", "sigma0", "sigma2", "lam1", "admissible", "status")
+_POSE_FIELDS = ("times", "positions", "quaternions")
+
+
+class StoredMotion(NamedTuple):
+    """What :func:`read_motion` returns: the motion and its input poses (None if not stored)."""
+
+    motion: Motion
+    poses: Poses | None
+
+
+def _kind(path) -> str:
+    ext = os.path.splitext(os.fspath(path))[1].lower()
+    if ext not in (".npz", ".json"):
+        raise ValueError(f"{path}: expected a file name ending in .npz or .json, got {ext or 'no extension'!r}")
+    return ext[1:]
+
+
+def write_motion(path: str | os.PathLike, motion: Motion, poses: Poses | None = None) -> None:
+    """Write ``motion`` (any batch shape) and optionally its input ``poses`` to ``path``
+    (``.npz`` or ``.json``, chosen by the extension), atomically. Schema: module docstring."""
+    kind = _kind(path)
+    arrays = {name: np.asarray(getattr(motion, name)) for name in _FIELDS}
+    if poses is not None:
+        n = motion.num_segments + 1
+        for name in _POSE_FIELDS:
+            value = np.asarray(getattr(poses, name))
+            trailing = {"times": (), "positions": (3,), "quaternions": (4,)}[name]
+            if value.shape != motion.batch_shape + (n,) + trailing:
+                raise ValueError(f"poses.{name}: expected shape {motion.batch_shape + (n,) + trailing} "
+                                 f"for a motion of {n} poses, got {value.shape}")
+            arrays[name] = value
+    if kind == "npz":
+        with atomic_write(path, "wb") as fh:
+            np.savez(fh, format=np.asarray(FORMAT), version=np.asarray(VERSION), **arrays)
+    else:
+        doc = {"format": FORMAT, "version": VERSION, "dtype": str(arrays["quat_control"].dtype)}
+        doc.update({k: v.tolist() for k, v in arrays.items()})
+        text = json.dumps(doc, allow_nan=False, separators=(",", ":"))
+        with atomic_write(path, "w") as fh:
+            fh.write(text)
+
+
+def read_motion(path: str | os.PathLike) -> StoredMotion:
+    """Read a file of :func:`write_motion` and rebuild the :class:`Motion` (same dtype as
+    stored; JSON: the ``dtype`` recorded). Raises ``ValueError`` naming the file and key
+    for a file that does not follow the schema."""
+    kind = _kind(path)
+    if kind == "npz":
+        with np.load(path, allow_pickle=False) as npz:
+            data = {k: npz[k] for k in npz.files}
+        data = {k: (v.item() if v.ndim == 0 else v) for k, v in data.items()}
+        dtype = data["quat_control"].dtype if "quat_control" in data else np.float64
+    else:
+        try:
+            with open(path, encoding="utf-8") as fh:
+                data = json.load(fh)
+        except json.JSONDecodeError as err:
+            raise ValueError(f"{path}: not valid JSON ({err})") from None
+        if not isinstance(data, dict):
+            raise ValueError(f"{path}: expected a JSON object with the keys of the jaxmotion motion schema")
+        dtype = np.dtype(data.get("dtype", "float64"))
+    if data.get("format") != FORMAT:
+        raise ValueError(f"{path}: expected format {FORMAT!r}, got {data.get('format')!r}")
+    if int(data.get("version", -1)) != VERSION:
+        raise ValueError(f"{path}: expected schema version {VERSION}, got {data.get('version')!r}")
+    missing = [k for k in _FIELDS if k not in data]
+    if missing:
+        raise ValueError(f"{path}: missing key(s) {', '.join(missing)}")
+
+    def arr(name, dt):
+        try:
+            return np.asarray(data[name], dtype=dt)
+        except (TypeError, ValueError):
+            raise ValueError(f"{path}: key {name!r}: expected an array of numbers") from None
+
+    qc = arr("quat_control", dtype)
+    if qc.ndim < 3 or qc.shape[-2:] != (3, 4) or qc.shape[-3] % 2:
+        raise ValueError(f"{path}: key 'quat_control': expected shape (..., 2m, 3, 4), got {qc.shape}")
+    batch, segs = qc.shape[:-3], qc.shape[-3]
+    expected = {"numerator_control": batch + (segs, 5, 3), **{k: batch + (segs // 2,) for k in _FIELDS[2:]}}
+    fields = {"quat_control": qc}
+    for name, shape in expected.items():
+        dt = bool if name == "admissible" else (np.int8 if name == "status" else dtype)
+        value = arr(name, dt)
+        if value.shape != shape:
+            raise ValueError(f"{path}: key {name!r}: expected shape {shape}, got {value.shape}")
+        fields[name] = value
+    motion = Motion(**{k: jnp.asarray(v) for k, v in fields.items()})
+    poses = None
+    if all(k in data for k in _POSE_FIELDS):
+        pose = {k: arr(k, np.float64) for k in _POSE_FIELDS}
+        for name, trailing in (("times", ()), ("positions", (3,)), ("quaternions", (4,))):
+            if pose[name].shape != batch + (segs + 1,) + trailing:
+                raise ValueError(f"{path}: key {name!r}: expected shape {batch + (segs + 1,) + trailing}, "
+                                 f"got {pose[name].shape}")
+        poses = Poses(**pose)
+    return StoredMotion(motion, poses)

@@ -1,0 +1,76 @@
+"""Motion files: NPZ and JSON round trips rebuild the same motion; bad files are named."""
+
+import json
+
+import numpy as np
+import pytest
+
+import jaxmotion as jm
+from jaxmotion._examples import cube_poses
+
+
+@pytest.fixture(scope="module")
+def cube():
+    poses = cube_poses(2)
+    return poses, jm.interpolate(poses.positions, poses.quaternions)
+
+
+@pytest.mark.parametrize("ext", ["npz", "json"])
+def test_round_trip_same_evaluation(cube, tmp_path, ext):
+    poses, motion = cube
+    path = tmp_path / f"m.{ext}"
+    jm.write_motion(path, motion, poses)
+    stored = jm.read_motion(path)
+    t = np.linspace(-0.5, 6.5, 141)
+    for name in ("position", "quaternion", "velocity", "angular_velocity"):
+        np.testing.assert_array_equal(np.asarray(getattr(stored.motion, name)(t)), np.asarray(getattr(motion, name)(t)))
+    for name in ("rho1", "sigma0", "sigma2", "lam1", "admissible", "status"):
+        np.testing.assert_array_equal(np.asarray(getattr(stored.motion, name)), np.asarray(getattr(motion, name)))
+    for a, b in zip(stored.poses, poses):
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("ext", ["npz", "json"])
+def test_batched_float32_motion_keeps_shape_and_dtype(tmp_path, ext):
+    poses = [cube_poses(2), cube_poses(3)]
+    pos = np.stack([p.positions for p in poses]).astype(np.float32)
+    quat = np.stack([p.quaternions for p in poses]).astype(np.float32)
+    motion = jm.interpolate(pos, quat)
+    jm.write_motion(tmp_path / f"b.{ext}", motion)
+    stored = jm.read_motion(tmp_path / f"b.{ext}")
+    assert stored.poses is None and stored.motion.batch_shape == (2,)
+    assert stored.motion.quat_control.dtype == np.float32
+    t = np.linspace(0, 6, 13)
+    np.testing.assert_array_equal(np.asarray(stored.motion.points(t, np.eye(3))),
+                                  np.asarray(motion.points(t, np.eye(3))))
+
+
+def test_schema_errors_name_file_and_key(cube, tmp_path):
+    poses, motion = cube
+    path = tmp_path / "m.json"
+    jm.write_motion(path, motion, poses)
+    doc = json.loads(path.read_text())
+    assert set(doc) >= {"quat_control", "numerator_control", "rho1", "sigma0", "sigma2", "lam1", "admissible",
+                        "positions", "quaternions", "times", "format", "version"}
+    assert np.asarray(doc["quat_control"]).shape == (6, 3, 4)
+    assert np.asarray(doc["numerator_control"]).shape == (6, 5, 3)
+    bad = dict(doc, format="other")
+    path.write_text(json.dumps(bad))
+    with pytest.raises(ValueError, match=r"m.json: expected format 'jaxmotion.motion'"):
+        jm.read_motion(path)
+    bad = dict(doc, rho1=doc["rho1"][:2])
+    path.write_text(json.dumps(bad))
+    with pytest.raises(ValueError, match=r"m.json: key 'rho1': expected shape \(3,\)"):
+        jm.read_motion(path)
+    bad = {k: v for k, v in doc.items() if k != "lam1"}
+    path.write_text(json.dumps(bad))
+    with pytest.raises(ValueError, match=r"m.json: missing key\(s\) lam1"):
+        jm.read_motion(path)
+    path.write_text("{not json")
+    with pytest.raises(ValueError, match=r"m.json: not valid JSON"):
+        jm.read_motion(path)
+    with pytest.raises(ValueError, match=r"expected a file name ending in .npz or .json"):
+        jm.write_motion(tmp_path / "m.txt", motion)
+    with pytest.raises(ValueError, match=r"poses.positions: expected shape \(7, 3\)"):
+        jm.write_motion(tmp_path / "m.npz", motion, poses._replace(positions=poses.positions[:5]))
+    assert not (tmp_path / "m.npz").exists()
