@@ -1,0 +1,349 @@
+"""The ``jaxmotion`` command: ``demo``, ``interpolate``, ``check``.
+
+User errors (bad files, bad options) print one line ``jaxmotion: error: ...`` naming the
+file, the line where there is one, and what was expected, and exit with status 1 (2 for a
+malformed command line); outputs are written atomically, so a failed run leaves none.
+``check`` exits 3 when some pair is inadmissible.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from contextlib import contextmanager
+
+import numpy as np
+
+EXIT_ERROR, EXIT_USAGE, EXIT_INADMISSIBLE = 1, 2, 3
+FORMATS = ("tum", "euroc", "csv")
+
+
+class UserError(Exception):
+    """A problem with the user's input or options: reported in one line, no traceback."""
+
+
+# --- reporting --------------------------------------------------------------------------
+class Reporter:
+    """Progress on stderr (only when it is a terminal, or forced): a bar for reading files,
+    one line per stage with its time."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+
+    def bar(self, label: str):
+        if not self.enabled:
+            return None
+
+        def update(fraction: float) -> None:
+            filled = int(30 * fraction)
+            sys.stderr.write(f"\r{label} [{'#' * filled}{'.' * (30 - filled)}] {100 * fraction:5.1f}%")
+            if fraction >= 1.0:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+
+        return update
+
+    @contextmanager
+    def stage(self, label: str):
+        start = time.perf_counter()
+        if self.enabled:
+            sys.stderr.write(f"{label} ...")
+            sys.stderr.flush()
+        yield
+        if self.enabled:
+            sys.stderr.write(f" {time.perf_counter() - start:.1f} s\n")
+
+
+def summary(motion, positions, quaternions) -> dict:
+    """Pairs, admissible count, status counts, interpolation error, G1 defect of ``motion``
+    (one motion) built through ``positions``/``quaternions``."""
+    from ._diagnostics import g1_check, interpolation_error
+    from ._status import PairStatus
+
+    pos_err, rot_err = interpolation_error(motion, positions, quaternions)
+    admissible = np.asarray(motion.admissible)
+    status = np.asarray(motion.status)
+    # G1 defect over the knots whose neighbouring pairs are both admissible.
+    ok_pair = np.repeat(admissible, 2)
+    knot_ok = ok_pair[:-1] & ok_pair[1:]
+    defect = np.asarray(g1_check(motion).defect)
+    return {
+        "poses": int(len(positions)),
+        "pairs": int(admissible.size),
+        "admissible": int(admissible.sum()),
+        "status_counts": {PairStatus(c).name: int((status == c).sum()) for c in np.unique(status)},
+        "max_position_error": float(np.max(pos_err)),
+        "max_rotation_error_rad": float(np.max(rot_err)),
+        "max_g1_defect_admissible": float(defect[knot_ok].max()) if knot_ok.any() else float("nan"),
+        "dtype": str(motion.quat_control.dtype),
+    }
+
+
+def print_summary(title: str, s: dict) -> None:
+    share = 100.0 * s["admissible"] / max(s["pairs"], 1)
+    print(title)
+    # G1 defect: max over knots between admissible pairs; errors: max over the poses (file units, rad)
+    print(f"  {'poses':>7} {'pairs':>7} {'admissible':>16} {'G1 defect':>10} {'pos. error':>10} {'rot. error':>10}")
+    print(f"  {s['poses']:>7} {s['pairs']:>7} {s['admissible']:>7} ({share:5.1f}%) "
+          f"{s['max_g1_defect_admissible']:>10.2e} {s['max_position_error']:>10.2e} "
+          f"{s['max_rotation_error_rad']:>10.2e}")
+    print("  status: " + ", ".join(f"{k} {v}" for k, v in s["status_counts"].items()))
+
+
+def print_pairs(motion, limit: int | None) -> None:
+    """One line per pair: poses, status and ρ1, σ0, σ2, λ1 (the first ``limit`` inadmissible
+    pairs when ``limit`` is given, else all pairs)."""
+    from ._status import PairStatus
+
+    status = np.asarray(motion.status)
+    params = np.stack([np.asarray(getattr(motion, k)) for k in ("rho1", "sigma0", "sigma2", "lam1")], -1)
+    rows = np.arange(status.size) if limit is None else np.flatnonzero(~np.asarray(motion.admissible))
+    print(f"  {'pair':>6} {'poses':>13} {'status':<20} {'rho1':>10} {'sigma0':>10} {'sigma2':>10} {'lam1':>10}")
+    for k in rows[: limit if limit is not None else None]:
+        p = params[k]
+        print(f"  {k:>6} {f'{2 * k}-{2 * k + 2}':>13} {PairStatus(int(status[k])).name:<20} "
+              f"{p[0]:>10.4g} {p[1]:>10.4g} {p[2]:>10.4g} {p[3]:>10.4g}")
+    if limit is not None and rows.size > limit:
+        print(f"  ... {rows.size - limit} more inadmissible pairs (--all lists every pair)")
+
+
+# --- reading ----------------------------------------------------------------------------
+def detect_format(path: str) -> str:
+    """tum, euroc or csv from the first data line of ``path``: a header naming x,y,z → csv;
+    8 whitespace-separated numbers → tum; comma-separated numbers → euroc."""
+    with open(path, encoding="utf-8") as fh:
+        for line in fh:
+            text = line.strip()
+            if not text or text.startswith("#"):
+                continue
+            first = text.replace(",", " ").split()[0]
+            try:
+                float(first)
+            except ValueError:
+                return "csv"
+            return "euroc" if "," in text and len(text.split(",")) >= 8 else "tum"
+    return "tum"
+
+
+def read_poses(path: str, fmt: str | None, stride: int, trim: bool, reporter: Reporter):
+    from ._formats import read_csv, read_euroc, read_tum
+
+    if not os.path.isfile(path):
+        raise UserError(f"{path}: no such file")
+    fmt = fmt or detect_format(path)
+    reader = {"tum": read_tum, "euroc": read_euroc, "csv": read_csv}[fmt]
+    try:
+        poses = reader(path, progress=reporter.bar(f"reading {os.path.basename(path)} ({fmt})"))
+    except (ValueError, UnicodeDecodeError) as err:
+        raise UserError(str(err)) from None
+    sel = slice(None, None, stride)
+    poses = type(poses)(*(a[sel] for a in poses))
+    n = len(poses.times)
+    where = f"{path}: {n} poses" + (f" after --stride {stride}" if stride > 1 else "")
+    if n < 3:
+        raise UserError(f"{where}; expected at least 3 (an odd number 2m+1 of poses)")
+    if n % 2 == 0:
+        if not trim:
+            raise UserError(f"{where}; expected an odd number 2m+1 of poses: pass --trim to drop the last one, "
+                            "or change --stride")
+        poses = type(poses)(*(a[:-1] for a in poses))
+    return poses
+
+
+def build(poses, tune: bool, reporter: Reporter):
+    import jaxmotion as jm
+
+    if tune:
+        with reporter.stage(f"tuning {len(poses.times) // 2} pairs (compiles first, about a minute)"):
+            return jm.tune(poses.positions, poses.quaternions)
+    with reporter.stage(f"interpolating {len(poses.times) // 2} pairs"):
+        return jm.interpolate(poses.positions, poses.quaternions)
+
+
+def _output_kind(path: str, allowed: tuple[str, ...], option: str) -> None:
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in allowed:
+        raise UserError(f"{option} {path}: expected a file name ending in {' or '.join(allowed)}")
+    directory = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(directory):
+        raise UserError(f"{option} {path}: directory {directory} does not exist")
+
+
+# --- commands ---------------------------------------------------------------------------
+def cmd_check(args, reporter: Reporter) -> int:
+    poses = read_poses(args.input, args.format, args.stride, args.trim, reporter)
+    motion = build(poses, args.tune, reporter)
+    s = summary(motion, poses.positions, poses.quaternions)
+    print_summary(f"{args.input}: {'tuned' if args.tune else 'default estimates'}", s)
+    print_pairs(motion, None if args.all or s["pairs"] <= 50 else 20)
+    return 0 if s["admissible"] == s["pairs"] else EXIT_INADMISSIBLE
+
+
+def cmd_interpolate(args, reporter: Reporter) -> int:
+    from ._formats import Poses, write_csv
+    from ._storage import write_motion
+
+    _output_kind(args.output, (".npz", ".json"), "-o")
+    if (args.samples > 0) != (args.samples_out is not None):
+        raise UserError("--samples N and --samples-out POSES.csv go together: give both or neither")
+    if args.samples_out is not None:
+        _output_kind(args.samples_out, (".csv",), "--samples-out")
+    if args.plot is not None:
+        _output_kind(args.plot, (".png", ".pdf", ".svg"), "--plot")
+    poses = read_poses(args.input, args.format, args.stride, args.trim, reporter)
+    motion = build(poses, args.tune, reporter)
+    with reporter.stage(f"writing {args.output}"):
+        write_motion(args.output, motion, poses)
+    if args.samples_out is not None:
+        t = np.linspace(0.0, motion.num_segments, args.samples)
+        write_csv(args.samples_out, Poses(t, np.asarray(motion.position(t)), np.asarray(motion.quaternion(t))))
+    if args.plot is not None:
+        with reporter.stage(f"plotting {args.plot}"):
+            plot_overview(motion, poses, args.plot, title=os.path.basename(args.input))
+    print_summary(f"{args.input} -> {args.output}: {'tuned' if args.tune else 'default estimates'}",
+                  summary(motion, poses.positions, poses.quaternions))
+    return 0
+
+
+def plot_overview(motion, poses, path: str, title: str) -> None:
+    """Path coloured by admissibility, per-pair status, speed profiles; saved atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from . import plot
+    from ._atomic import atomic_write
+
+    fig = plt.figure(figsize=(11, 7), layout="constrained")
+    grid = fig.add_gridspec(2, 2, height_ratios=[3, 1])
+    plot.plot_admissibility(fig.add_subplot(grid[0, 0], projection="3d"), motion, poses=poses.positions)
+    plot.plot_speeds(fig.add_subplot(grid[0, 1]), motion, times=poses.times)
+    plot.plot_status(fig.add_subplot(grid[1, :]), motion)
+    fig.suptitle(title)
+    _save(fig, path, atomic_write)
+    plt.close(fig)
+
+
+def _save(fig, path: str, atomic_write) -> None:
+    with atomic_write(path, "wb") as fh:
+        fig.savefig(fh, format=os.path.splitext(path)[1][1:].lower(), dpi=110)
+
+
+def cmd_demo(args, reporter: Reporter) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    import jaxmotion as jm
+
+    from . import plot
+    from ._atomic import atomic_write
+    from ._examples import CUBE_TOP_FACE, CUBE_VERTICES, cube_poses, load_example
+
+    os.makedirs(args.output, exist_ok=True)
+    written = []
+    for figure in (2, 3):
+        poses = cube_poses(figure)
+        motion = jm.interpolate(poses.positions, poses.quaternions)
+        print_summary(f"cube, seven poses (paper Fig. {figure}), default estimates",
+                      summary(motion, poses.positions, poses.quaternions))
+        print_pairs(motion, None)
+        fig = plt.figure(figsize=(7, 6), layout="constrained")
+        ax = fig.add_subplot(projection="3d")
+        plot.plot_bodies(ax, motion, np.linspace(0, 6, 19) if figure == 2 else np.arange(7.0))
+        if figure == 3:
+            plot.plot_point_paths(ax, motion, CUBE_VERTICES[CUBE_TOP_FACE], color="k", linewidth=0.8)
+        ax.set_title(f"Fig. {figure}: cube through seven poses" + (", top-face corners" if figure == 3 else ""))
+        path = os.path.join(args.output, f"cube_fig{figure}.png")
+        _save(fig, path, atomic_write)
+        plt.close(fig)
+        written.append(path)
+
+    excerpt = load_example(10)
+    excerpt = type(excerpt)(*(a[:101] for a in excerpt))
+    for tuned in (False, True):
+        with reporter.stage("tuning (compiles first, about a minute)" if tuned else "interpolating"):
+            motion = (jm.tune if tuned else jm.interpolate)(excerpt.positions, excerpt.quaternions)
+        label = "tuned" if tuned else "default estimates"
+        print_summary(f"TUM freiburg1_xyz ground truth, every 10th pose, first 101 poses, {label}",
+                      summary(motion, excerpt.positions, excerpt.quaternions))
+        path = os.path.join(args.output, f"tum_{'tuned' if tuned else 'default'}.png")
+        plot_overview(motion, excerpt, path, title=f"TUM freiburg1_xyz excerpt, {label}")
+        written.append(path)
+    print("wrote " + ", ".join(written))
+    return 0
+
+
+# --- entry point ------------------------------------------------------------------------
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="jaxmotion",
+        description="G1 quartic rational spline motions through poses (Jüttler, Krajnc, Žagar).",
+        epilog="Poses: TUM 'timestamp tx ty tz qx qy qz qw', EuRoC CSV (ns, scalar-first) or CSV with a header "
+               "x,y,z,qw,qx,qy,qz (any order). Outputs are written atomically.")
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                        help="progress on stderr (default: when stderr is a terminal)")
+    sub = parser.add_subparsers(dest="command", metavar="{demo,interpolate,check}")
+
+    demo = sub.add_parser("demo", parents=[common], help="the paper's cube experiment and a real trajectory, as PNGs")
+    demo.add_argument("-o", "--output", default="jaxmotion-demo", metavar="DIR",
+                      help="folder for the PNGs (default ./jaxmotion-demo)")
+
+    def pose_input(p):
+        p.add_argument("input", metavar="INPUT", help="pose file")
+        p.add_argument("--format", choices=FORMATS, help="file format (default: detected from the content)")
+        p.add_argument("--stride", type=_positive, default=1, metavar="K", help="use every K-th pose")
+        p.add_argument("--trim", action="store_true", help="drop the last pose if the count is even")
+        p.add_argument("--tune", action="store_true", help="tune the tangents (jaxmotion.tune) for admissibility")
+
+    interp = sub.add_parser("interpolate", parents=[common], help="build the motion through a pose file and write it")
+    pose_input(interp)
+    interp.add_argument("-o", "--output", required=True, metavar="OUT", help="motion file, .npz or .json")
+    interp.add_argument("--samples", type=_positive, default=0, metavar="N",
+                        help="sample N poses evenly over the parameter range [0, 2m]")
+    interp.add_argument("--samples-out", metavar="POSES.csv",
+                        help="CSV for the samples: t,x,y,z,qw,qx,qy,qz (t the knot parameter, scalar first)")
+    interp.add_argument("--plot", metavar="FIG.png", help="overview figure (.png, .pdf or .svg)")
+
+    check = sub.add_parser("check", parents=[common],
+                           help="per-pair admissibility report; writes nothing (exit 3 if inadmissible)")
+    pose_input(check)
+    check.add_argument("--all", action="store_true", help="list every pair (default: all if <= 50, else "
+                                                          "the first 20 inadmissible)")
+    return parser
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return EXIT_USAGE
+    import jax
+
+    jax.config.update("jax_enable_x64", True)  # the CLI is an application: it may choose float64
+    reporter = Reporter(sys.stderr.isatty() if args.progress is None else args.progress)
+    command = {"demo": cmd_demo, "interpolate": cmd_interpolate, "check": cmd_check}[args.command]
+    try:
+        return command(args, reporter)
+    except UserError as err:
+        print(f"jaxmotion: error: {err}", file=sys.stderr)
+        return EXIT_ERROR
+    except OSError as err:
+        print(f"jaxmotion: error: {err.filename or ''}: {err.strerror or err}", file=sys.stderr)
+        return EXIT_ERROR

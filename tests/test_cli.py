@@ -1,0 +1,163 @@
+"""The jaxmotion command end to end: real files in, motion files, samples and figures out;
+every malformed-input case gives one line naming file and line, exit 1, and no output."""
+
+import os
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import jaxmotion as jm
+from jaxmotion._cli import detect_format, main
+from jaxmotion._examples import cube_poses, example_path
+from jaxmotion._storage import read_motion
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def tum_excerpt(tmp_path_factory):
+    """The first 101 data lines of the bundled TUM file at stride 10 (same shape as the demo)."""
+    with open(example_path()) as fh:
+        lines = fh.read().splitlines()
+    header = [ln for ln in lines if ln.startswith("#")]
+    data = [ln for ln in lines if ln and not ln.startswith("#")][::10][:101]
+    path = tmp_path_factory.mktemp("tum") / "excerpt.txt"
+    path.write_text("\n".join(header + data) + "\n")
+    return path
+
+
+def _euroc_file(path, poses):
+    with open(path, "w") as fh:
+        fh.write("#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z [], "
+                 "v_x\n")
+        for t, p, q in zip(poses.times, poses.positions, poses.quaternions):
+            fh.write(f"{int(1403636579758555392 + t * 5e6)}," + ",".join(repr(float(x)) for x in (*p, *q)) + ",0.1\n")
+
+
+def _eval(motion, t):
+    return np.asarray(motion.position(t)), np.asarray(motion.quaternion(t))
+
+
+def test_interpolate_tum_file_end_to_end(tum_excerpt, tmp_path, capsys):
+    out, samples, fig = tmp_path / "m.npz", tmp_path / "s.csv", tmp_path / "f.png"
+    rc = main(["interpolate", str(tum_excerpt), "-o", str(out), "--samples", "33", "--samples-out", str(samples),
+               "--plot", str(fig)])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "101      50" in text and "status:" in text
+    stored = read_motion(out)
+    poses = jm.read_tum(tum_excerpt)
+    ref = jm.interpolate(poses.positions, poses.quaternions)
+    t = np.linspace(0, 100, 257)
+    for a, b in zip(_eval(stored.motion, t), _eval(ref, t)):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(stored.poses.positions, poses.positions)
+    np.testing.assert_array_equal(stored.poses.times, poses.times)
+    back = jm.read_csv(samples)
+    ts = np.linspace(0, 100, 33)
+    np.testing.assert_array_equal(back.times, ts)
+    np.testing.assert_allclose(back.positions, np.asarray(ref.position(ts)), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(back.quaternions, np.asarray(ref.quaternion(ts)), rtol=0, atol=1e-15)
+    assert fig.read_bytes()[:8] == PNG
+    assert sorted(os.listdir(tmp_path)) == ["f.png", "m.npz", "s.csv"]  # no temporary files left
+
+
+def test_interpolate_euroc_and_scalar_last_csv(tmp_path):
+    poses = cube_poses(3)
+    euroc = tmp_path / "data.csv"
+    _euroc_file(euroc, poses)
+    assert detect_format(str(euroc)) == "euroc"
+    assert main(["interpolate", str(euroc), "-o", str(tmp_path / "e.json")]) == 0
+    csv = tmp_path / "poses.csv"
+    rows = [",".join(repr(float(x)) for x in (*p, *q[1:], q[0])) for p, q in zip(poses.positions, poses.quaternions)]
+    csv.write_text("x,y,z,qx,qy,qz,qw\n" + "\n".join(rows) + "\n")
+    assert detect_format(str(csv)) == "csv"
+    assert main(["interpolate", str(csv), "-o", str(tmp_path / "c.npz")]) == 0
+    ref = jm.interpolate(poses.positions, poses.quaternions)
+    t = np.linspace(0, 6, 61)
+    for name in ("e.json", "c.npz"):
+        got = read_motion(tmp_path / name).motion
+        for a, b in zip(_eval(got, t), _eval(ref, t)):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(read_motion(tmp_path / "e.json").poses.times - 1403636579.758555392,
+                               poses.times * 5e-3, atol=1e-6)
+
+
+def test_check_exit_codes_and_tuning(tum_excerpt, capsys):
+    assert main(["check", str(tum_excerpt)]) == 3  # default estimates leave inadmissible pairs on real data
+    report = capsys.readouterr().out
+    assert "LAMBDA_NONPOSITIVE" in report or "SIGMA_NONPOSITIVE" in report
+    assert main(["check", str(tum_excerpt), "--tune"]) == 0
+    report = capsys.readouterr().out
+    assert "50 (100.0%)" in report
+
+
+def test_demo_writes_the_figures(tmp_path, capsys):
+    assert main(["demo", "-o", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    assert text.count("3 (100.0%)") == 2  # both cube motions: all pairs admissible
+    assert "50 (100.0%)" in text  # the tuned TUM excerpt
+    for name in ("cube_fig2.png", "cube_fig3.png", "tum_default.png", "tum_tuned.png"):
+        assert (tmp_path / name).read_bytes()[:8] == PNG
+
+
+def _tum_lines(n):
+    half = 0.05 * np.arange(n)
+    return [f"{i}.0 {i * 0.1} 0 {0.01 * i * i} 0 0 {float(np.sin(a))!r} {float(np.cos(a))!r}"
+            for i, a in enumerate(half)]
+
+
+BAD_FILES = {
+    "truncated line": ("\n".join(_tum_lines(3)) + "\n4.0 0.4 0 0.1\n", r"bad.txt:4: expected 8 columns"),
+    "text in a number": ("\n".join(_tum_lines(2) + ["2.0 0.2 zero 0 0 0 0 1"]) + "\n", r"bad.txt:3: expected numbers"),
+    "NaN": ("\n".join(_tum_lines(2) + ["2.0 0.2 nan 0 0 0 0 1"]) + "\n", r"bad.txt:3: expected finite numbers"),
+    "zero quaternion": ("# c\n" + "\n".join(_tum_lines(2) + ["2.0 0.2 0 0 0 0 0 0"]) + "\n",
+                        r"bad.txt:4: zero quaternion"),
+    "too few poses": ("\n".join(_tum_lines(2)) + "\n", r"bad.txt: 2 poses; expected at least 3"),
+    "even count": ("\n".join(_tum_lines(4)) + "\n", r"bad.txt: 4 poses; expected an odd number .* --trim"),
+    "empty file": ("", r"bad.txt: 0 poses; expected at least 3"),
+}
+
+
+@pytest.mark.parametrize("case", BAD_FILES)
+def test_malformed_input_one_line_exit_1_no_output(case, tmp_path, capsys):
+    content, message = BAD_FILES[case]
+    bad = tmp_path / "bad.txt"
+    bad.write_text(content)
+    out = tmp_path / "out.npz"
+    assert main(["interpolate", str(bad), "--format", "tum", "-o", str(out), "--samples", "5",
+                 "--samples-out", str(tmp_path / "s.csv")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and err.startswith("jaxmotion: error: ")
+    assert re.search(message, err), err
+    assert sorted(os.listdir(tmp_path)) == ["bad.txt"]
+
+
+def test_even_count_with_trim_and_option_errors(tmp_path, capsys):
+    f = tmp_path / "four.txt"
+    f.write_text("\n".join(_tum_lines(4)) + "\n")
+    assert main(["check", str(f), "--trim"]) in (0, 3)
+    assert "3 poses" not in capsys.readouterr().err
+    assert main(["interpolate", str(f), "-o", str(tmp_path / "m.txt")]) == 1
+    assert "expected a file name ending in .npz or .json" in capsys.readouterr().err
+    assert main(["interpolate", str(f), "--trim", "-o", str(tmp_path / "m.npz"), "--samples", "3"]) == 1
+    assert "--samples N and --samples-out" in capsys.readouterr().err
+    assert main(["check", str(tmp_path / "missing.txt")]) == 1
+    assert "missing.txt: no such file" in capsys.readouterr().err
+    assert sorted(os.listdir(tmp_path)) == ["four.txt"]
+
+
+def test_user_error_is_one_line_without_traceback(tmp_path):
+    bad = tmp_path / "bad.txt"
+    bad.write_text("1 2 3\n")
+    run = subprocess.run([sys.executable, "-m", "jaxmotion", "check", str(bad)], capture_output=True, text=True)
+    assert run.returncode == 1
+    assert "Traceback" not in run.stderr
+    assert run.stderr.strip().splitlines() == [f"jaxmotion: error: {bad}:1: expected 8 columns "
+                                               "'timestamp tx ty tz qx qy qz qw', got 3"]
+    usage = subprocess.run([sys.executable, "-m", "jaxmotion", "check", str(bad), "--stride", "0"],
+                           capture_output=True, text=True)
+    assert usage.returncode == 2 and "expected a positive integer" in usage.stderr
