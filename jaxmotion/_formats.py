@@ -142,11 +142,12 @@ CSV_HEADER = "t,x,y,z,qw,qx,qy,qz"
 
 
 def write_csv(path: str | os.PathLike, poses: Poses) -> None:
-    """Write poses as CSV with header ``t,x,y,z,qw,qx,qy,qz`` (scalar first), 17 significant
-    digits, atomically (the file appears complete or not at all). :func:`read_csv` reads it
-    back exactly."""
+    """Write poses as CSV with header ``t,x,y,z,qw,qx,qy,qz`` (scalar first), each number in the
+    shortest form that reads back exactly, atomically (the file appears complete or not at
+    all). :func:`read_csv` reads it back exactly."""
     times = np.asarray(poses.times, dtype=np.float64).reshape(-1, 1)
     data = np.hstack([times, np.asarray(poses.positions, np.float64), np.asarray(poses.quaternions, np.float64)])
     with atomic_write(path, "w") as fh:
         fh.write(CSV_HEADER + "\n")
-        np.savetxt(fh, data, delimiter=",", fmt="%.17g")
+        for row in data.tolist():
+            fh.write(",".join(map(repr, row)) + "\n")

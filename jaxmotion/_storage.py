@@ -18,7 +18,7 @@ key                    shape                       meaning (as the :class:`Motio
 =====================  ==========================  =============================================
 
 plus ``format`` and ``version``. NPZ stores the arrays as they are (dtype kept); JSON stores
-nested lists of numbers printed with 17 significant digits, so float64 round-trips exactly.
+nested lists of numbers in their shortest exact form (Python repr), so float64 round-trips exactly.
 The tuning report of :func:`tune` is not stored.
 """
 

@@ -67,8 +67,9 @@ def plot_point_paths(ax, motion: Motion, body_points, *, samples: int = 400, **k
 
 def plot_admissibility(ax, motion: Motion, *, samples_per_segment: int = 16, poses=None, **kwargs):
     """Path of the origin coloured by its pair: green admissible, red not (3-D axes, or the
-    x-y projection on 2-D axes). ``poses`` (positions (n, 3)) are marked if given. Returns
-    the line collection."""
+    x-y projection on 2-D axes). ``poses`` (positions (n, 3)) are marked if given, and the
+    view is then fitted to them (inadmissible pairs can swing far out). Returns the line
+    collection."""
     _single(motion)
     segs = motion.num_segments
     t = np.linspace(0.0, segs, segs * samples_per_segment + 1)
@@ -81,11 +82,14 @@ def plot_admissibility(ax, motion: Motion, *, samples_per_segment: int = 16, pos
     if three_d:
         lines = Line3DCollection(pieces, colors=colors, **({"linewidths": 1.5} | kwargs))
         ax.add_collection3d(lines)
-        _fit_box(ax, v)
+        _fit_box(ax, v if poses is None else np.asarray(poses))
     else:
         lines = mcoll.LineCollection(pieces[..., :2], colors=colors, **({"linewidths": 1.5} | kwargs))
         ax.add_collection(lines)
-        ax.autoscale_view()
+        box = v if poses is None else np.asarray(poses)
+        pad = 0.05 * np.ptp(box[:, :2], axis=0).max()
+        ax.set_xlim(box[:, 0].min() - pad, box[:, 0].max() + pad)
+        ax.set_ylim(box[:, 1].min() - pad, box[:, 1].max() + pad)
         ax.set_aspect("equal", adjustable="datalim")
     if poses is not None:
         p = np.asarray(poses)
