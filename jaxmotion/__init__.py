@@ -5,6 +5,11 @@ Quaternions are scalar first (w, x, y, z) throughout; see :func:`wxyz_from_xyzw`
 
 from importlib.metadata import PackageNotFoundError, version
 
+from ._contact import Crossings as Crossings
+from ._contact import crossings as crossings
+from ._contact import crossings_moving_plane as crossings_moving_plane
+from ._contact import first_contact as first_contact
+from ._contact import first_contact_moving_plane as first_contact_moving_plane
 from ._diagnostics import G1Check as G1Check
 from ._diagnostics import g1_check as g1_check
 from ._diagnostics import interpolation_error as interpolation_error

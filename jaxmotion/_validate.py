@@ -10,7 +10,8 @@ ZERO_QUATERNION_NORM = 1e-6
 """Quaternions with |Q| below this are rejected as zero (they define no rotation)."""
 
 
-def _is_concrete(x) -> bool:
+def is_concrete(x) -> bool:
+    """True unless ``x`` is a tracer (inside jit, vmap or grad)."""
     return not isinstance(x, jax.core.Tracer)
 
 
@@ -27,7 +28,7 @@ def as_float_array(x, name: str, dtype=None) -> jax.Array:
 
 
 def _check_finite(arr, name: str, axis_names: str) -> None:
-    if not _is_concrete(arr):
+    if not is_concrete(arr):
         return
     bad = ~np.isfinite(np.asarray(arr))
     if bad.any():
@@ -89,7 +90,7 @@ def prepare_inputs(positions, quaternions, tangents, quat_tangents, mid_tangents
         for name, arr in optional.items():
             if arr is not None:
                 _check_finite(arr, name, "batch..., index, coordinate")
-        if _is_concrete(quat):
+        if is_concrete(quat):
             norms = np.linalg.norm(np.asarray(quat), axis=-1)
             small = norms < ZERO_QUATERNION_NORM
             if small.any():

@@ -1,0 +1,143 @@
+"""Collision queries: moving body points against a fixed plane (quartic roots per segment),
+fixed points against a plane moving with the body (degree-8 roots per segment).
+
+For a body point p̂, segment j of its trajectory is N(s) / r(s) with N, r quartic
+(:meth:`Motion.point_bezier`) and r = |q|^2 > 0, so the signed distance to the plane
+n·x = offset changes sign exactly where the quartic n·N(s) - offset r(s) does. For a plane
+n̂·x̂ = d̂ fixed in the body, a fixed point X is at signed distance
+n(t)·(X - v(t)) - d̂ with n = R n̂ = M(s) n̂ / r and v = w / r, i.e. the degree-8 polynomial
+(M n̂·X) r - (M n̂)·w - d̂ r^2 over r^2 (NOTES). Both are solved by :mod:`._roots`.
+
+Parameters t are knot parameters in [0, 2m]; segment j reports its roots in (j, j+1]
+(segment 0 in [0, 1]), so a contact exactly at a knot is reported once.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Float, Int
+
+from . import _bernstein as bz
+from ._motion import Motion
+from ._roots import roots_unit_interval
+from ._validate import as_float_array, is_concrete
+
+
+class Crossings(NamedTuple):
+    """All contacts of each point with the plane, per segment: ``t (..., P, 2m, k)`` knot
+    parameters (ascending within a segment, NaN-padded; k = 4 for moving points, 8 for a
+    moving plane) and ``direction`` (same shape, int8): +1 where the signed distance goes
+    from negative to positive (leaving the side the normal points away from), -1 entering,
+    0 tangential contact (or NaN padding)."""
+
+    t: Float[Array, "*batch P segments k"]
+    direction: Int[Array, "*batch P segments k"]
+
+
+def _plane(normal, offset, dtype) -> tuple[Array, Array]:
+    normal = as_float_array(normal, "normal", dtype)
+    offset = as_float_array(offset, "offset", dtype)
+    if normal.shape != (3,):
+        raise ValueError(f"normal: expected shape (3,), got {normal.shape}; batch over planes with jax.vmap")
+    if offset.shape != ():
+        raise ValueError(f"offset: expected a scalar, got shape {offset.shape}")
+    if is_concrete(normal) and is_concrete(offset):
+        values = np.asarray(normal)
+        if not np.isfinite(values).all() or not np.isfinite(np.asarray(offset)):
+            raise ValueError(f"normal, offset: expected finite values, got {values} and {np.asarray(offset)}")
+        if not values.any():
+            raise ValueError("normal: expected a non-zero vector, got (0, 0, 0)")
+    return normal, offset
+
+
+def _points(points, dtype) -> Array:
+    points = as_float_array(points, "points", dtype)
+    if points.ndim != 2 or points.shape[-1] != 3:
+        raise ValueError(f"points: expected shape (P, 3), got {points.shape}")
+    if is_concrete(points) and not np.isfinite(np.asarray(points)).all():
+        row = int(np.argwhere(~np.isfinite(np.asarray(points)))[0, 0])
+        raise ValueError(f"points: expected finite coordinates, got {np.asarray(points)[row]} at index {row}")
+    return points
+
+
+def _to_knots(s: Array, segments: int) -> Array:
+    j = jnp.arange(segments, dtype=s.dtype).reshape((1,) * (s.ndim - 2) + (segments, 1))
+    t = s + j
+    # (j, j+1] for j > 0: a root at s = 0 belongs to the previous segment.
+    keep = (s > 0) | (j == 0)
+    return jnp.where(keep, t, jnp.nan)
+
+
+def _sort_roots(t: Array, direction: Array) -> tuple[Array, Array]:
+    order = jnp.argsort(jnp.where(jnp.isnan(t), jnp.inf, t), axis=-1)
+    return jnp.take_along_axis(t, order, -1), jnp.take_along_axis(direction, order, -1)
+
+
+def crossings(motion: Motion, points: Float[ArrayLike, "P 3"], normal: Float[ArrayLike, "3"],
+              offset: Float[ArrayLike, ""]) -> Crossings:
+    """Every parameter at which a body point ``points (P, 3)`` moving with ``motion`` meets
+    the fixed plane ``normal · x = offset`` (normal need not be unit), per segment, with
+    its direction; see :class:`Crossings`. Roots are exact to ~1e-15 in the parameter."""
+    dtype = motion.quat_control.dtype
+    normal, offset = _plane(normal, offset, dtype)
+    bez = motion.point_bezier(_points(points, dtype))  # (*batch, P, 2m, 5, 4)
+    coeffs = jnp.einsum("...k,k->...", bez[..., :3], normal) - offset * bez[..., 3]  # (..., P, 2m, 5)
+    s, direction = roots_unit_interval(coeffs)
+    t = _to_knots(s, motion.num_segments)
+    direction = jnp.where(jnp.isnan(t), jnp.int8(0), direction)
+    return Crossings(*_sort_roots(t, direction))
+
+
+def first_contact(motion: Motion, points: Float[ArrayLike, "P 3"], normal: Float[ArrayLike, "3"],
+                  offset: Float[ArrayLike, ""]) -> Float[Array, "*batch P"]:
+    """First parameter t in [0, 2m] at which each body point reaches the fixed plane
+    ``normal · x = offset``; +inf where it never does. Shape ``(*batch, P)``."""
+    c = crossings(motion, points, normal, offset)
+    first = jnp.min(jnp.where(jnp.isnan(c.t), jnp.inf, c.t), axis=(-1, -2))
+    return first
+
+
+def _quartic_product(a: Array, b: Array) -> Array:
+    """Bernstein coefficients (..., 9) of the product of two quartics a, b (..., 5)."""
+    w = bz.product_weights(4, 4)
+    terms: list[list[Array]] = [[] for _ in range(9)]
+    for i in range(5):
+        for l in range(5):
+            terms[i + l].append(w[i][l] * a[..., i] * b[..., l])
+    return jnp.stack([sum(t) for t in terms], axis=-1)
+
+
+def crossings_moving_plane(motion: Motion, normal: Float[ArrayLike, "3"], offset: Float[ArrayLike, ""],
+                           points: Float[ArrayLike, "P 3"]) -> Crossings:
+    """Every parameter at which the plane ``normal · x̂ = offset``, fixed in the moving body
+    (body coordinates x̂), passes through the fixed points ``points (P, 3)`` (world
+    coordinates), per segment: roots of a degree-8 polynomial (module docstring). Direction
+    is the sign change of the point's signed distance to the moving plane."""
+    dtype = motion.quat_control.dtype
+    normal, offset = _plane(normal, offset, dtype)
+    points = _points(points, dtype)
+    nb = len(motion.batch_shape)
+    bez = motion.point_bezier(normal)  # (*batch, 2m, 5, 4): W_k + (M n̂)_k, r_k
+    w = motion.numerator_control  # (*batch, 2m, 5, 3)
+    mn = bez[..., :3] - w  # Bernstein coefficients of M(s) n̂ = r R n̂
+    r = bez[..., 3]  # (*batch, 2m, 5)
+    mn_x = jnp.einsum("...ck,pk->...pc", mn, points)  # (*batch, 2m, P, 5)
+    mn_x = jnp.moveaxis(mn_x, -2, nb)  # (*batch, P, 2m, 5)
+    r_p = jnp.expand_dims(r, nb)
+    mn_w = sum(_quartic_product(mn[..., i], w[..., i]) for i in range(3))  # (*batch, 2m, 9)
+    coeffs = _quartic_product(mn_x, r_p) - jnp.expand_dims(mn_w + offset * _quartic_product(r, r), nb)
+    s, direction = roots_unit_interval(coeffs)
+    t = _to_knots(s, motion.num_segments)
+    direction = jnp.where(jnp.isnan(t), jnp.int8(0), direction)
+    return Crossings(*_sort_roots(t, direction))
+
+
+def first_contact_moving_plane(motion: Motion, normal: Float[ArrayLike, "3"], offset: Float[ArrayLike, ""],
+                               points: Float[ArrayLike, "P 3"]) -> Float[Array, "*batch P"]:
+    """First parameter t in [0, 2m] at which the body-fixed plane ``normal · x̂ = offset``
+    reaches each fixed point; +inf where it never does. Shape ``(*batch, P)``."""
+    c = crossings_moving_plane(motion, normal, offset, points)
+    return jnp.min(jnp.where(jnp.isnan(c.t), jnp.inf, c.t), axis=(-1, -2))

@@ -1,0 +1,201 @@
+"""Collision queries against dense sampling of the signed distance, exact roots, tangential
+contacts, contacts at knots, batching, and the root finder itself."""
+
+from math import comb
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from helpers import SmoothMotion
+
+import jaxmotion as jm
+from jaxmotion._roots import roots_unit_interval
+
+
+def _bernstein_from_roots(roots, lead=1.0):
+    a = (np.poly1d(roots, r=True) * lead).coeffs[::-1]
+    d = len(a) - 1
+    return np.array([sum(comb(k, i) / comb(d, i) * a[i] for i in range(k + 1)) for k in range(d + 1)])
+
+
+@pytest.mark.parametrize("roots,expected,direction", [
+    ([0.1, 0.3, 0.6, 0.9], [0.1, 0.3, 0.6, 0.9], [-1, 1, -1, 1]),
+    ([0.5, 0.5, 2.0, 3.0], [0.5], [0]),                       # double root: tangential
+    ([0.2, 0.2, 0.7, 0.7], [0.2, 0.7], [0, 0]),
+    ([-1.0, 2.0, 3.0, 4.0], [], []),                          # no root in [0, 1]
+    ([0.0, 0.3, 1.5, -0.5], [0.0, 0.3], [1, -1]),             # root at an end
+    ([0.5, 0.5, 0.5, 2.0], [0.5], [0]),                       # triple root: crossing, slope 0
+    ([0.11, 0.12, 0.13, 0.14, 0.5, 0.51, 0.9, 0.99], [0.11, 0.12, 0.13, 0.14, 0.5, 0.51, 0.9, 0.99], None),
+])
+def test_roots_of_known_polynomials(roots, expected, direction):
+    c = jnp.asarray(_bernstein_from_roots(roots, lead=3.0))
+    r, d = roots_unit_interval(c)
+    got = np.asarray(r)[~np.isnan(np.asarray(r))]
+    np.testing.assert_allclose(got, expected, atol=1e-7 if direction == [0] or direction == [0, 0] else 1e-12)
+    if direction is not None:
+        assert list(np.asarray(d)[: len(expected)]) == direction
+
+
+def test_random_polynomials_all_roots_found_and_exclusion_is_sound():
+    rng = np.random.default_rng(0)
+    count, found = 0, 0
+    for d in (4, 8):
+        c = rng.normal(size=(4000, d + 1))
+        r, _ = roots_unit_interval(jnp.asarray(c))
+        r = np.asarray(r)
+        a = np.array([np.polynomial.polynomial.Polynomial(np.asarray(jm._roots.bernstein_to_power(jnp.asarray(ci))))
+                      .roots() for ci in c[:400]])
+        for ci, ai, ri in zip(c[:400], a, r[:400]):
+            real = np.sort(ai.real[(np.abs(ai.imag) < 1e-9) & (ai.real >= 0) & (ai.real <= 1)])
+            got = np.sort(ri[~np.isnan(ri)])
+            count += real.size
+            found += got.size
+            np.testing.assert_allclose(got, real, atol=1e-9)
+        # exclusion (all coefficients of one sign) only where no root exists
+        one_sign = np.all(c > 0, -1) | np.all(c < 0, -1)
+        assert np.all(np.isnan(r[one_sign]))
+    assert count == found and count > 500
+
+
+def _random_motion(seed, h=0.35, n=9, batch=()):
+    rng = np.random.default_rng(seed)
+    motions = [SmoothMotion(rng) for _ in range(int(np.prod(batch)) or 1)]
+    data = [m.samples(h, n, start=0.2 * i) for i, m in enumerate(motions)]
+    pos = np.array([d[0] for d in data]).reshape(batch + (n, 3))
+    quat = np.array([d[1] for d in data]).reshape(batch + (n, 4))
+    return jm.interpolate(pos, quat, throw=False)
+
+
+def _dense_crossings(values, t):
+    """Brackets [t_i, t_{i+1}] of the sign changes of dense samples (..., T)."""
+    s = np.sign(values)
+    return [np.flatnonzero(s[k, :-1] * s[k, 1:] < 0) for k in range(values.shape[0])]
+
+
+def _bisect(f, lo, hi, iters=80):
+    flo = f(lo)
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        fm = f(mid)
+        lo, hi, flo = (mid, hi, fm) if np.sign(fm) == np.sign(flo) else (lo, mid, flo)
+    return 0.5 * (lo + hi)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_moving_points_against_dense_sampling(seed):
+    motion = _random_motion(seed)
+    rng = np.random.default_rng(100 + seed)
+    points = rng.normal(size=(24, 3))
+    normal = rng.normal(size=3)
+    centre = np.asarray(motion.position(jnp.asarray([motion.num_segments / 2.0])))[0]
+    offset = float(normal @ centre + 0.3 * rng.normal())
+    c = jm.crossings(motion, points, normal, offset)
+    t = np.linspace(0.0, motion.num_segments, 40001)
+    dist = np.asarray(motion.points(t, points)) @ normal - offset  # (T, P)
+    brackets = _dense_crossings(dist.T, t)
+    total = 0
+    for p, idx in enumerate(brackets):
+        got = np.sort(np.asarray(c.t[p]).ravel())
+        got = got[~np.isnan(got)]
+        assert got.size >= idx.size, (p, got, t[idx])  # no crossing missed
+        for i in idx:
+            f = lambda x: float(np.asarray(motion.points(jnp.asarray([x]), points[p : p + 1]))[0, 0] @ normal - offset)
+            ref = _bisect(f, t[i], t[i + 1])
+            assert np.min(np.abs(got - ref)) <= 1e-10
+            total += 1
+        # reported directions agree with the sign change
+        for tr, dr in zip(np.asarray(c.t[p]).ravel(), np.asarray(c.direction[p]).ravel()):
+            if not np.isnan(tr) and dr != 0:
+                k = np.searchsorted(t, tr)
+                if 0 < k < t.size - 1:
+                    assert np.sign(dist[min(k + 1, t.size - 1), p] - dist[k - 1, p]) == dr
+    assert total >= 8
+    first = np.asarray(jm.first_contact(motion, points, normal, offset))
+    for p, idx in enumerate(brackets):
+        if idx.size == 0 and np.isinf(first[p]):
+            continue
+        assert first[p] <= t[idx[0] + 1] if idx.size else np.isfinite(first[p])
+
+
+def test_moving_plane_against_dense_sampling():
+    motion = _random_motion(3)
+    rng = np.random.default_rng(7)
+    normal, offset = np.array([0.3, -0.5, 0.8]), 0.2
+    centres = np.asarray(motion.position(jnp.linspace(0, motion.num_segments, 9)))
+    points = centres + rng.normal(scale=1.0, size=centres.shape)
+    c = jm.crossings_moving_plane(motion, normal, offset, points)
+    t = np.linspace(0.0, motion.num_segments, 40001)
+    rot, v = np.asarray(motion.rotation(t)), np.asarray(motion.position(t))
+    n_world = np.einsum("tij,j->ti", rot, normal)
+
+    def distance(tt, x):
+        r = np.asarray(motion.rotation(jnp.asarray([tt])))[0] @ normal
+        return float(r @ (x - np.asarray(motion.position(jnp.asarray([tt])))[0]) - offset)
+
+    dist = np.einsum("ti,pi->pt", n_world, points) - np.sum(n_world * v, -1)[None] - offset
+    total = 0
+    for p, idx in enumerate(_dense_crossings(dist, t)):
+        got = np.asarray(c.t[p]).ravel()
+        got = got[~np.isnan(got)]
+        assert got.size >= idx.size
+        for i in idx:
+            ref = _bisect(lambda x: distance(x, points[p]), t[i], t[i + 1])
+            assert np.min(np.abs(got - ref)) <= 1e-10
+            total += 1
+    assert total >= 3
+    first = np.asarray(jm.first_contact_moving_plane(motion, normal, offset, points))
+    assert first.shape == (9,) and np.all((first >= 0) | np.isinf(first))
+
+
+def test_tangential_contact_and_contact_at_a_knot():
+    motion = _random_motion(4)
+    normal = np.array([0.0, 0.0, 1.0])
+    point = np.zeros((1, 3))
+    # the origin's height has a local extremum inside a segment: touch the plane there
+    t = np.linspace(0.0, motion.num_segments, 200001)
+    z = np.asarray(motion.position(t))[:, 2]
+    interior = np.flatnonzero(np.diff(np.sign(np.diff(z))) != 0)[0] + 1
+    f = lambda x: float(np.asarray(motion.velocity(jnp.asarray([x])))[0, 2])
+    t_touch = _bisect(f, t[interior - 1], t[interior + 1])
+    z_touch = float(np.asarray(motion.position(jnp.asarray([t_touch])))[0, 2])
+    c = jm.crossings(motion, point, normal, z_touch)
+    got = np.asarray(c.t[0]).ravel()
+    k = np.nanargmin(np.abs(got - t_touch))
+    assert abs(got[k] - t_touch) <= 1e-6  # a double root is determined to ~sqrt(eps)
+    assert np.asarray(c.direction[0]).ravel()[k] == 0
+    # on the plane exactly at knot 2: reported once, at t = 2
+    z_knot = float(np.asarray(motion.position(jnp.asarray([2.0])))[0, 2])
+    c = jm.crossings(motion, point, normal, z_knot)
+    got = np.asarray(c.t[0]).ravel()
+    assert np.sum(np.abs(got - 2.0) <= 1e-9) == 1
+
+
+def test_batched_equals_unbatched_and_jit():
+    motion = _random_motion(5, batch=(3,))
+    points = np.random.default_rng(1).normal(size=(5, 3))
+    normal, offset = np.array([1.0, 0.2, -0.3]), 0.1
+    batched = jm.crossings(motion, points, normal, offset)
+    for b in range(3):
+        alone = jm.crossings(jax.tree.map(lambda x: x[b], motion), points, normal, offset)
+        np.testing.assert_array_equal(np.asarray(batched.t[b]), np.asarray(alone.t))
+        np.testing.assert_array_equal(np.asarray(batched.direction[b]), np.asarray(alone.direction))
+    jitted = jax.jit(jm.first_contact)(motion, points, normal, offset)
+    np.testing.assert_allclose(np.asarray(jitted), np.asarray(jm.first_contact(motion, points, normal, offset)),
+                               rtol=0, atol=1e-12)  # jit fuses differently: equal to rounding
+    planes = jax.vmap(jm.first_contact, in_axes=(None, None, 0, 0))(motion, points, np.eye(3), np.zeros(3))
+    assert planes.shape == (3, 3, 5)
+
+
+def test_bad_inputs_name_the_argument():
+    motion = _random_motion(6)
+    with pytest.raises(ValueError, match="normal: expected shape \\(3,\\)"):
+        jm.first_contact(motion, np.zeros((2, 3)), np.ones(2), 0.0)
+    with pytest.raises(ValueError, match="normal: expected a non-zero vector"):
+        jm.first_contact(motion, np.zeros((2, 3)), np.zeros(3), 0.0)
+    with pytest.raises(ValueError, match="points: expected shape \\(P, 3\\)"):
+        jm.first_contact(motion, np.zeros(3), np.ones(3), 0.0)
+    with pytest.raises(ValueError, match="points: expected finite coordinates"):
+        jm.first_contact(motion, np.array([[0, 0, np.nan]]), np.ones(3), 0.0)
+    with pytest.raises(ValueError, match="offset: expected a scalar"):
+        jm.first_contact_moving_plane(motion, np.ones(3), np.zeros(2), np.zeros((2, 3)))
