@@ -22,7 +22,7 @@ from jaxtyping import Array, ArrayLike, Float, Int
 
 from . import _bernstein as bz
 from ._motion import Motion
-from ._roots import roots_unit_interval
+from ._roots import compact_roots, roots_unit_interval
 from ._validate import as_float_array, is_concrete
 
 
@@ -65,15 +65,30 @@ def _points(points, dtype) -> Array:
 
 def _to_knots(s: Array, segments: int) -> Array:
     j = jnp.arange(segments, dtype=s.dtype).reshape((1,) * (s.ndim - 2) + (segments, 1))
-    t = s + j
     # (j, j+1] for j > 0: a root at s = 0 belongs to the previous segment.
-    keep = (s > 0) | (j == 0)
-    return jnp.where(keep, t, jnp.nan)
+    return jnp.where((s > 0) | (j == 0), s + j, jnp.nan)
 
 
-def _sort_roots(t: Array, direction: Array) -> tuple[Array, Array]:
-    order = jnp.argsort(jnp.where(jnp.isnan(t), jnp.inf, t), axis=-1)
-    return jnp.take_along_axis(t, order, -1), jnp.take_along_axis(direction, order, -1)
+def _crossings(coeffs: Array, segments: int) -> Crossings:
+    """Crossings from Bernstein coefficients (..., 2m, k+1) of each segment's polynomial."""
+    s, direction = roots_unit_interval(coeffs, compact=False)
+    t = _to_knots(s, segments)
+    return Crossings(*compact_roots(t, jnp.where(jnp.isnan(t), jnp.int8(0), direction)))
+
+
+def _first(coeffs: Array, segments: int) -> Array:
+    """First root over all segments (..., 2m, k+1) -> (...), +inf where there is none."""
+    s, _ = roots_unit_interval(coeffs, compact=False)
+    t = _to_knots(s, segments)
+    return jnp.min(jnp.where(jnp.isnan(t), jnp.inf, t), axis=(-1, -2))
+
+
+def _point_plane_coefficients(motion: Motion, points, normal, offset) -> Array:
+    """Bernstein coefficients (*batch, P, 2m, 5) of n·N(s) - offset r(s) per point and segment."""
+    dtype = motion.quat_control.dtype
+    normal, offset = _plane(normal, offset, dtype)
+    bez = motion.point_bezier(_points(points, dtype))  # (*batch, P, 2m, 5, 4)
+    return jnp.einsum("...k,k->...", bez[..., :3], normal) - offset * bez[..., 3]
 
 
 def crossings(motion: Motion, points: Float[ArrayLike, "P 3"], normal: Float[ArrayLike, "3"],
@@ -81,23 +96,14 @@ def crossings(motion: Motion, points: Float[ArrayLike, "P 3"], normal: Float[Arr
     """Every parameter at which a body point ``points (P, 3)`` moving with ``motion`` meets
     the fixed plane ``normal · x = offset`` (normal need not be unit), per segment, with
     its direction; see :class:`Crossings`. Roots are exact to ~1e-15 in the parameter."""
-    dtype = motion.quat_control.dtype
-    normal, offset = _plane(normal, offset, dtype)
-    bez = motion.point_bezier(_points(points, dtype))  # (*batch, P, 2m, 5, 4)
-    coeffs = jnp.einsum("...k,k->...", bez[..., :3], normal) - offset * bez[..., 3]  # (..., P, 2m, 5)
-    s, direction = roots_unit_interval(coeffs)
-    t = _to_knots(s, motion.num_segments)
-    direction = jnp.where(jnp.isnan(t), jnp.int8(0), direction)
-    return Crossings(*_sort_roots(t, direction))
+    return _crossings(_point_plane_coefficients(motion, points, normal, offset), motion.num_segments)
 
 
 def first_contact(motion: Motion, points: Float[ArrayLike, "P 3"], normal: Float[ArrayLike, "3"],
                   offset: Float[ArrayLike, ""]) -> Float[Array, "*batch P"]:
     """First parameter t in [0, 2m] at which each body point reaches the fixed plane
     ``normal · x = offset``; +inf where it never does. Shape ``(*batch, P)``."""
-    c = crossings(motion, points, normal, offset)
-    first = jnp.min(jnp.where(jnp.isnan(c.t), jnp.inf, c.t), axis=(-1, -2))
-    return first
+    return _first(_point_plane_coefficients(motion, points, normal, offset), motion.num_segments)
 
 
 def _quartic_product(a: Array, b: Array) -> Array:
@@ -110,12 +116,9 @@ def _quartic_product(a: Array, b: Array) -> Array:
     return jnp.stack([sum(t) for t in terms], axis=-1)
 
 
-def crossings_moving_plane(motion: Motion, normal: Float[ArrayLike, "3"], offset: Float[ArrayLike, ""],
-                           points: Float[ArrayLike, "P 3"]) -> Crossings:
-    """Every parameter at which the plane ``normal · x̂ = offset``, fixed in the moving body
-    (body coordinates x̂), passes through the fixed points ``points (P, 3)`` (world
-    coordinates), per segment: roots of a degree-8 polynomial (module docstring). Direction
-    is the sign change of the point's signed distance to the moving plane."""
+def _plane_point_coefficients(motion: Motion, normal, offset, points) -> Array:
+    """Bernstein coefficients (*batch, P, 2m, 9) of (M n̂·X) r - (M n̂)·w - d̂ r^2 per point
+    X and segment (module docstring)."""
     dtype = motion.quat_control.dtype
     normal, offset = _plane(normal, offset, dtype)
     points = _points(points, dtype)
@@ -128,16 +131,20 @@ def crossings_moving_plane(motion: Motion, normal: Float[ArrayLike, "3"], offset
     mn_x = jnp.moveaxis(mn_x, -2, nb)  # (*batch, P, 2m, 5)
     r_p = jnp.expand_dims(r, nb)
     mn_w = sum(_quartic_product(mn[..., i], w[..., i]) for i in range(3))  # (*batch, 2m, 9)
-    coeffs = _quartic_product(mn_x, r_p) - jnp.expand_dims(mn_w + offset * _quartic_product(r, r), nb)
-    s, direction = roots_unit_interval(coeffs)
-    t = _to_knots(s, motion.num_segments)
-    direction = jnp.where(jnp.isnan(t), jnp.int8(0), direction)
-    return Crossings(*_sort_roots(t, direction))
+    return _quartic_product(mn_x, r_p) - jnp.expand_dims(mn_w + offset * _quartic_product(r, r), nb)
+
+
+def crossings_moving_plane(motion: Motion, normal: Float[ArrayLike, "3"], offset: Float[ArrayLike, ""],
+                           points: Float[ArrayLike, "P 3"]) -> Crossings:
+    """Every parameter at which the plane ``normal · x̂ = offset``, fixed in the moving body
+    (body coordinates x̂), passes through the fixed points ``points (P, 3)`` (world
+    coordinates), per segment: roots of a degree-8 polynomial (module docstring). Direction
+    is the sign change of the point's signed distance to the moving plane."""
+    return _crossings(_plane_point_coefficients(motion, normal, offset, points), motion.num_segments)
 
 
 def first_contact_moving_plane(motion: Motion, normal: Float[ArrayLike, "3"], offset: Float[ArrayLike, ""],
                                points: Float[ArrayLike, "P 3"]) -> Float[Array, "*batch P"]:
     """First parameter t in [0, 2m] at which the body-fixed plane ``normal · x̂ = offset``
     reaches each fixed point; +inf where it never does. Shape ``(*batch, P)``."""
-    c = crossings_moving_plane(motion, normal, offset, points)
-    return jnp.min(jnp.where(jnp.isnan(c.t), jnp.inf, c.t), axis=(-1, -2))
+    return _first(_plane_point_coefficients(motion, normal, offset, points), motion.num_segments)
