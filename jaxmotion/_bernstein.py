@@ -20,10 +20,15 @@ def basis(s: Float[Array, "*shape"], degree: int) -> Float[Array, "*shape n"]:
 def evaluate(control: Float[Array, "*shape n d"], s: Float[Array, "*tail"]) -> Float[Array, "*shape d"]:
     """Evaluate Bézier curves; ``s`` matches the trailing axes of ``control.shape[:-2]``."""
     degree = control.shape[-2] - 1
-    b = basis(s, degree)  # (*tail, n)
-    lead = control.ndim - 2 - s.ndim
-    b = b.reshape((1,) * lead + b.shape + (1,))
-    return jnp.sum(b * control, axis=-2)
+    s = jnp.asarray(s)[..., None]
+    lead = control.ndim - 2 - (s.ndim - 1)
+    s = s.reshape((1,) * lead + s.shape)
+    one_minus = 1.0 - s
+    # Unrolled over the control points (see _small: XLA CPU reduces short axes slowly).
+    out = one_minus**degree * control[..., 0, :]
+    for i in range(1, degree + 1):
+        out = out + comb(degree, i) * s**i * one_minus ** (degree - i) * control[..., i, :]
+    return out
 
 
 def derivative(control: Float[Array, "*shape n d"]) -> Float[Array, "*shape n-1 d"]:

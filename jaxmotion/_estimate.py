@@ -14,6 +14,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from ._quaternion import conjugate, log_unit, multiply
+from ._small import dot
 
 
 def _ghosts(x: Float[Array, "*batch n d"]) -> tuple[Array, Array]:
@@ -70,7 +71,7 @@ class ProjectedBessel(QuaternionEstimator):
 
     def __call__(self, quaternions: Float[Array, "*batch n 4"]) -> Float[Array, "*batch n 4"]:
         m = _bessel(quaternions)
-        return m - jnp.sum(m * quaternions, axis=-1, keepdims=True) * quaternions
+        return m - dot(m, quaternions, keepdims=True) * quaternions
 
 
 class LogBessel(QuaternionEstimator):

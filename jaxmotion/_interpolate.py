@@ -10,6 +10,7 @@ from . import _bernstein as bz
 from ._estimate import BesselPositions, PositionEstimator, ProjectedBessel, QuaternionEstimator
 from ._motion import Motion
 from ._pair import solve_pairs, tolerances
+from ._small import all_axis, dot
 from ._status import ADMISSIBLE_MAX, PairStatus
 from ._validate import prepare_inputs
 
@@ -94,9 +95,9 @@ def _build(
 def align_quaternions(quat: Array) -> tuple[Array, Array, Array]:
     """Normalise and sign-align (Q_{j-1}·Q_j > 0): returns (unit quaternions, signs (…, n),
     norms (…, n, 1)) such that unit = signs * quat / norms."""
-    norm = jnp.linalg.norm(quat, axis=-1, keepdims=True)
+    norm = jnp.sqrt(dot(quat, quat, keepdims=True))
     quat = quat / norm
-    dots = jnp.sum(quat[..., 1:, :] * quat[..., :-1, :], axis=-1)
+    dots = dot(quat[..., 1:, :], quat[..., :-1, :])
     flips = jnp.where(dots < 0, -1.0, 1.0).astype(quat.dtype)
     signs = jnp.concatenate([jnp.ones_like(flips[..., :1]), jnp.cumprod(flips, axis=-1)], axis=-1)
     return quat * signs[..., None], signs, norm
@@ -139,12 +140,12 @@ def assemble(
         dq_left = 2.0 * (q1r - q01) / params["rho1"][..., None]
 
         def tangential(x: Array) -> Array:
-            return x - jnp.sum(x * q1, axis=-1, keepdims=True) * q1
+            return x - dot(x, q1, keepdims=True) * q1
 
         a, b = tangential(dq_left), tangential(u_mid_estimate)
-        bb = jnp.sum(b * b, axis=-1)
+        bb = dot(b, b)
         reg = tol_c * tol_c
-        kappa = (jnp.sum(a * b, axis=-1) + reg) / (bb + reg)
+        kappa = (dot(a, b) + reg) / (bb + reg)
         kappa = jnp.where(jnp.isfinite(kappa) & (kappa > 0), kappa, 1.0)
         t_mid = kappa[..., None] * t_mid_estimate
 
@@ -160,7 +161,7 @@ def assemble(
     # A pair whose positions or tangent data are NaN/inf is flagged like bad quaternions.
     def pair_finite(x: Array) -> Array:
         x = x.reshape(x.shape[:-3] + (m, -1))
-        return jnp.all(jnp.isfinite(x), axis=-1)
+        return all_axis(jnp.isfinite(x), -1)
 
     finite = pair_finite(quat_control) & pair_finite(numerator)
     status = jnp.where(finite, status, jnp.int8(PairStatus.NONFINITE_INPUT))
@@ -185,9 +186,12 @@ def _numerators(quat_control: Array, c_a: Array, c_b: Array, d_a: Array, d_b: Ar
     positions relative to C̄, degree-elevated.
     """
     p0, p1, p2 = quat_control[..., 0, :], quat_control[..., 1, :], quat_control[..., 2, :]
-    dot = lambda a, b: jnp.sum(a * b, axis=-1, keepdims=True)  # noqa: E731
-    r0, r1, r3, r4 = dot(p0, p0), dot(p0, p1), dot(p1, p2), dot(p2, p2)
-    r2 = (2.0 * dot(p0, p2) + 4.0 * dot(p1, p1)) / 6.0
+
+    def d(a, b):
+        return dot(a, b, keepdims=True)
+
+    r0, r1, r3, r4 = d(p0, p0), d(p0, p1), d(p1, p2), d(p2, p2)
+    r2 = (2.0 * d(p0, p2) + 4.0 * d(p1, p1)) / 6.0
     dr0, dr1 = 4.0 * (r1 - r0), 4.0 * (r4 - r3)
     centre = 0.5 * (c_a + c_b)
     ra, rb = c_a - centre, c_b - centre

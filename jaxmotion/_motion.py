@@ -11,6 +11,7 @@ from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from . import _bernstein as bz
 from ._quaternion import conjugate, multiply, rotation_matrix
+from ._small import dot
 
 
 def _quad_product(a: Array, b: Array, op) -> Array:
@@ -90,7 +91,7 @@ class Motion(eqx.Module):
         """Unit quaternion (scalar first) at parameter(s) t."""
         j, s = self._locate(t)
         q = bz.evaluate(self._take(self.quat_control, j), s)
-        return q / jnp.linalg.norm(q, axis=-1, keepdims=True)
+        return q / jnp.sqrt(dot(q, q, keepdims=True))
 
     def rotation(self, t: ArrayLike) -> Float[Array, "*batch *t 3 3"]:
         """Rotation matrix R(t)."""
@@ -102,7 +103,7 @@ class Motion(eqx.Module):
         j, s = self._locate(t)
         q = bz.evaluate(self._take(self.quat_control, j), s)
         w = bz.evaluate(self._take(self.numerator_control, j), s)
-        return w / jnp.sum(q * q, axis=-1, keepdims=True)
+        return w / dot(q, q, keepdims=True)
 
     def velocity(self, t: ArrayLike) -> Float[Array, "*batch *t 3"]:
         """Linear velocity v'(t) of the origin, per unit of the knot parameter."""
@@ -129,8 +130,7 @@ class Motion(eqx.Module):
     # --- exact rational forms -------------------------------------------------------------
     def weight_control(self) -> Float[Array, "*batch segments 5"]:
         """Quartic Bernstein coefficients of r_j = |q_j|^2, the common denominator."""
-        dot = lambda a, b: jnp.sum(a * b, axis=-1, keepdims=True)  # noqa: E731
-        return _quad_product(self.quat_control, self.quat_control, dot)[..., 0]
+        return _quad_product(self.quat_control, self.quat_control, lambda a, b: dot(a, b, True))[..., 0]
 
     def point_bezier(self, body_points: ArrayLike) -> Float[Array, "*batch *p segments 5 4"]:
         """Homogeneous Bézier control points (x, y, z, weight) of body-point trajectories.
@@ -173,13 +173,13 @@ class Motion(eqx.Module):
 
 
 def _velocity(q: Array, dq: Array, w: Array, dw: Array) -> Array:
-    r = jnp.sum(q * q, axis=-1, keepdims=True)
-    dr = 2.0 * jnp.sum(q * dq, axis=-1, keepdims=True)
+    r = dot(q, q, keepdims=True)
+    dr = 2.0 * dot(q, dq, keepdims=True)
     return (dw - dr * w / r) / r
 
 
 def _angular_velocity(q: Array, dq: Array) -> Array:
-    r = jnp.sum(q * q, axis=-1, keepdims=True)
+    r = dot(q, q, keepdims=True)
     return 2.0 * multiply(dq, conjugate(q))[..., 1:] / r
 
 

@@ -97,7 +97,9 @@ def _fence(components: tuple[Array, ...]) -> Array:
     parameters of 4 pairs took 0.26 s instead of 0.1 ms, and jacobians of the tuning
     objectives seconds (measured, jax 0.10). A one-hot sum (elementwise) followed by a
     product with the identity matrix (a dot, which XLA does not fuse into loops) avoids it
-    for 2k^2 flops per element.
+    for 2k^2 flops per element. Measured alternatives (10^5 pairs): a plain stack makes the
+    construction 2x faster but a tuning call 1000x slower (115 s instead of 0.1 s); an
+    optimisation barrier does not fence on XLA CPU; a stack followed by the dot is 2x slower.
     """
     k = len(components)
     dtype = components[0].dtype
@@ -205,11 +207,17 @@ def solve_pairs(
         & (off_plane(U0) <= tol_c * jnp.maximum(n_u0, 1.0))
         & (off_plane(U2) <= tol_c * jnp.maximum(n_u2, 1.0))
     )
-    alpha1 = jnp.arctan2(_dot(Q1, e), _dot(Q1, Q0))
-    alpha2 = jnp.arctan2(_dot(Q2, e), _dot(Q2, Q0))
-    tan0 = jnp.tan(0.5 * alpha1)
-    tan1 = jnp.tan(0.5 * (alpha2 - alpha1))
-    tau2 = _lin((-jnp.sin(alpha2), Q0), (jnp.cos(alpha2), e))
+    # Angles alpha_i of Q_i = cos(alpha_i) Q0 + sin(alpha_i) e in the plane, used through
+    # half-angle tangents only: tan(a/2) = sin a / (1 + cos a), by square roots and
+    # divisions instead of atan2, tan, sin and cos. Sign-aligned poses keep |alpha| < pi.
+    x1, y1, x2, y2 = _dot(Q1, Q0), _dot(Q1, e), _dot(Q2, Q0), _dot(Q2, e)
+    r1 = jnp.sqrt(x1 * x1 + y1 * y1)
+    r2 = jnp.sqrt(x2 * x2 + y2 * y2)
+    den0 = r1 + x1
+    den1 = r1 * r2 + x1 * x2 + y1 * y2
+    tan0 = _safe_div(y1, den0, den0 > 0)
+    tan1 = _safe_div(x1 * y2 - y1 * x2, den1, den1 > 0)
+    tau2 = tuple(_safe_div(c, r2, r2 > 0) for c in _lin((-y2, Q0), (x2, e)))
     u0e = _dot(U0, e)
     u2t = _dot(U2, tau2)
     ok_t0 = jnp.abs(tan0) > tol

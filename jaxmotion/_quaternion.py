@@ -11,6 +11,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
+from ._small import dot, sum_axis
+
 
 def multiply(p: Float[ArrayLike, "*batch 4"], q: Float[ArrayLike, "*batch 4"]) -> Float[Array, "*batch 4"]:
     """Hamilton product p ⊗ q of scalar-first quaternions (broadcast over batch axes)."""
@@ -55,7 +57,7 @@ def rotate(q: Float[ArrayLike, "*batch 4"], p: Float[ArrayLike, "*batch 3"]) -> 
     p = jnp.asarray(p)
     pq = jnp.concatenate([jnp.zeros_like(p[..., :1]), p], axis=-1)
     out = multiply(multiply(q, pq), conjugate(q))[..., 1:]
-    return out / jnp.sum(q * q, axis=-1, keepdims=True)
+    return out / dot(q, q, keepdims=True)
 
 
 def wxyz_from_xyzw(q: Float[ArrayLike, "*batch 4"]) -> Float[Array, "*batch 4"]:
@@ -70,7 +72,7 @@ def xyzw_from_wxyz(q: Float[ArrayLike, "*batch 4"]) -> Float[Array, "*batch 4"]:
 
 def _safe_norm(x: Array, axis: int = -1, keepdims: bool = False) -> Array:
     """Euclidean norm whose gradient is 0 (not NaN) at x = 0 (the double-where trick)."""
-    sq = jnp.sum(x * x, axis=axis, keepdims=keepdims)
+    sq = sum_axis(x * x, axis, keepdims)
     pos = sq > 0
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
 

@@ -1,0 +1,187 @@
+"""Speed of construction and evaluation against the physical limit and against peers.
+
+    python benchmarks/bench_speed.py            # N = 10^3 ... 10^6 pairs, float64 and float32
+    python benchmarks/bench_speed.py --quick    # N <= 10^5
+
+Every figure is measured in this one run, side by side (medians of repeated calls; compile
+time reported apart, never included):
+
+- construction: ``jax.jit(jm.interpolate)`` on one motion of 2N+1 poses (default estimates)
+  vs a jitted memory copy of as many bytes as its inputs and outputs (the physical limit);
+- vs the paper's QR route for the pair step written straightforwardly in NumPy (batched
+  ``np.linalg.qr`` / ``det``; rotation parameters only, so it does less work than ours);
+- vs scipy ``RotationSpline`` built on the same 2N+1 key rotations (rotations only; ours
+  builds full rigid motions);
+- evaluation: positions + quaternions at 2N samples (jitted) vs ``RotationSpline(t)``
+  (rotations only), samples per second;
+- peak memory: XLA's buffer assignment for the compiled construction (arguments, outputs,
+  temporaries), which should grow linearly in N.
+
+Writes ``bench_speed.json`` and ``bench_speed.png`` (throughput vs N). Says which device
+ran it; runs unchanged on a GPU. Nothing here is asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+
+import jax
+
+jax.config.update("jax_enable_x64", True)  # float32 runs pass float32 arrays explicitly
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+import jaxmotion as jm  # noqa: E402
+
+
+def median_time(fn, *args, repeat: int = 7, block=jax.block_until_ready) -> float:
+    block(fn(*args))
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        block(fn(*args))
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def poses(n_pairs: int, dtype) -> tuple[np.ndarray, np.ndarray]:
+    """A smooth motion of 2N+1 poses (a helix with a tumbling rotation, tiny noise)."""
+    count = 2 * n_pairs + 1
+    s = np.linspace(0.0, 0.05 * count, count)
+    pos = np.stack([np.sin(s), np.cos(s), 0.1 * s], -1)
+    half = np.stack([0.3 * s, 0.2 * np.sin(s), 0.1 * np.cos(0.7 * s)], -1)
+    angle = np.linalg.norm(half, axis=-1, keepdims=True)
+    quat = np.concatenate([np.cos(angle), np.sin(angle) * half / angle], -1)
+    quat = quat + 1e-9 * np.random.default_rng(0).normal(size=quat.shape)
+    return pos.astype(dtype), quat.astype(dtype)
+
+
+def numpy_qr_pairs(q0, q1, q2, u0, u2):
+    """The paper's Section 4 for a batch of pairs, as a NumPy user would write it."""
+    F, _ = np.linalg.qr(np.stack([u0, q2 - q0, u2], axis=-1))  # (N, 4, 3)
+    rho1 = np.linalg.det(np.concatenate([F, q0[..., None]], -1)) / np.linalg.det(np.concatenate([F, q1[..., None]], -1))
+    dq0 = rho1[:, None] * q1 - q0
+    dq1 = q2 - rho1[:, None] * q1
+    D = np.einsum("nab,nac->nbc", F, np.stack([u0, dq0, dq1, u2], axis=-1))  # (N, 3, 4)
+    dets = [np.linalg.det(np.delete(D, i, axis=-1)) for i in range(4)]
+    with np.errstate(divide="ignore", invalid="ignore"):  # a baseline: degenerate pairs are not handled
+        sigma0, sigma2, lam1 = 2 * dets[0] / dets[1], 2 * dets[3] / dets[2], dets[1] / dets[2]
+    return rho1, sigma0, sigma2, lam1
+
+
+def peak_bytes(compiled) -> dict:
+    m = compiled.memory_analysis()
+    if m is None:
+        return {}
+    return {"argument": int(m.argument_size_in_bytes), "output": int(m.output_size_in_bytes),
+            "temp": int(m.temp_size_in_bytes)}
+
+
+def run(sizes, dtypes, results):
+    from scipy.spatial.transform import Rotation, RotationSpline
+
+    build = jax.jit(jm.interpolate)
+    copy = jax.jit(lambda x: x * 1)
+
+    def evaluate(motion, t):
+        return motion.position(t), motion.quaternion(t)
+
+    evaluate = jax.jit(evaluate)
+    for dtype in dtypes:
+        print(f"\n{np.dtype(dtype).name}")
+        print(f"{'pairs N':>9} {'compile s':>9} {'build ms':>9} {'copy ms':>8} {'/copy':>6} {'Mpairs/s':>8} "
+              f"{'numpyQR ms':>10} {'x':>6} {'scipy ms':>9} {'x/key':>6} {'eval Ms/s':>9} {'scipy Ms/s':>10} "
+              f"{'x':>6} {'temp MB':>8}")
+        for n in sizes:
+            pos_np, quat_np = poses(n, dtype)
+            pos, quat = jnp.asarray(pos_np), jnp.asarray(quat_np)
+            t0 = time.perf_counter()
+            compiled = build.lower(pos, quat).compile()
+            compile_s = time.perf_counter() - t0
+            motion = compiled(pos, quat)
+            out_bytes = sum(x.nbytes for x in jax.tree_util.tree_leaves(motion))
+            nbytes = pos.nbytes + quat.nbytes + out_bytes
+            buf = jnp.zeros(nbytes // np.dtype(dtype).itemsize, dtype)
+            t_build = median_time(compiled, pos, quat)
+            t_copy = median_time(copy, buf)
+
+            # NumPy QR route on the same pairs, with our estimated quaternion tangents.
+            q_al = np.asarray(quat_np, np.float64)
+            u = np.gradient(q_al, axis=0)[::2]  # tangent data of the right size and scale
+            args = (q_al[0:-2:2], q_al[1::2], q_al[2::2], u[:-1], u[1:])
+            t_np = median_time(numpy_qr_pairs, *args, repeat=3, block=lambda x: x)
+
+            times = np.arange(2 * n + 1, dtype=np.float64)
+            rot = Rotation.from_quat(np.roll(q_al, -1, axis=-1))  # scipy is scalar last
+            t_sp = median_time(lambda: RotationSpline(times, rot), repeat=3, block=lambda x: x)
+            ts = np.linspace(0.0, 2 * n, 2 * n, endpoint=False) + 0.37
+            spline = RotationSpline(times, rot)
+            t_sp_eval = median_time(lambda: spline(ts), repeat=3, block=lambda x: x)
+            ts_j = jnp.asarray(ts, dtype)
+            t_eval = median_time(evaluate, motion, ts_j)
+            mem = peak_bytes(compiled)
+            row = {
+                "dtype": np.dtype(dtype).name, "pairs": n, "compile_s": compile_s, "build_s": t_build,
+                "copy_s": t_copy, "bytes": int(nbytes), "ratio_copy": t_build / t_copy,
+                "numpy_qr_s": t_np, "ratio_numpy_qr": t_np / t_build,
+                "scipy_build_s": t_sp, "ratio_scipy_build_per_key": t_sp / t_build,
+                "eval_samples": int(ts.size), "eval_s": t_eval, "scipy_eval_s": t_sp_eval,
+                "ratio_scipy_eval": t_sp_eval / t_eval, "memory_bytes": mem,
+            }
+            results.append(row)
+            print(f"{n:>9} {compile_s:>9.2f} {1e3 * t_build:>9.2f} {1e3 * t_copy:>8.2f} {t_build / t_copy:>6.1f} "
+                  f"{n / t_build / 1e6:>8.2f} {1e3 * t_np:>10.1f} {t_np / t_build:>6.1f} {1e3 * t_sp:>9.1f} "
+                  f"{t_sp / t_build:>6.1f} {ts.size / t_eval / 1e6:>9.2f} {ts.size / t_sp_eval / 1e6:>10.3f} "
+                  f"{t_sp_eval / t_eval:>6.1f} {mem.get('temp', 0) / 1e6:>8.1f}")
+
+
+def plot(results, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5), layout="constrained")
+    for dtype, style in (("float64", "-"), ("float32", "--")):
+        rows = [r for r in results if r["dtype"] == dtype]
+        if not rows:
+            continue
+        n = np.array([r["pairs"] for r in rows])
+        ax.loglog(n, n / np.array([r["build_s"] for r in rows]), "o" + style, label=f"jaxmotion construction, {dtype}")
+        ax.loglog(n, n / np.array([r["copy_s"] for r in rows]), "k" + style, alpha=0.5,
+                  label=f"memory copy of the same bytes, {dtype}")
+        if dtype == "float64":
+            ax.loglog(n, n / np.array([r["numpy_qr_s"] for r in rows]), "s:", label="NumPy QR route (pair step only)")
+            ax.loglog(n, n / np.array([r["scipy_build_s"] for r in rows]), "^:",
+                      label="scipy RotationSpline on 2N+1 keys (rotations only)")
+    ax.set_xlabel("pairs N (one motion of 2N+1 poses)")
+    ax.set_ylabel("pairs per second")
+    ax.set_title(f"{jax.devices()[0].device_kind} ({jax.devices()[0].platform})")
+    ax.legend(fontsize="small")
+    fig.savefig(path, dpi=110)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--quick", action="store_true", help="N <= 10^5")
+    parser.add_argument("--out", default="bench_speed.json")
+    parser.add_argument("--plot", default="bench_speed.png")
+    args = parser.parse_args()
+    device = jax.devices()[0]
+    print(f"device: {device.device_kind} ({device.platform}), {len(jax.devices())} device(s); "
+          f"jax {jax.__version__}; {platform.processor() or platform.machine()}")
+    sizes = [10**3, 10**4, 10**5] + ([] if args.quick else [10**6])
+    results: list[dict] = []
+    run(sizes, [np.float64, np.float32], results)
+    with open(args.out, "w") as fh:
+        json.dump({"device": f"{device.device_kind} ({device.platform})", "jax": jax.__version__,
+                   "results": results}, fh, indent=1)
+    plot(results, args.plot)
+    print(f"\nwrote {args.out}, {args.plot}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,36 @@
+"""Reductions over short axes (3, 4 or 5 components) written as unrolled sums.
+
+XLA on CPU emits a reduction over a tiny trailing axis (``jnp.sum(q * q, axis=-1)`` on
+quaternions) as a separate, poorly vectorised loop, 5-20x slower than the same sum written
+as a chain of adds, which fuses with its neighbours into one pass over memory (measured on
+evaluation: positions at 2·10^5 parameters 27.6 ms with ``jnp.sum``, 1.9 ms unrolled). The
+hot paths use these instead; results are identical up to the order of the additions.
+"""
+
+from __future__ import annotations
+
+import jax
+from jaxtyping import Array
+
+
+def sum_axis(x: Array, axis: int = -1, keepdims: bool = False) -> Array:
+    """``jnp.sum(x, axis, keepdims)`` for a short static axis, as an unrolled chain of adds."""
+    axis = axis % x.ndim
+    out = jax.lax.index_in_dim(x, 0, axis, keepdims)
+    for i in range(1, x.shape[axis]):
+        out = out + jax.lax.index_in_dim(x, i, axis, keepdims)
+    return out
+
+
+def dot(a: Array, b: Array, keepdims: bool = False) -> Array:
+    """Inner product over the last axis (broadcasting), unrolled."""
+    return sum_axis(a * b, -1, keepdims)
+
+
+def all_axis(x: Array, axis: int = -1) -> Array:
+    """``jnp.all(x, axis)`` for a short static axis, unrolled."""
+    axis = axis % x.ndim
+    out = jax.lax.index_in_dim(x, 0, axis, False)
+    for i in range(1, x.shape[axis]):
+        out = out & jax.lax.index_in_dim(x, i, axis, False)
+    return out
