@@ -35,6 +35,9 @@ from ._quaternion import multiply as quaternion_multiply  # noqa: F401
 from ._quaternion import rotation_matrix as rotation_matrix
 from ._quaternion import wxyz_from_xyzw as wxyz_from_xyzw
 from ._quaternion import xyzw_from_wxyz as xyzw_from_wxyz
+from ._retime import TimedMotion as TimedMotion
+from ._retime import knot_factors as knot_factors
+from ._retime import retime as retime
 from ._status import PairStatus as PairStatus
 from ._status import describe_status as describe_status
 from ._storage import StoredMotion as StoredMotion

@@ -128,6 +128,7 @@ def detect_format(path: str) -> str:
 
 
 def read_poses(path: str, fmt: str | None, stride: int, trim: bool, reporter: Reporter):
+    """Poses of ``path`` (stride, trim and count checked) and the format read."""
     from ._formats import read_csv, read_euroc, read_tum
 
     if not os.path.isfile(path):
@@ -149,7 +150,40 @@ def read_poses(path: str, fmt: str | None, stride: int, trim: bool, reporter: Re
             raise UserError(f"{where}; expected an odd number 2m+1 of poses: pass --trim to drop the last one, "
                             "or change --stride")
         poses = type(poses)(*(a[:-1] for a in poses))
-    return poses
+    return poses, fmt
+
+
+def use_time(args, fmt: str) -> bool:
+    """--time / --no-time; by default on for TUM and EuRoC (files with real timestamps)."""
+    return args.time if args.time is not None else fmt in ("tum", "euroc")
+
+
+def retime_or_explain(motion, poses, path: str, reporter: Reporter):
+    """jm.retime through the file's timestamps; bad timestamps become a one-line UserError.
+    Returns the TimedMotion and the number of knots that are only C0."""
+    import warnings
+
+    import jaxmotion as jm
+
+    with reporter.stage("retiming (C1 in time)"):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                timed = jm.retime(motion, poses.times)
+        except ValueError as err:
+            raise UserError(f"{path}: {err}; or pass --no-time to keep the knot parameter") from None
+    return timed, int((~np.asarray(timed.c1)).sum())
+
+
+def print_time_summary(timed, c0: int) -> None:
+    knots = np.asarray(timed.c1).size
+    left, right = (np.asarray(x) for x in timed.knot_velocities())
+    c1 = np.asarray(timed.c1)
+    scale = np.maximum(np.linalg.norm(right, axis=-1), 1e-300)
+    jump = np.linalg.norm(left - right, axis=-1) / scale
+    worst = f"{jump[c1].max():.1e}" if c1.any() else "n/a"
+    print(f"  time: C1 at {knots - c0} of {knots} knots (max relative velocity jump {worst})"
+          + (f"; C0 only at {c0} knots next to inadmissible pairs (--tune makes them C1)" if c0 else ""))
 
 
 def build(poses, tune: bool, reporter: Reporter):
@@ -173,10 +207,13 @@ def _output_kind(path: str, allowed: tuple[str, ...], option: str) -> None:
 
 # --- commands ---------------------------------------------------------------------------
 def cmd_check(args, reporter: Reporter) -> int:
-    poses = read_poses(args.input, args.format, args.stride, args.trim, reporter)
+    poses, fmt = read_poses(args.input, args.format, args.stride, args.trim, reporter)
     motion = build(poses, args.tune, reporter)
+    timed = retime_or_explain(motion, poses, args.input, reporter) if use_time(args, fmt) else None
     s = summary(motion, poses.positions, poses.quaternions)
     print_summary(f"{args.input}: {'tuned' if args.tune else 'default estimates'}", s)
+    if timed is not None:
+        print_time_summary(*timed)
     print_pairs(motion, None if args.all or s["pairs"] <= 50 else 20)
     return 0 if s["admissible"] == s["pairs"] else EXIT_INADMISSIBLE
 
@@ -186,28 +223,49 @@ def cmd_interpolate(args, reporter: Reporter) -> int:
     from ._storage import write_motion
 
     _output_kind(args.output, (".npz", ".json"), "-o")
-    if (args.samples > 0) != (args.samples_out is not None):
-        raise UserError("--samples N and --samples-out POSES.csv go together: give both or neither")
+    if args.samples > 0 and args.sample_dt is not None:
+        raise UserError("--samples N and --sample-dt SECONDS exclude each other: give one")
+    if (args.samples > 0 or args.sample_dt is not None) != (args.samples_out is not None):
+        raise UserError("--samples N and --samples-out POSES.csv go together (or --sample-dt SECONDS and "
+                        "--samples-out): give both or neither")
+    if args.sample_dt is not None and args.time is False:
+        raise UserError("--sample-dt samples in time: it needs the timestamps (drop --no-time)")
     if args.samples_out is not None:
         _output_kind(args.samples_out, (".csv",), "--samples-out")
     if args.plot is not None:
         _output_kind(args.plot, (".png", ".pdf", ".svg"), "--plot")
-    poses = read_poses(args.input, args.format, args.stride, args.trim, reporter)
+    poses, fmt = read_poses(args.input, args.format, args.stride, args.trim, reporter)
+    timed_on = use_time(args, fmt) or args.sample_dt is not None
     motion = build(poses, args.tune, reporter)
+    timed = retime_or_explain(motion, poses, args.input, reporter) if timed_on else None
     with reporter.stage(f"writing {args.output}"):
         write_motion(args.output, motion, poses)
     if args.samples_out is not None:
-        t = np.linspace(0.0, motion.num_segments, args.samples)
-        write_csv(args.samples_out, Poses(t, np.asarray(motion.position(t)), np.asarray(motion.quaternion(t))))
+        if timed is not None:  # t in the file's time unit (seconds), C1 in time
+            t0, t1 = float(poses.times[0]), float(poses.times[-1])
+            if args.sample_dt is not None:
+                if not args.sample_dt > 0:
+                    raise UserError(f"--sample-dt {args.sample_dt}: expected a positive number of seconds")
+                t = t0 + args.sample_dt * np.arange(int(np.floor((t1 - t0) / args.sample_dt + 1e-9)) + 1)
+            else:
+                t = np.linspace(t0, t1, args.samples)
+            source = timed[0]
+        else:
+            t = np.linspace(0.0, motion.num_segments, args.samples)
+            source = motion
+        write_csv(args.samples_out, Poses(t, np.asarray(source.position(t)), np.asarray(source.quaternion(t))))
     if args.plot is not None:
         with reporter.stage(f"plotting {args.plot}"):
-            plot_overview(motion, poses, args.plot, title=os.path.basename(args.input))
+            plot_overview(motion, poses, args.plot, title=os.path.basename(args.input),
+                          timed=None if timed is None else timed[0])
     print_summary(f"{args.input} -> {args.output}: {'tuned' if args.tune else 'default estimates'}",
                   summary(motion, poses.positions, poses.quaternions))
+    if timed is not None:
+        print_time_summary(*timed)
     return 0
 
 
-def plot_overview(motion, poses, path: str, title: str) -> None:
+def plot_overview(motion, poses, path: str, title: str, timed=None) -> None:
     """Path coloured by admissibility, per-pair status, speed profiles; saved atomically."""
     import matplotlib
 
@@ -220,7 +278,10 @@ def plot_overview(motion, poses, path: str, title: str) -> None:
     fig = plt.figure(figsize=(11, 7), layout="constrained")
     grid = fig.add_gridspec(2, 2, height_ratios=[3, 1])
     plot.plot_admissibility(fig.add_subplot(grid[0, 0], projection="3d"), motion, poses=poses.positions)
-    plot.plot_speeds(fig.add_subplot(grid[0, 1]), motion, times=poses.times)
+    if timed is not None:
+        plot.plot_speeds(fig.add_subplot(grid[0, 1]), timed)
+    else:
+        plot.plot_speeds(fig.add_subplot(grid[0, 1]), motion, times=poses.times)
     plot.plot_status(fig.add_subplot(grid[1, :]), motion)
     fig.suptitle(title)
     _save(fig, path, atomic_write)
@@ -300,14 +361,20 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--stride", type=_positive, default=1, metavar="K", help="use every K-th pose")
         p.add_argument("--trim", action="store_true", help="drop the last pose if the count is even")
         p.add_argument("--tune", action="store_true", help="tune the tangents (jaxmotion.tune) for admissibility")
+        p.add_argument("--time", action=argparse.BooleanOptionalAction, default=None,
+                       help="retime through the file's timestamps, C1 in time (jaxmotion.retime); "
+                            "default: on for TUM and EuRoC, off for CSV")
 
     interp = sub.add_parser("interpolate", parents=[common], help="build the motion through a pose file and write it")
     pose_input(interp)
     interp.add_argument("-o", "--output", required=True, metavar="OUT", help="motion file, .npz or .json")
     interp.add_argument("--samples", type=_positive, default=0, metavar="N",
-                        help="sample N poses evenly over the parameter range [0, 2m]")
+                        help="sample N poses evenly over the time span (with --time) or over [0, 2m]")
+    interp.add_argument("--sample-dt", type=float, default=None, metavar="SECONDS",
+                        help="sample at a fixed rate in time instead, every SECONDS from the first timestamp")
     interp.add_argument("--samples-out", metavar="POSES.csv",
-                        help="CSV for the samples: t,x,y,z,qw,qx,qy,qz (t the knot parameter, scalar first)")
+                        help="CSV for the samples: t,x,y,z,qw,qx,qy,qz, scalar first; t is the time "
+                             "(with --time) or the knot parameter")
     interp.add_argument("--plot", metavar="FIG.png", help="overview figure (.png, .pdf or .svg)")
 
     check = sub.add_parser("check", parents=[common],

@@ -115,24 +115,35 @@ def plot_status(ax, motion: Motion):
     return bars
 
 
-def plot_speeds(ax, motion: Motion, *, samples: int = 1000, times=None):
+def plot_speeds(ax, motion, *, samples: int = 1000, times=None):
     """Speed |v'| and angular speed |ω| against t (per unit of the knot parameter), or
     against time when ``times (n,)`` of the poses are given (knot j at times[j], piecewise
-    linear map; derivatives per second). Returns the two lines."""
-    _single(motion)
-    t = np.linspace(0.0, motion.num_segments, samples)
-    speed = np.linalg.norm(np.asarray(motion.velocity(t)), axis=-1)
-    omega = np.linalg.norm(np.asarray(motion.angular_velocity(t)), axis=-1)
-    x, unit = t, "per unit t"
-    if times is not None:
-        times = np.asarray(times, dtype=np.float64)
-        knots = np.arange(times.size)
-        x = np.interp(t, knots, times - times[0])
-        dt = np.diff(times)[np.minimum(t.astype(int), times.size - 2)]
-        speed, omega, unit = speed / dt, omega / dt, "per second"
+    linear map: velocities jump at the knots; derivatives per second), or against time for
+    a :class:`jaxmotion.TimedMotion` (C1 in time). Returns the two lines."""
+    from ._retime import TimedMotion
+
+    if isinstance(motion, TimedMotion):
+        _single(motion.motion)
+        tau = np.linspace(float(motion.times[0]), float(motion.times[-1]), samples)
+        x = tau - tau[0]
+        speed = np.linalg.norm(np.asarray(motion.velocity(tau)), axis=-1)
+        omega = np.linalg.norm(np.asarray(motion.angular_velocity(tau)), axis=-1)
+        unit, timed = "per second, C1 in time", True
+    else:
+        _single(motion)
+        t = np.linspace(0.0, motion.num_segments, samples)
+        speed = np.linalg.norm(np.asarray(motion.velocity(t)), axis=-1)
+        omega = np.linalg.norm(np.asarray(motion.angular_velocity(t)), axis=-1)
+        x, unit, timed = t, "per unit t", times is not None
+        if times is not None:
+            times = np.asarray(times, dtype=np.float64)
+            knots = np.arange(times.size)
+            x = np.interp(t, knots, times - times[0])
+            dt = np.diff(times)[np.minimum(t.astype(int), times.size - 2)]
+            speed, omega, unit = speed / dt, omega / dt, "per second"
     (a,) = ax.plot(x, speed, label=f"speed |v'| ({unit})")
     (b,) = ax.plot(x, omega, label=f"angular speed |ω| (rad, {unit})")
-    ax.set_xlabel("time since first pose [s]" if times is not None else "knot parameter t")
+    ax.set_xlabel("time since first pose [s]" if timed else "knot parameter t")
     ax.legend(fontsize="small")
     return a, b
 

@@ -56,13 +56,55 @@ def test_interpolate_tum_file_end_to_end(tum_excerpt, tmp_path, capsys):
         np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(stored.poses.positions, poses.positions)
     np.testing.assert_array_equal(stored.poses.times, poses.times)
+    assert "time: C1 at" in text  # TUM has timestamps: retimed by default
+    back = jm.read_csv(samples)  # samples over the time span, C1 in time
+    ts = np.linspace(poses.times[0], poses.times[-1], 33)
+    np.testing.assert_array_equal(back.times, ts)
+    timed = jm.retime(ref, poses.times, warn=False)
+    np.testing.assert_allclose(back.positions, np.asarray(timed.position(ts)), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(back.quaternions, np.asarray(timed.quaternion(ts)), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(back.positions[[0, -1]], poses.positions[[0, -1]], atol=1e-12)
+    assert fig.read_bytes()[:8] == PNG
+    assert sorted(os.listdir(tmp_path)) == ["f.png", "m.npz", "s.csv"]  # no temporary files left
+
+
+def test_interpolate_in_time_at_a_fixed_rate_and_without_time(tum_excerpt, tmp_path, capsys):
+    poses = jm.read_tum(tum_excerpt)
+    ref = jm.interpolate(poses.positions, poses.quaternions)
+    samples = tmp_path / "s.csv"
+    assert main(["interpolate", str(tum_excerpt), "-o", str(tmp_path / "m.npz"), "--sample-dt", "0.05",
+                 "--samples-out", str(samples)]) == 0
+    back = jm.read_csv(samples)
+    np.testing.assert_allclose(np.diff(back.times), 0.05, atol=1e-6)
+    assert back.times[0] == poses.times[0] and back.times[-1] <= poses.times[-1] < back.times[-1] + 0.05
+    # at the timestamps of the poses the retimed motion is at the poses
+    timed = jm.retime(ref, poses.times, warn=False)
+    np.testing.assert_allclose(np.asarray(timed.position(poses.times)), poses.positions, atol=1e-12)
+    np.testing.assert_allclose(back.positions, np.asarray(timed.position(back.times)), atol=1e-15)
+    capsys.readouterr()
+    # --no-time: the knot parameter, as for CSV files without time
+    assert main(["interpolate", str(tum_excerpt), "--no-time", "-o", str(tmp_path / "m.npz"), "--samples", "33",
+                 "--samples-out", str(samples)]) == 0
+    assert "time:" not in capsys.readouterr().out
     back = jm.read_csv(samples)
     ts = np.linspace(0, 100, 33)
     np.testing.assert_array_equal(back.times, ts)
     np.testing.assert_allclose(back.positions, np.asarray(ref.position(ts)), rtol=0, atol=1e-15)
-    np.testing.assert_allclose(back.quaternions, np.asarray(ref.quaternion(ts)), rtol=0, atol=1e-15)
-    assert fig.read_bytes()[:8] == PNG
-    assert sorted(os.listdir(tmp_path)) == ["f.png", "m.npz", "s.csv"]  # no temporary files left
+    assert main(["interpolate", str(tum_excerpt), "--no-time", "-o", str(tmp_path / "m.npz"), "--sample-dt", "0.1",
+                 "--samples-out", str(samples)]) == 1
+    assert "--sample-dt samples in time" in capsys.readouterr().err
+
+
+def test_repeated_timestamps_are_a_one_line_error(tmp_path, capsys):
+    lines = _tum_lines(5)
+    lines[3] = "2.0" + lines[3][3:]  # same timestamp as line 3
+    bad = tmp_path / "bad.txt"
+    bad.write_text("\n".join(lines) + "\n")
+    assert main(["interpolate", str(bad), "-o", str(tmp_path / "m.npz")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "strictly increasing" in err and "--no-time" in err and "bad.txt" in err
+    assert sorted(os.listdir(tmp_path)) == ["bad.txt"]
+    assert main(["interpolate", str(bad), "--no-time", "-o", str(tmp_path / "m.npz")]) == 0
 
 
 def test_interpolate_euroc_and_scalar_last_csv(tmp_path):

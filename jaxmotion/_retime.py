@@ -1,0 +1,255 @@
+"""retime: a C1 motion in physical time through timestamped poses, by Möbius maps.
+
+The motion of :func:`interpolate` is G1 in its knot parameter t: at an interior knot the
+one-sided derivatives of the image X = (v, R) satisfy X'(j+) = Λ_j X'(j-), with one factor
+Λ_j for rotation and translation (Λ = λ_1 at odd knots, σ_0 / σ_2 of the neighbouring pairs
+at even knots). Segment j is reparametrised by the Möbius map
+
+    s = φ_j(u) = c_j u / (c_j u + 1 - u),   u = (τ - τ_j) / h_j ∈ [0, 1],  h_j = τ_{j+1} - τ_j,
+
+(φ_j(0) = 0, φ_j(1) = 1, φ_j'(0) = c_j, φ_j'(1) = 1 / c_j, increasing for c_j > 0). With
+a = √c_j, b = 1/√c_j, B_i^n(φ(u)) = B_i^n(u) a^i b^(n-i) / D(u)^n for D = a u + b (1 - u), so
+the quadratic quaternion piece becomes q̃(u) = Σ q_i e^{(i-1) ℓ_j} B_i^2(u) (ℓ_j = log c_j)
+up to the scalar D², which the rotation ignores, and v = w / |q|² becomes w̃ / |q̃|² with
+w̃_i = w_i e^{(i-2) ℓ_j}: the retimed motion is again rational of degree four, on the same
+segments, and :attr:`TimedMotion.motion` holds its control points.
+
+Derivatives in τ are (1/h_j) d/du, so C1 at knot j+1 is
+
+    1 / (c_j h_j) = Λ_{j+1} c_{j+1} / h_{j+1},   i.e.  ℓ_{j+1} = log h_{j+1} − log h_j − log Λ_{j+1} − ℓ_j.
+
+The chain leaves one free parameter, ℓ_0. It is chosen to keep the maps as close to the
+identity as possible: ℓ_j = d_j + (−1)^j x with d_j the chain from ℓ_0 = 0, and x minimising
+Σ ℓ_j² (x = −mean((−1)^j d_j)). Where Λ_{j+1} is not positive and finite (an inadmissible
+pair), no C1 chain crosses knot j+1: the chain restarts there (C0 kept, the knot reported
+in :attr:`TimedMotion.c1`), each piece with its own free parameter chosen the same way.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Bool, Float
+
+from ._motion import Motion, _angular_velocity, _velocity
+from ._validate import as_float_array, is_concrete
+
+
+def knot_factors(motion: Motion) -> Float[Array, "*batch knots"]:
+    """The G1 factor Λ_j at the interior knots j = 1..2m-1, from the pair parameters:
+    λ_1 of pair k at knot 2k+1, σ_0(k) / σ_2(k-1) at knot 2k."""
+    lam = motion.lam1  # (..., m)
+    even = motion.sigma0[..., 1:] / motion.sigma2[..., :-1]  # knots 2, 4, ..., 2m-2
+    m = lam.shape[-1]
+    out = jnp.zeros(lam.shape[:-1] + (2 * m - 1,), lam.dtype)
+    out = out.at[..., 0::2].set(lam)
+    return out.at[..., 1::2].set(even)
+
+
+def _chain(log_h: Array, log_factor: Array, ok: Array) -> Array:
+    """ℓ_j (…, 2m) from log h_j (…, 2m), log Λ at interior knots (…, 2m-1) and whether the
+    chain may cross each knot (…, 2m-1); one least-squares free parameter per piece."""
+
+    def step(prev, x):
+        lh_prev, lh, lf, cross = x
+        nxt = jnp.where(cross, lh - lh_prev - lf - prev, 0.0)
+        return nxt, nxt
+
+    moved = [jnp.moveaxis(a, -1, 0) for a in (log_h[..., :-1], log_h[..., 1:], log_factor, ok)]
+    first = jnp.zeros(log_h.shape[:-1], log_h.dtype)
+    _, rest = jax.lax.scan(step, first, tuple(moved))
+    d = jnp.concatenate([first[None], rest], axis=0)  # (2m, ...)
+    # start of the piece of each segment and the alternating sign relative to it
+    restart = jnp.concatenate([jnp.ones_like(ok[..., :1]), ~ok], axis=-1)  # (..., 2m)
+    j = jnp.broadcast_to(jnp.arange(log_h.shape[-1]), restart.shape)
+    start = jax.lax.cummax(jnp.where(restart, j, 0), axis=restart.ndim - 1)
+    sign = jnp.where((j - start) % 2 == 0, 1.0, -1.0).astype(log_h.dtype)
+    d = jnp.moveaxis(d, 0, -1)
+    # per piece: the sum of sign * d and the count, by cumulative sums between its ends
+    axis = d.ndim - 1
+    last = jnp.concatenate([restart[..., 1:], jnp.ones_like(restart[..., :1])], axis=-1)  # piece ends at j
+    end = jax.lax.cummin(jnp.where(last, j, log_h.shape[-1]), axis=axis, reverse=True)
+    csum = jnp.cumsum(sign * d, axis=-1)
+    before = jnp.where(start > 0, jnp.take_along_axis(csum, jnp.maximum(start - 1, 0), axis=-1), 0.0)
+    total = jnp.take_along_axis(csum, end, axis=-1) - before
+    x = -total / (end - start + 1).astype(d.dtype)
+    return d + sign * x
+
+
+def _retimed_controls(motion: Motion, ell: Array) -> Motion:
+    """Control points of the Möbius-reparametrised segments (module docstring); the tuning
+    report, if any, is not carried over."""
+    e = ell[..., None, None]
+    lead = (1,) * ell.ndim
+    quat = motion.quat_control * jnp.exp(jnp.arange(-1.0, 2.0, dtype=ell.dtype).reshape(lead + (3, 1)) * e)
+    num = motion.numerator_control * jnp.exp(jnp.arange(-2.0, 3.0, dtype=ell.dtype).reshape(lead + (5, 1)) * e)
+    return dataclasses.replace(motion, quat_control=quat, numerator_control=num, tuning=None)
+
+
+class TimedMotion(eqx.Module):
+    """A motion evaluated by physical time τ, C1 at every knot where :attr:`c1` holds.
+
+    - ``motion``: the retimed rational motion of degree four (same Motion type): segment j
+      of it is parametrised by u = (τ - τ_j) / h_j, i.e. evaluated at t = j + u; its
+      ``quat_control`` and ``numerator_control`` are the exact control points.
+    - ``times (*batch, 2m+1)``: the pose timestamps τ_j (strictly increasing).
+    - ``log_speed (*batch, 2m)``: ℓ_j = log φ_j'(0) of each segment's Möbius map (0: none).
+    - ``c1 (*batch, 2m-1)``: C1 at the interior knot (False: only C0, a non-positive or
+      non-finite G1 factor from an inadmissible pair, or bad times inside jit).
+    - ``valid_times (*batch, 2m)``: h_j > 0 and finite (False only inside jit, where
+      :func:`retime` cannot raise; such a segment is evaluated with h_j = 1).
+
+    Evaluation takes τ of any shape (seconds, or whatever unit ``times`` is in; outside
+    [τ_0, τ_2m] the end segments are extrapolated) and returns ``(*batch, *τ.shape, ...)``.
+    Velocities are per unit of τ.
+    """
+
+    motion: Motion
+    times: Float[Array, "*batch n"]
+    log_speed: Float[Array, "*batch segments"]
+    c1: Bool[Array, "*batch knots"]
+    valid_times: Bool[Array, "*batch segments"]
+
+    @property
+    def num_segments(self) -> int:
+        return self.motion.num_segments
+
+    @property
+    def batch_shape(self) -> tuple[int, ...]:
+        return self.motion.batch_shape
+
+    def _steps(self) -> Array:
+        h = jnp.diff(self.times, axis=-1)
+        return jnp.where(self.valid_times, h, 1.0)
+
+    def _local(self, tau: ArrayLike) -> tuple[Array, Array, Array]:
+        """(knot parameter t = j + u of the retimed motion, step h_j, segment j), each
+        (*batch, *τ.shape)."""
+        tau = jnp.asarray(tau, dtype=self.times.dtype)
+        nb = len(self.batch_shape)
+        times = self.times.reshape(self.batch_shape + (1,) * tau.ndim + self.times.shape[-1:])
+        tau = tau.reshape((1,) * nb + tau.shape)
+        inner = times[..., 1:-1]
+        j = jnp.sum(inner <= tau[..., None], axis=-1) if inner.shape[-1] < 64 else _search(inner, tau)
+        j = jnp.broadcast_to(j, self.batch_shape + tau.shape[nb:])
+        start = jnp.take_along_axis(jnp.broadcast_to(times, j.shape + times.shape[-1:]), j[..., None], axis=-1)[..., 0]
+        steps = self._steps().reshape(times.shape[:-1] + (-1,))
+        h = jnp.take_along_axis(jnp.broadcast_to(steps, j.shape + steps.shape[-1:]), j[..., None], axis=-1)[..., 0]
+        return j + (tau - start) / h, h, j
+
+    def _per_batch(self, fn, t: Array):
+        """fn(motion, t) with a different t (*t) for every batch element."""
+
+        def go(motion, tt, depth):
+            if depth == 0:
+                return fn(motion, tt)
+            return jax.vmap(lambda m, x: go(m, x, depth - 1))(motion, tt)
+
+        return go(self.motion, t, len(self.batch_shape))
+
+    def position(self, tau: ArrayLike) -> Float[Array, "*batch *t 3"]:
+        """Position v(τ) of the origin of the moving frame."""
+        t, _, _ = self._local(tau)
+        return self._per_batch(Motion.position, t)
+
+    def quaternion(self, tau: ArrayLike) -> Float[Array, "*batch *t 4"]:
+        """Unit quaternion (scalar first) at time(s) τ."""
+        t, _, _ = self._local(tau)
+        return self._per_batch(Motion.quaternion, t)
+
+    def rotation(self, tau: ArrayLike) -> Float[Array, "*batch *t 3 3"]:
+        """Rotation matrix R(τ)."""
+        t, _, _ = self._local(tau)
+        return self._per_batch(Motion.rotation, t)
+
+    def velocity(self, tau: ArrayLike) -> Float[Array, "*batch *t 3"]:
+        """Linear velocity dv/dτ of the origin, per unit of τ."""
+        t, h, _ = self._local(tau)
+        return self._per_batch(Motion.velocity, t) / h[..., None]
+
+    def angular_velocity(self, tau: ArrayLike) -> Float[Array, "*batch *t 3"]:
+        """Angular velocity ω(τ) in the fixed (world) frame, per unit of τ."""
+        t, h, _ = self._local(tau)
+        return self._per_batch(Motion.angular_velocity, t) / h[..., None]
+
+    def knot_velocities(self) -> tuple[Float[Array, "*batch knots 6"], Float[Array, "*batch knots 6"]]:
+        """(v', ω) per unit τ at the interior knots from the left and from the right: two
+        arrays ``(*batch, 2m-1, 6)``; equal where :attr:`c1` holds."""
+        n = self.num_segments
+        dtype = self.times.dtype
+        h = self._steps()
+
+        def side(j, s, hh):
+            q, dq, w, dw = self.motion._pieces(j, s)
+            return jnp.concatenate([_velocity(q, dq, w, dw), _angular_velocity(q, dq)], axis=-1) / hh[..., None]
+
+        left = side(jnp.arange(0, n - 1), jnp.ones(n - 1, dtype), h[..., :-1])
+        right = side(jnp.arange(1, n), jnp.zeros(n - 1, dtype), h[..., 1:])
+        return left, right
+
+
+def _search(inner: Array, tau: Array) -> Array:
+    """Segment index by binary search (long time axes), broadcasting batch and τ axes."""
+    flat_t = jnp.broadcast_to(tau, jnp.broadcast_shapes(inner.shape[:-1], tau.shape))
+    search = jnp.vectorize(lambda row, x: jnp.searchsorted(row, x, side="right"), signature="(k),()->()")
+    return search(jnp.broadcast_to(inner, flat_t.shape + inner.shape[-1:]), flat_t)
+
+
+def _check_times(times: Array, n: int) -> None:
+    if times.shape[-1] != n:
+        raise ValueError(f"times: expected {n} timestamps (one per pose, shape (..., {n})), got shape {times.shape}")
+    if not is_concrete(times):
+        return
+    values = np.asarray(times)
+    bad = ~np.isfinite(values)
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise ValueError(f"times: expected finite timestamps, got {values[idx]} at index {idx}")
+    step = np.diff(values, axis=-1)
+    if (step <= 0).any():
+        idx = tuple(int(i) for i in np.argwhere(step <= 0)[0])
+        k = idx[-1]
+        raise ValueError(
+            f"times: expected strictly increasing timestamps, got times[{k}] = {values[idx[:-1] + (k,)]!r} and "
+            f"times[{k + 1}] = {values[idx[:-1] + (k + 1,)]!r} (index {idx[:-1] + (k + 1,)}); "
+            "drop or merge repeated poses first"
+        )
+
+
+def retime(motion: Motion, times: Float[ArrayLike, "*batch n"], *, warn: bool = True) -> TimedMotion:
+    """The motion through pose j at time ``times[..., j]``, C1 in time (module docstring).
+
+    **Arguments:** a :class:`Motion` (batch shape ``*batch``) and ``times (*batch, 2m+1)``,
+    strictly increasing (checked eagerly: ``ValueError`` naming the index). ``warn``: with
+    concrete inputs, warn when some knot can only be C0 (see :attr:`TimedMotion.c1`).
+
+    **Returns:** a :class:`TimedMotion`. Traceable under jit, vmap and grad (through the
+    motion's control points and the times).
+    """
+    n = motion.num_segments + 1
+    times = as_float_array(times, "times", motion.quat_control.dtype)
+    _check_times(times, n)
+    times = jnp.broadcast_to(times, motion.batch_shape + (n,))
+    h = jnp.diff(times, axis=-1)
+    valid = jnp.isfinite(h) & (h > 0)
+    h_safe = jnp.where(valid, h, 1.0)
+    factor = knot_factors(motion)
+    ok = jnp.isfinite(factor) & (factor > 0) & valid[..., :-1] & valid[..., 1:]
+    log_factor = jnp.log(jnp.where(ok, factor, 1.0))
+    ell = _chain(jnp.log(h_safe), log_factor, ok)
+    timed = TimedMotion(motion=_retimed_controls(motion, ell), times=times, log_speed=ell, c1=ok, valid_times=valid)
+    if warn and is_concrete(ok) and not bool(np.all(np.asarray(ok))):
+        knots = np.argwhere(~np.asarray(ok))
+        shown = ", ".join(str(tuple(int(i) for i in k[:-1]) + (int(k[-1]) + 1,)) for k in knots[:10])
+        warnings.warn(
+            f"retime: {len(knots)} knot(s) cannot be C1 (non-positive G1 factor of an inadmissible pair): "
+            f"(batch..., knot) {shown}{' ...' if len(knots) > 10 else ''}; the motion is C0 there "
+            "(TimedMotion.c1). Tune the motion (jaxmotion.tune) to make every pair admissible.",
+            stacklevel=2,
+        )
+    return timed

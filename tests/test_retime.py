@@ -1,0 +1,202 @@
+"""retime: through every pose at its timestamp, C1 in time, degree kept, bad times, batching,
+gradients, and the C0 fallback at inadmissible pairs."""
+
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from helpers import SmoothMotion
+
+import jaxmotion as jm
+from jaxmotion._examples import load_example
+
+
+def _smooth(seed=0, n=13, h=0.15):
+    rng = np.random.default_rng(seed)
+    pos, quat, _, _ = SmoothMotion(rng).samples(h, n)
+    times = np.cumsum(rng.uniform(0.05, 0.3, size=n)) + 100.0  # uneven steps, seconds
+    return pos, quat, times
+
+
+def _angle(q, r):
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    r = r / np.linalg.norm(r, axis=-1, keepdims=True)
+    return 2 * np.arccos(np.clip(np.abs(np.sum(q * r, axis=-1)), 0, 1))
+
+
+def test_through_every_pose_at_its_timestamp_and_c1_at_every_knot():
+    pos, quat, times = _smooth()
+    motion = jm.interpolate(pos, quat)
+    assert bool(jnp.all(motion.admissible))
+    timed = jm.retime(motion, times)
+    assert bool(jnp.all(timed.c1))
+    assert np.abs(np.asarray(timed.position(times)) - pos).max() <= 1e-12
+    assert _angle(np.asarray(timed.quaternion(times)), quat).max() <= 1e-7  # arccos: sqrt(eps) floor
+    np.testing.assert_allclose(np.asarray(timed.rotation(times)),
+                               np.asarray(jm.rotation_matrix(jnp.asarray(quat))), atol=1e-12)
+    left, right = (np.asarray(x) for x in timed.knot_velocities())
+    rel = np.linalg.norm(left - right, axis=-1) / np.linalg.norm(right, axis=-1)
+    assert rel.max() <= 1e-9
+    # without retiming (t -> τ piecewise linear) the velocity jumps at the knots
+    h = np.diff(times)
+    left_t, right_t = (np.asarray(x)[..., :3] for x in motion.knot_derivatives())
+    plain = np.linalg.norm(right_t / h[1:, None] - left_t / h[:-1, None], axis=-1) / np.linalg.norm(right_t, axis=-1)
+    assert plain.max() > 1e-2
+
+
+def test_velocities_are_time_derivatives_and_continuous_across_knots():
+    """Independent of knot_velocities: central differences of position and rotation in τ."""
+    pos, quat, times = _smooth(seed=1)
+    timed = jm.retime(jm.interpolate(pos, quat), times)
+    tau = np.sort(np.random.default_rng(2).uniform(times[0], times[-1], 50))
+    d = 1e-6
+    fd_v = (np.asarray(timed.position(tau + d)) - np.asarray(timed.position(tau - d))) / (2 * d)
+    np.testing.assert_allclose(np.asarray(timed.velocity(tau)), fd_v, rtol=1e-6, atol=1e-6)
+    r = np.asarray(timed.rotation(tau))
+    dr = (np.asarray(timed.rotation(tau + d)) - np.asarray(timed.rotation(tau - d))) / (2 * d)
+    skew = dr @ np.swapaxes(r, -1, -2)  # Ṙ Rᵀ = [ω]x
+    omega = np.stack([skew[:, 2, 1], skew[:, 0, 2], skew[:, 1, 0]], axis=-1)
+    np.testing.assert_allclose(np.asarray(timed.angular_velocity(tau)), omega, rtol=1e-6, atol=1e-6)
+    # just before and after each interior knot: velocities agree to first order in the offset
+    eps = 1e-7
+    knots = times[1:-1]
+    for f in (timed.velocity, timed.angular_velocity):
+        below, above = np.asarray(f(knots - eps)), np.asarray(f(knots + eps))
+        assert (np.linalg.norm(above - below, axis=-1) / np.linalg.norm(above, axis=-1)).max() < 1e-5
+
+
+def test_retimed_control_points_are_the_same_motion_of_degree_four():
+    pos, quat, times = _smooth(seed=3)
+    motion = jm.interpolate(pos, quat)
+    timed = jm.retime(motion, times)
+    assert timed.motion.quat_control.shape == motion.quat_control.shape  # still quadratic / quartic
+    assert timed.motion.numerator_control.shape == motion.numerator_control.shape
+    u = np.linspace(0.0, 1.0, 11)
+    c = np.exp(np.asarray(timed.log_speed))  # φ_j'(0)
+    for j in range(motion.num_segments):
+        s = c[j] * u / (c[j] * u + 1 - u)  # the Möbius map of segment j
+        np.testing.assert_allclose(np.asarray(timed.motion.position(j + u)), np.asarray(motion.position(j + s)),
+                                   atol=1e-12)
+        np.testing.assert_allclose(np.asarray(timed.motion.rotation(j + u)), np.asarray(motion.rotation(j + s)),
+                                   atol=1e-12)
+        tau = times[j] + u * (times[j + 1] - times[j])
+        np.testing.assert_allclose(np.asarray(timed.position(tau[1:-1])), np.asarray(motion.position(j + s[1:-1])),
+                                   atol=1e-12)
+
+
+def test_free_parameter_keeps_the_maps_closest_to_identity():
+    pos, quat, times = _smooth(seed=4)
+    timed = jm.retime(jm.interpolate(pos, quat), times)
+    ell = np.asarray(timed.log_speed)
+    sign = (-1.0) ** np.arange(ell.size)
+    # any other choice ℓ + x (-1)^j of the free parameter has a larger sum of squares
+    for x in (-0.1, -1e-3, 1e-3, 0.1):
+        assert np.sum((ell + x * sign) ** 2) > np.sum(ell**2)
+    # and the chain satisfies the C1 condition exactly
+    h = np.diff(times)
+    factor = np.asarray(jm.knot_factors(timed.motion))
+    np.testing.assert_allclose(ell[1:] + ell[:-1], np.log(h[1:]) - np.log(h[:-1]) - np.log(factor), atol=1e-12)
+
+
+def test_uniform_times_and_unit_factors_give_the_identity_map():
+    pos, quat, _ = _smooth(seed=5)
+    motion = jm.interpolate(pos, quat)
+    timed = jm.retime(motion, 2.0 * np.arange(pos.shape[0]))
+    factor = np.asarray(jm.knot_factors(motion))
+    ell = np.asarray(timed.log_speed)
+    expected_sum = -np.log(factor)  # ℓ_j + ℓ_{j+1} = -log Λ for equal steps
+    np.testing.assert_allclose(ell[1:] + ell[:-1], expected_sum, atol=1e-12)
+
+
+@pytest.mark.parametrize("times,match", [
+    (lambda t: t[::-1].copy(), "strictly increasing"),
+    (lambda t: np.concatenate([t[:4], t[3:4], t[5:]]), r"times\[3\].*times\[4\]"),
+    (lambda t: t[:-1], "expected 13 timestamps"),
+    (lambda t: np.where(np.arange(t.size) == 2, np.nan, t), "finite"),
+])
+def test_bad_times_are_clear_errors(times, match):
+    pos, quat, t = _smooth()
+    motion = jm.interpolate(pos, quat)
+    with pytest.raises(ValueError, match=match):
+        jm.retime(motion, times(t))
+
+
+def test_bad_times_inside_jit_are_flagged_not_nan():
+    pos, quat, t = _smooth()
+    motion = jm.interpolate(pos, quat)
+    bad = t.copy()
+    bad[5] = bad[4]
+    timed = jax.jit(jm.retime)(motion, jnp.asarray(bad))
+    assert not bool(timed.valid_times[4]) and bool(jnp.all(timed.valid_times.at[4].set(True)))
+    assert not bool(timed.c1[3]) and not bool(timed.c1[4])
+    assert np.isfinite(np.asarray(timed.log_speed)).all()
+    assert np.isfinite(np.asarray(timed.position(jnp.linspace(t[0], t[-1], 100)))).all()
+
+
+def test_batched_equals_unbatched():
+    cases = [_smooth(seed=s) for s in (6, 7, 8)]
+    pos = np.stack([c[0] for c in cases])
+    quat = np.stack([c[1] for c in cases])
+    times = np.stack([c[2] for c in cases])
+    batched = jm.retime(jm.interpolate(pos, quat), times)
+    tau = np.linspace(100.0, 101.5, 37)
+    for k in range(3):
+        single = jm.retime(jm.interpolate(pos[k], quat[k]), times[k])
+        np.testing.assert_allclose(np.asarray(batched.log_speed[k]), np.asarray(single.log_speed), atol=1e-13)
+        for name in ("position", "quaternion", "velocity", "angular_velocity"):
+            np.testing.assert_allclose(np.asarray(getattr(batched, name)(tau))[k],
+                                       np.asarray(getattr(single, name)(tau)), atol=1e-11)
+    # many knots: the binary-search path agrees with the comparison path
+    long_pos, long_quat, _, _ = SmoothMotion(np.random.default_rng(9)).samples(0.05, 151)
+    long_times = np.cumsum(np.random.default_rng(10).uniform(0.05, 0.2, 151))
+    timed = jm.retime(jm.interpolate(long_pos, long_quat), long_times, warn=False)
+    np.testing.assert_allclose(np.asarray(timed.position(long_times)), long_pos, atol=1e-12)
+
+
+def test_gradients_are_finite_and_match_finite_differences():
+    pos, quat, times = _smooth(seed=11)
+    tau = jnp.asarray(np.linspace(times[0] + 0.01, times[-1] - 0.01, 7))
+
+    def loss(times, pos):
+        timed = jm.retime(jm.interpolate(pos, jnp.asarray(quat)), times, warn=False)
+        return jnp.sum(timed.velocity(tau) ** 2) + jnp.sum(timed.angular_velocity(tau) ** 2)
+
+    g_times, g_pos = jax.grad(loss, argnums=(0, 1))(jnp.asarray(times), jnp.asarray(pos))
+    assert np.isfinite(np.asarray(g_times)).all() and np.isfinite(np.asarray(g_pos)).all()
+    e = np.zeros_like(times)
+    e[4] = 1e-6
+    fd = (loss(jnp.asarray(times + e), jnp.asarray(pos)) - loss(jnp.asarray(times - e), jnp.asarray(pos))) / 2e-6
+    np.testing.assert_allclose(float(g_times[4]), float(fd), rtol=1e-5)
+
+
+def test_inadmissible_pair_falls_back_to_c0_and_says_so():
+    poses = load_example()
+    n = 41
+    motion = jm.interpolate(poses.positions[:n], poses.quaternions[:n])
+    factor = np.asarray(jm.knot_factors(motion))
+    assert (factor <= 0).any()  # real data: some knots have no positive G1 factor
+    with pytest.warns(UserWarning, match="cannot be C1"):
+        timed = jm.retime(motion, poses.times[:n])
+    c1 = np.asarray(timed.c1)
+    np.testing.assert_array_equal(c1, factor > 0)
+    # still through every pose at its time (C0), and C1 wherever the factor allows
+    np.testing.assert_allclose(np.asarray(timed.position(poses.times[:n])), poses.positions[:n], atol=1e-12)
+    left, right = (np.asarray(x) for x in timed.knot_velocities())
+    rel = np.linalg.norm(left - right, axis=-1) / np.linalg.norm(right, axis=-1)
+    assert rel[c1].max() <= 1e-9 and rel[~c1].min() > 1e-3
+
+
+def test_tuned_real_trajectory_is_c1_everywhere():
+    poses = load_example(stride=10)
+    n = 41  # the shape test_tune tunes too: one compilation for both
+    motion = jm.tune(poses.positions[:n], poses.quaternions[:n])
+    assert bool(jnp.all(motion.admissible))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        timed = jm.retime(motion, poses.times[:n])
+    assert bool(jnp.all(timed.c1))
+    np.testing.assert_allclose(np.asarray(timed.position(poses.times[:n])), poses.positions[:n], atol=1e-12)
+    left, right = (np.asarray(x) for x in timed.knot_velocities())
+    assert (np.linalg.norm(left - right, axis=-1) / np.linalg.norm(right, axis=-1)).max() <= 1e-9
