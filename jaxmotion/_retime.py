@@ -20,9 +20,12 @@ Derivatives in τ are (1/h_j) d/du, so C1 at knot j+1 is
 
 The chain leaves one free parameter, ℓ_0. It is chosen to keep the maps as close to the
 identity as possible: ℓ_j = d_j + (−1)^j x with d_j the chain from ℓ_0 = 0, and x minimising
-Σ ℓ_j² (x = −mean((−1)^j d_j)). Where Λ_{j+1} is not positive and finite (an inadmissible
-pair), no C1 chain crosses knot j+1: the chain restarts there (C0 kept, the knot reported
-in :attr:`TimedMotion.c1`), each piece with its own free parameter chosen the same way.
+Σ ℓ_j² (x = −mean((−1)^j d_j)). Where Λ_{j+1} is not positive (an inadmissible pair), not
+a usable ratio (outside [√ε, 1/√ε]) or comes from a pair that was not solved (the C0
+fallback of degenerate data), or where the chain, counted from its start, would reach
+|ℓ| > 6 (:data:`MAX_LOG_SPEED_STEP`), no C1 chain crosses knot j+1: the chain restarts there (C0
+kept, the knot reported in :attr:`TimedMotion.c1`), each piece with its own free parameter
+chosen the same way.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float
 
 from ._motion import Motion, _angular_velocity, _velocity
+from ._status import PairStatus
 from ._validate import as_float_array, is_concrete
 
 
@@ -51,18 +55,47 @@ def knot_factors(motion: Motion) -> Float[Array, "*batch knots"]:
     return out.at[..., 1::2].set(even)
 
 
-def _chain(log_h: Array, log_factor: Array, ok: Array) -> Array:
+def _chain_may_cross(motion: Motion, factor: Array) -> Array:
+    """Knots (…, 2m-1) where the G1 factor is a usable, positive ratio: both neighbouring
+    pairs were solved (not the C0 fallback of DEGENERATE_SUBSPACE, not NONFINITE_INPUT or
+    PADDING, whose placeholder parameters say nothing about the motion) and
+    √ε <= Λ <= 1/√ε (beyond that the one-sided derivatives differ by more than the digits
+    that define their ratio: measured on the full TUM file, factors of 1e11-1e13 left
+    velocity jumps of 0.7-48 relative)."""
+    solved = ~((motion.status == PairStatus.DEGENERATE_SUBSPACE) | (motion.status == PairStatus.NONFINITE_INPUT)
+               | (motion.status == PairStatus.PADDING))
+    seg = jnp.repeat(solved, 2, axis=-1)  # (…, 2m): the pair of each segment
+    both = seg[..., :-1] & seg[..., 1:]
+    root_eps = float(jnp.finfo(factor.dtype).eps) ** 0.5
+    usable = jnp.isfinite(factor) & (factor >= root_eps) & (factor <= 1.0 / root_eps)
+    return both & usable
+
+
+MAX_LOG_SPEED_STEP = 6.0
+"""A chain restarts (C0) where, counted from the start of its piece, |log c_j| would exceed
+this: e^6 ≈ 400 between the two ends of a segment. Farther, the scaled control points lose
+the digits of the velocity match (measured on the full TUM file: |log c| of 13-17 left
+relative velocity jumps of 5e-9 to 1e-6 at knots that were C1 on paper)."""
+
+
+def _chain(log_h: Array, log_factor: Array, ok: Array) -> tuple[Array, Array]:
     """ℓ_j (…, 2m) from log h_j (…, 2m), log Λ at interior knots (…, 2m-1) and whether the
-    chain may cross each knot (…, 2m-1); one least-squares free parameter per piece."""
+    chain may cross each knot (…, 2m-1); one least-squares free parameter per piece. Returns
+    ℓ and where the chain did cross (restarts also where |ℓ| would exceed the bound)."""
+
+    bound = MAX_LOG_SPEED_STEP
 
     def step(prev, x):
         lh_prev, lh, lf, cross = x
-        nxt = jnp.where(cross, lh - lh_prev - lf - prev, 0.0)
-        return nxt, nxt
+        nxt = lh - lh_prev - lf - prev
+        cross = cross & (jnp.abs(nxt) <= bound)  # else restart: the maps would lose the digits
+        nxt = jnp.where(cross, nxt, 0.0)
+        return nxt, (nxt, cross)
 
     moved = [jnp.moveaxis(a, -1, 0) for a in (log_h[..., :-1], log_h[..., 1:], log_factor, ok)]
     first = jnp.zeros(log_h.shape[:-1], log_h.dtype)
-    _, rest = jax.lax.scan(step, first, tuple(moved))
+    _, (rest, crossed) = jax.lax.scan(step, first, tuple(moved))
+    ok = jnp.moveaxis(crossed, 0, -1)
     d = jnp.concatenate([first[None], rest], axis=0)  # (2m, ...)
     # start of the piece of each segment and the alternating sign relative to it
     restart = jnp.concatenate([jnp.ones_like(ok[..., :1]), ~ok], axis=-1)  # (..., 2m)
@@ -78,7 +111,7 @@ def _chain(log_h: Array, log_factor: Array, ok: Array) -> Array:
     before = jnp.where(start > 0, jnp.take_along_axis(csum, jnp.maximum(start - 1, 0), axis=-1), 0.0)
     total = jnp.take_along_axis(csum, end, axis=-1) - before
     x = -total / (end - start + 1).astype(d.dtype)
-    return d + sign * x
+    return d + sign * x, ok
 
 
 def _retimed_controls(motion: Motion, ell: Array) -> Motion:
@@ -239,15 +272,16 @@ def retime(motion: Motion, times: Float[ArrayLike, "*batch n"], *, warn: bool = 
     valid = jnp.isfinite(h) & (h > 0)
     h_safe = jnp.where(valid, h, 1.0)
     factor = knot_factors(motion)
-    ok = jnp.isfinite(factor) & (factor > 0) & valid[..., :-1] & valid[..., 1:]
+    ok = _chain_may_cross(motion, factor) & valid[..., :-1] & valid[..., 1:]
     log_factor = jnp.log(jnp.where(ok, factor, 1.0))
-    ell = _chain(jnp.log(h_safe), log_factor, ok)
+    ell, ok = _chain(jnp.log(h_safe), log_factor, ok)
     timed = TimedMotion(motion=_retimed_controls(motion, ell), times=times, log_speed=ell, c1=ok, valid_times=valid)
     if warn and is_concrete(ok) and not bool(np.all(np.asarray(ok))):
         knots = np.argwhere(~np.asarray(ok))
         shown = ", ".join(str(tuple(int(i) for i in k[:-1]) + (int(k[-1]) + 1,)) for k in knots[:10])
         warnings.warn(
-            f"retime: {len(knots)} knot(s) cannot be C1 (non-positive G1 factor of an inadmissible pair): "
+            f"retime: {len(knots)} knot(s) cannot be C1 (G1 factor not positive or unusable, next to an "
+            "inadmissible or unsolved pair, or a Möbius chain past |log c| = 6): "
             f"(batch..., knot) {shown}{' ...' if len(knots) > 10 else ''}; the motion is C0 there "
             "(TimedMotion.c1). Tune the motion (jaxmotion.tune) to make every pair admissible.",
             stacklevel=2,
