@@ -134,8 +134,6 @@ class TimedMotion(eqx.Module):
     - ``log_speed (*batch, 2m)``: ℓ_j = log φ_j'(0) of each segment's Möbius map (0: none).
     - ``c1 (*batch, 2m-1)``: C1 at the interior knot (False: only C0, a non-positive or
       non-finite G1 factor from an inadmissible pair, or bad times inside jit).
-    - ``valid_times (*batch, 2m)``: h_j > 0 and finite (False only inside jit, where
-      :func:`retime` cannot raise; such a segment is evaluated with h_j = 1).
 
     Evaluation takes τ of any shape (seconds, or whatever unit ``times`` is in; outside
     [τ_0, τ_2m] the end segments are extrapolated) and returns ``(*batch, *τ.shape, ...)``.
@@ -146,7 +144,13 @@ class TimedMotion(eqx.Module):
     times: Float[Array, "*batch n"]
     log_speed: Float[Array, "*batch segments"]
     c1: Bool[Array, "*batch knots"]
-    valid_times: Bool[Array, "*batch segments"]
+
+    @property
+    def valid_times(self) -> Bool[Array, "*batch segments"]:
+        """h_j > 0 and finite (False only inside jit, where :func:`retime` cannot raise;
+        such a segment is evaluated with h_j = 1)."""
+        h = jnp.diff(self.times, axis=-1)
+        return jnp.isfinite(h) & (h > 0)
 
     @property
     def num_segments(self) -> int:
@@ -275,7 +279,7 @@ def retime(motion: Motion, times: Float[ArrayLike, "*batch n"], *, warn: bool = 
     ok = _chain_may_cross(motion, factor) & valid[..., :-1] & valid[..., 1:]
     log_factor = jnp.log(jnp.where(ok, factor, 1.0))
     ell, ok = _chain(jnp.log(h_safe), log_factor, ok)
-    timed = TimedMotion(motion=_retimed_controls(motion, ell), times=times, log_speed=ell, c1=ok, valid_times=valid)
+    timed = TimedMotion(motion=_retimed_controls(motion, ell), times=times, log_speed=ell, c1=ok)
     if warn and is_concrete(ok) and not bool(np.all(np.asarray(ok))):
         knots = np.argwhere(~np.asarray(ok))
         shown = ", ".join(str(tuple(int(i) for i in k[:-1]) + (int(k[-1]) + 1,)) for k in knots[:10])
