@@ -47,6 +47,7 @@ from ._tune import TuningReport as TuningReport
 from ._tune import default_objectives as default_objectives
 from ._tune import default_solver as default_solver
 from ._tune import tune as tune
+from ._validate import repeated_poses as repeated_poses
 
 try:
     __version__ = version("jaxmotion")

@@ -18,12 +18,13 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, ArrayLike, Float, Int
+from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from . import _bernstein as bz
 from ._motion import Motion
 from ._roots import compact_roots, roots_unit_interval
-from ._validate import as_float_array, is_concrete
+from ._small import all_axis
+from ._validate import as_float_array, check_motion, is_concrete
 
 
 class Crossings(NamedTuple):
@@ -31,10 +32,13 @@ class Crossings(NamedTuple):
     parameters (ascending within a segment, NaN-padded; k = 4 for moving points, 8 for a
     moving plane) and ``direction`` (same shape, int8): +1 where the signed distance goes
     from negative to positive (leaving the side the normal points away from), -1 entering,
-    0 tangential contact (or NaN padding)."""
+    0 tangential contact (or NaN padding). ``valid (..., P, 2m)`` is False where the
+    segment is not finite (a ``NONFINITE_INPUT`` pair): its crossings are unknown, not
+    absent."""
 
     t: Float[Array, "*batch P segments k"]
     direction: Int[Array, "*batch P segments k"]
+    valid: Bool[Array, "*batch P segments"]
 
 
 def _plane(normal, offset, dtype) -> tuple[Array, Array]:
@@ -69,22 +73,35 @@ def _to_knots(s: Array, segments: int) -> Array:
     return jnp.where((s > 0) | (j == 0), s + j, jnp.nan)
 
 
+def _segment_roots(coeffs: Array, segments: int) -> tuple[Array, Array, Array]:
+    """(knot parameters, directions, finite) of the roots of each segment's polynomial from
+    its Bernstein coefficients (..., 2m, k+1); NaN where an interval held no root."""
+    s, direction = roots_unit_interval(coeffs, compact=False)
+    finite = all_axis(jnp.isfinite(coeffs), -1)
+    return _to_knots(s, segments), direction, finite
+
+
 def _crossings(coeffs: Array, segments: int) -> Crossings:
     """Crossings from Bernstein coefficients (..., 2m, k+1) of each segment's polynomial."""
-    s, direction = roots_unit_interval(coeffs, compact=False)
-    t = _to_knots(s, segments)
-    return Crossings(*compact_roots(t, jnp.where(jnp.isnan(t), jnp.int8(0), direction)))
+    t, direction, finite = _segment_roots(coeffs, segments)
+    t = jnp.where(finite[..., None], t, jnp.nan)
+    t, direction = compact_roots(t, jnp.where(jnp.isnan(t), jnp.int8(0), direction))
+    return Crossings(t, direction, finite)
 
 
 def _first(coeffs: Array, segments: int) -> Array:
-    """First root over all segments (..., 2m, k+1) -> (...), +inf where there is none."""
-    s, _ = roots_unit_interval(coeffs, compact=False)
-    t = _to_knots(s, segments)
-    return jnp.min(jnp.where(jnp.isnan(t), jnp.inf, t), axis=(-1, -2))
+    """First root over all segments (..., 2m, k+1) -> (...): +inf where there is none, NaN
+    where a non-finite segment comes before any root (unknown)."""
+    t, _, finite = _segment_roots(coeffs, segments)
+    first = jnp.min(jnp.where(jnp.isnan(t) | ~finite[..., None], jnp.inf, t), axis=(-1, -2))
+    j = jnp.arange(segments, dtype=t.dtype)
+    first_bad = jnp.min(jnp.where(finite, jnp.inf, j), axis=-1)  # start of the first unknown segment
+    return jnp.where(first_bad < first, jnp.nan, first)
 
 
 def _point_plane_coefficients(motion: Motion, points, normal, offset) -> Array:
     """Bernstein coefficients (*batch, P, 2m, 5) of n·N(s) - offset r(s) per point and segment."""
+    check_motion(motion)
     dtype = motion.quat_control.dtype
     normal, offset = _plane(normal, offset, dtype)
     bez = motion.point_bezier(_points(points, dtype))  # (*batch, P, 2m, 5, 4)
@@ -102,7 +119,8 @@ def crossings(motion: Motion, points: Float[ArrayLike, "P 3"], normal: Float[Arr
 def first_contact(motion: Motion, points: Float[ArrayLike, "P 3"], normal: Float[ArrayLike, "3"],
                   offset: Float[ArrayLike, ""]) -> Float[Array, "*batch P"]:
     """First parameter t in [0, 2m] at which each body point reaches the fixed plane
-    ``normal · x = offset``; +inf where it never does. Shape ``(*batch, P)``."""
+    ``normal · x = offset``; +inf where it never does, NaN where the motion has a
+    non-finite (``NONFINITE_INPUT``) segment before any contact. Shape ``(*batch, P)``."""
     return _first(_point_plane_coefficients(motion, points, normal, offset), motion.num_segments)
 
 
@@ -119,6 +137,7 @@ def _quartic_product(a: Array, b: Array) -> Array:
 def _plane_point_coefficients(motion: Motion, normal, offset, points) -> Array:
     """Bernstein coefficients (*batch, P, 2m, 9) of (M n̂·X) r - (M n̂)·w - d̂ r^2 per point
     X and segment (module docstring)."""
+    check_motion(motion)
     dtype = motion.quat_control.dtype
     normal, offset = _plane(normal, offset, dtype)
     points = _points(points, dtype)
@@ -146,5 +165,6 @@ def crossings_moving_plane(motion: Motion, normal: Float[ArrayLike, "3"], offset
 def first_contact_moving_plane(motion: Motion, normal: Float[ArrayLike, "3"], offset: Float[ArrayLike, ""],
                                points: Float[ArrayLike, "P 3"]) -> Float[Array, "*batch P"]:
     """First parameter t in [0, 2m] at which the body-fixed plane ``normal · x̂ = offset``
-    reaches each fixed point; +inf where it never does. Shape ``(*batch, P)``."""
+    reaches each fixed point; +inf where it never does, NaN where the motion has a
+    non-finite segment before any contact. Shape ``(*batch, P)``."""
     return _first(_plane_point_coefficients(motion, normal, offset, points), motion.num_segments)

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from ._quaternion import conjugate, log_unit, multiply
-from ._small import dot
+from ._small import all_axis, dot
 
 
 def _ghosts(x: Float[Array, "*batch n d"]) -> tuple[Array, Array]:
@@ -36,10 +36,27 @@ def _bessel(x: Float[Array, "*batch n d"]) -> Float[Array, "*batch n d"]:
     cubic through the four end samples: m_0 = (-4 x_0 + 7 x_1 - 4 x_2 + x_3) / 2. Its error
     has the same leading term as the interior rule; the classic end m_0 = 2Δ_0 - m_1 does
     not, and leaves about half of the end pairs inadmissible on smooth data (README).
+
+    Where a sample the rule needs is NaN/inf (a missing pose), the one-sided three-point
+    rule away from it is used instead (also O(h^2)), so a missing pose spoils only the
+    pairs that contain it.
     """
     before, after = _ghosts(x)
-    ext = jnp.concatenate([before, x, after], axis=-2)
-    return 0.5 * (ext[..., 2:, :] - ext[..., :-2, :])
+    pad = jnp.full_like(x[..., :1, :], jnp.nan)
+    ext = jnp.concatenate([pad, before, x, after, pad], axis=-2)  # x_j at ext[j + 2]
+    n = x.shape[-2]
+
+    def at(k: int) -> Array:  # ext[j + k] for j = 0..n-1
+        return ext[..., k : k + n, :]
+
+    central = 0.5 * (at(3) - at(1))
+    forward = 0.5 * (-3.0 * at(2) + 4.0 * at(3) - at(4))
+    backward = 0.5 * (3.0 * at(2) - 4.0 * at(1) + at(0))
+
+    def finite(v: Array) -> Array:
+        return all_axis(jnp.isfinite(v), -1, keepdims=True)
+
+    return jnp.where(finite(central), central, jnp.where(finite(forward), forward, backward))
 
 
 class PositionEstimator(eqx.Module):

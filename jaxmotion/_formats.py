@@ -14,11 +14,11 @@ from typing import NamedTuple
 import numpy as np
 
 from ._atomic import atomic_write
+from ._quaternion import ZERO_QUATERNION_NORM
 
 Progress = Callable[[float], None]
 """Called with the fraction (0..1) of the file read so far."""
 
-ZERO_QUATERNION_NORM = 1e-6  # the same threshold as the eager checks of interpolate
 
 
 class Poses(NamedTuple):

@@ -10,9 +10,10 @@ from . import _bernstein as bz
 from ._estimate import BesselPositions, PositionEstimator, ProjectedBessel, QuaternionEstimator
 from ._motion import Motion
 from ._pair import solve_pairs, tolerances
+from ._quaternion import align_quaternions, repeated_neighbours
 from ._small import all_axis, dot
 from ._status import ADMISSIBLE_MAX, PairStatus
-from ._validate import prepare_inputs
+from ._validate import QUAT_NORM_TOLERANCE, prepare_inputs
 
 
 def interpolate(
@@ -25,14 +26,15 @@ def interpolate(
     position_estimator: PositionEstimator = BesselPositions(),
     quaternion_estimator: QuaternionEstimator = ProjectedBessel(),
     throw: bool = True,
+    quat_norm_tolerance: float | None = QUAT_NORM_TOLERANCE,
 ) -> Motion:
     """G1 rational spline motion of degree four through 2m+1 poses (Jüttler, Krajnc, Žagar).
 
     **Arguments** (leading axes ``*batch`` broadcast; n = 2m+1 odd, n >= 3):
 
     - ``positions (*batch, n, 3)``: the origins C_j.
-    - ``quaternions (*batch, n, 4)``: orientations Q_j, scalar first (w, x, y, z), any
-      non-zero norm and sign; they are normalised and sign-aligned (Q_{j-1}·Q_j > 0).
+    - ``quaternions (*batch, n, 4)``: orientations Q_j, scalar first (w, x, y, z), either
+      sign; they are normalised and sign-aligned (Q_{j-1}·Q_j > 0).
     - ``tangents (*batch, m+1, 3)``: position derivative data t_j at the even poses.
     - ``quat_tangents (*batch, m+1, 4)``: quaternion derivative data u_j at the even poses,
       given for the quaternions as passed in (they are scaled and flipped with them).
@@ -47,9 +49,13 @@ def interpolate(
       the TUM data, better at the end pairs of smooth data (README, "Tangent estimates").
       Missing odd-pose tangents are t_j = κ T_j, κ the ratio of the solved quaternion
       speed to the estimated one at pose j (NOTES), so v and q share the parametrisation.
-    - ``throw``: with concrete inputs, raise ``ValueError`` for NaN/inf values and zero
-      quaternions, naming the argument and index. Under ``jax.jit`` (or ``throw=False``)
-      the affected pairs get ``status == PairStatus.NONFINITE_INPUT`` instead.
+    - ``throw``: with concrete inputs, raise ``ValueError`` naming the argument and index
+      for NaN/inf values, zero quaternions, norms off by more than
+      ``quat_norm_tolerance`` (default 1e-2; ``None`` accepts any non-zero norm) and a pose
+      that repeats the one before it. Under ``jax.jit`` (or ``throw=False``) nothing is
+      raised: the affected pairs get ``status`` ``NONFINITE_INPUT`` or ``REPEATED_POSE``,
+      every quaternion is normalised, and the other pairs are computed as without them
+      (README, "What happens with bad input").
 
     **Returns:** a :class:`Motion` with batch shape ``*batch``. Pairs are solved
     independently; an inadmissible pair still carries a finite motion through its poses,
@@ -61,7 +67,8 @@ def interpolate(
     makes the motion equivariant under rigid changes of the fixed frame.
     """
     pos, quat, t_even, u_even, t_mid = prepare_inputs(
-        positions, quaternions, tangents, quat_tangents, mid_tangents, throw=throw
+        positions, quaternions, tangents, quat_tangents, mid_tangents, throw=throw,
+        quat_norm_tolerance=quat_norm_tolerance,
     )
     return _build(pos, quat, t_even, u_even, t_mid, position_estimator, quaternion_estimator)
 
@@ -90,17 +97,6 @@ def _build(
     else:
         motion, _ = assemble(pos, quat, t_even, u_even, t_mid)
     return motion
-
-
-def align_quaternions(quat: Array) -> tuple[Array, Array, Array]:
-    """Normalise and sign-align (Q_{j-1}·Q_j > 0): returns (unit quaternions, signs (…, n),
-    norms (…, n, 1)) such that unit = signs * quat / norms."""
-    norm = jnp.sqrt(dot(quat, quat, keepdims=True))
-    quat = quat / norm
-    dots = dot(quat[..., 1:, :], quat[..., :-1, :])
-    flips = jnp.where(dots < 0, -1.0, 1.0).astype(quat.dtype)
-    signs = jnp.concatenate([jnp.ones_like(flips[..., :1]), jnp.cumprod(flips, axis=-1)], axis=-1)
-    return quat * signs[..., None], signs, norm
 
 
 def align_quat_tangents(u_even: Array, signs: Array, norm: Array) -> Array:
@@ -164,6 +160,9 @@ def assemble(
         return all_axis(jnp.isfinite(x), -1)
 
     finite = pair_finite(quat_control) & pair_finite(numerator)
+    repeats = repeated_neighbours(pos, quat)  # (..., 2m): segment j repeats its start pose
+    repeated = repeats[..., 0::2] | repeats[..., 1::2]
+    status = jnp.where(repeated, jnp.int8(PairStatus.REPEATED_POSE), status)
     status = jnp.where(finite, status, jnp.int8(PairStatus.NONFINITE_INPUT))
 
     motion = Motion(

@@ -11,7 +11,11 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from ._small import dot, sum_axis
+from ._small import all_axis, dot, sum_axis
+
+ZERO_QUATERNION_NORM = 1e-6
+"""Quaternions with |Q| below this are zero: they define no rotation (rejected eagerly,
+flagged ``NONFINITE_INPUT`` under jit)."""
 
 
 def multiply(p: Float[ArrayLike, "*batch 4"], q: Float[ArrayLike, "*batch 4"]) -> Float[Array, "*batch 4"]:
@@ -94,3 +98,31 @@ def log_unit(q: Float[ArrayLike, "*batch 4"]) -> Float[Array, "*batch 3"]:
     # half / sin(half) -> 1 + s^2/6 for small s (w ~ 1).
     scale = jnp.where(small, (1.0 + s * s / 6.0) / jnp.where(small, w, 1.0), half / s_safe)
     return v * scale[..., None]
+
+
+def align_quaternions(quat: Array) -> tuple[Array, Array, Array]:
+    """Normalise and sign-align (Q_{j-1}·Q_j > 0): returns (unit quaternions, signs (…, n),
+    norms (…, n, 1)) such that unit = signs * quat / norms.
+
+    The norm is taken after scaling by the largest component (no overflow or underflow for
+    any finite quaternion); quaternions of norm below ``ZERO_QUATERNION_NORM`` become NaN,
+    so that their pairs are flagged ``NONFINITE_INPUT`` as the eager check would reject them.
+    """
+    big = jnp.max(jnp.abs(quat), axis=-1, keepdims=True)
+    scaled = quat / jnp.where(big > 0, big, 1.0)
+    norm = big * jnp.sqrt(dot(scaled, scaled, keepdims=True))
+    norm = jnp.where(norm >= ZERO_QUATERNION_NORM, norm, jnp.nan)
+    quat = scaled * (big / norm)
+    dots = dot(quat[..., 1:, :], quat[..., :-1, :])
+    flips = jnp.where(dots < 0, -1.0, 1.0).astype(quat.dtype)
+    signs = jnp.concatenate([jnp.ones_like(flips[..., :1]), jnp.cumprod(flips, axis=-1)], axis=-1)
+    return quat * signs[..., None], signs, norm
+
+
+def repeated_neighbours(pos: Array, quat: Array) -> Array:
+    """(…, n-1): pose j+1 repeats pose j (equal positions; unit, sign-aligned quaternions
+    equal within 4 eps in every component)."""
+    eps = float(jnp.finfo(quat.dtype).eps)
+    same_pos = all_axis(pos[..., 1:, :] == pos[..., :-1, :], -1)
+    same_quat = all_axis(jnp.abs(quat[..., 1:, :] - quat[..., :-1, :]) <= 4.0 * eps, -1)
+    return same_pos & same_quat

@@ -41,12 +41,13 @@ from jaxtyping import Array, ArrayLike, Bool, Float
 
 from ._motion import Motion, _angular_velocity, _velocity
 from ._status import PairStatus
-from ._validate import as_float_array, is_concrete
+from ._validate import as_float_array, check_motion, is_concrete
 
 
 def knot_factors(motion: Motion) -> Float[Array, "*batch knots"]:
     """The G1 factor Λ_j at the interior knots j = 1..2m-1, from the pair parameters:
     λ_1 of pair k at knot 2k+1, σ_0(k) / σ_2(k-1) at knot 2k."""
+    check_motion(motion)
     lam = motion.lam1  # (..., m)
     even = motion.sigma0[..., 1:] / motion.sigma2[..., :-1]  # knots 2, 4, ..., 2m-2
     m = lam.shape[-1]
@@ -57,13 +58,13 @@ def knot_factors(motion: Motion) -> Float[Array, "*batch knots"]:
 
 def _chain_may_cross(motion: Motion, factor: Array) -> Array:
     """Knots (…, 2m-1) where the G1 factor is a usable, positive ratio: both neighbouring
-    pairs were solved (not the C0 fallback of DEGENERATE_SUBSPACE, not NONFINITE_INPUT or
-    PADDING, whose placeholder parameters say nothing about the motion) and
+    pairs were solved (not the C0 fallback of DEGENERATE_SUBSPACE, not NONFINITE_INPUT,
+    REPEATED_POSE or PADDING, whose parameters say nothing usable about the motion) and
     √ε <= Λ <= 1/√ε (beyond that the one-sided derivatives differ by more than the digits
     that define their ratio: measured on the full TUM file, factors of 1e11-1e13 left
     velocity jumps of 0.7-48 relative)."""
     solved = ~((motion.status == PairStatus.DEGENERATE_SUBSPACE) | (motion.status == PairStatus.NONFINITE_INPUT)
-               | (motion.status == PairStatus.PADDING))
+               | (motion.status == PairStatus.PADDING) | (motion.status == PairStatus.REPEATED_POSE))
     seg = jnp.repeat(solved, 2, axis=-1)  # (…, 2m): the pair of each segment
     both = seg[..., :-1] & seg[..., 1:]
     root_eps = float(jnp.finfo(factor.dtype).eps) ** 0.5
@@ -268,6 +269,7 @@ def retime(motion: Motion, times: Float[ArrayLike, "*batch n"], *, warn: bool = 
     **Returns:** a :class:`TimedMotion`. Traceable under jit, vmap and grad (through the
     motion's control points and the times).
     """
+    check_motion(motion)
     n = motion.num_segments + 1
     times = as_float_array(times, "times", motion.quat_control.dtype)
     _check_times(times, n)

@@ -27,10 +27,10 @@ def dot(a: Array, b: Array, keepdims: bool = False) -> Array:
     return sum_axis(a * b, -1, keepdims)
 
 
-def all_axis(x: Array, axis: int = -1) -> Array:
-    """``jnp.all(x, axis)`` for a short static axis, unrolled."""
+def all_axis(x: Array, axis: int = -1, keepdims: bool = False) -> Array:
+    """``jnp.all(x, axis, keepdims)`` for a short static axis, unrolled."""
     axis = axis % x.ndim
-    out = jax.lax.index_in_dim(x, 0, axis, False)
+    out = jax.lax.index_in_dim(x, 0, axis, keepdims)
     for i in range(1, x.shape[axis]):
-        out = out & jax.lax.index_in_dim(x, i, axis, False)
+        out = out & jax.lax.index_in_dim(x, i, axis, keepdims)
     return out

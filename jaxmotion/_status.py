@@ -24,7 +24,8 @@ class PairStatus(enum.IntEnum):
     POSES_IN_SUBSPACE = 3
     """Q0, Q1, Q2 all lie in the 3-space S spanned by u0, Q2-Q0, u2: ρ1 = 1 chosen."""
     NONFINITE_INPUT = 4
-    """A pose or a tangent of the pair is NaN/inf, or a quaternion is zero."""
+    """A pose or a tangent of the pair is NaN/inf, or a quaternion is zero (norm below
+    ``ZERO_QUATERNION_NORM`` = 1e-6). Its control points may be NaN."""
     DEGENERATE_SUBSPACE = 5
     """The system (12) is singular and no closed form applies (e.g. a zero tangent u, or
     Q1 parallel to S so that ρ1 is infinite).
@@ -38,6 +39,10 @@ class PairStatus(enum.IntEnum):
     PADDING = 9
     """Not a pair of the motion: padding past its length in a ragged batch (``tune(...,
     lengths=...)``); its values are placeholders."""
+    REPEATED_POSE = 10
+    """Two consecutive poses of the pair are the same pose (equal positions, quaternions
+    equal up to sign within 4 eps): the motion would have to stop there. Remove repeats
+    (:func:`jaxmotion.repeated_poses`); the pair carries a finite motion through its poses."""
 
 
 ADMISSIBLE_MAX = PairStatus.POSES_IN_SUBSPACE

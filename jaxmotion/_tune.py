@@ -32,7 +32,7 @@ from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from ._estimate import BesselPositions, PositionEstimator, ProjectedBessel, QuaternionEstimator, _ghosts
 from ._feasibility import sweep_quat_tangents
-from ._interpolate import align_quat_tangents, align_quaternions, assemble
+from ._interpolate import align_quat_tangents, assemble
 from ._motion import Motion
 from ._objectives import (
     AccelerationEnergy,
@@ -41,8 +41,9 @@ from ._objectives import (
     TangentCloseness,
     TuningState,
 )
+from ._quaternion import align_quaternions
 from ._status import PairStatus
-from ._validate import prepare_inputs
+from ._validate import QUAT_NORM_TOLERANCE, prepare_inputs
 
 
 class TuningReport(eqx.Module):
@@ -103,6 +104,7 @@ def tune(
     lengths: Int[ArrayLike, "*batch"] | None = None,
     chunk: int = 64,
     throw: bool = True,
+    quat_norm_tolerance: float | None = QUAT_NORM_TOLERANCE,
 ) -> Motion:
     """A G1 quartic rational spline motion through 2m+1 poses with tuned tangent data.
 
@@ -134,7 +136,8 @@ def tune(
     if lengths is not None:
         lengths, positions, quaternions = _pad_ragged(lengths, positions, quaternions)
     pos, quat, t_even, u_even, t_mid = prepare_inputs(
-        positions, quaternions, tangents, quat_tangents, mid_tangents, throw=throw
+        positions, quaternions, tangents, quat_tangents, mid_tangents, throw=throw,
+        quat_norm_tolerance=quat_norm_tolerance,
     )
     if objectives is None:
         objectives = default_objectives()

@@ -5,9 +5,15 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, ArrayLike, Bool, Float
 
-ZERO_QUATERNION_NORM = 1e-6
-"""Quaternions with |Q| below this are rejected as zero (they define no rotation)."""
+from ._motion import Motion
+from ._quaternion import ZERO_QUATERNION_NORM, align_quaternions, repeated_neighbours
+
+QUAT_NORM_TOLERANCE = 1e-2
+"""Default ``quat_norm_tolerance``: quaternions are normalised; with concrete inputs a
+norm outside [1 - tol, 1 + tol] is an error, as it usually means a wrong column or unit
+(data rounded to 3-4 decimals, as in TUM files, deviate by ~1e-4)."""
 
 
 def is_concrete(x) -> bool:
@@ -20,11 +26,20 @@ def as_float_array(x, name: str, dtype=None) -> jax.Array:
         arr = jnp.asarray(x) if dtype is None else jnp.asarray(x, dtype=dtype)
     except (TypeError, ValueError) as err:
         raise TypeError(f"{name}: expected an array of numbers, got {type(x).__name__} ({err})") from None
+    if jnp.issubdtype(arr.dtype, jnp.floating) and jnp.finfo(arr.dtype).bits < 32:
+        raise TypeError(f"{name}: expected float32 or float64, got {arr.dtype}: too few digits for the rotation "
+                        "step (its condition grows like h^-3); cast with .astype(numpy.float32) or float64")
     if not jnp.issubdtype(arr.dtype, jnp.floating):
         if jnp.issubdtype(arr.dtype, jnp.complexfloating) or arr.dtype == jnp.bool_:
             raise TypeError(f"{name}: expected real floating-point numbers, got dtype {arr.dtype}")
         arr = arr.astype(jnp.zeros(()).dtype)
     return arr
+
+
+def check_motion(motion, name: str = "motion") -> None:
+    """TypeError unless ``motion`` is a :class:`jaxmotion.Motion`."""
+    if not isinstance(motion, Motion):
+        raise TypeError(f"{name}: expected a jaxmotion.Motion (from interpolate or tune), got {type(motion).__name__}")
 
 
 def _check_finite(arr, name: str, axis_names: str) -> None:
@@ -37,8 +52,13 @@ def _check_finite(arr, name: str, axis_names: str) -> None:
                          "all values must be finite (pass throw=False to get a per-pair status instead)")
 
 
-def prepare_inputs(positions, quaternions, tangents, quat_tangents, mid_tangents, *, throw: bool):
+def prepare_inputs(positions, quaternions, tangents, quat_tangents, mid_tangents, *, throw: bool,
+                   quat_norm_tolerance: float | None = QUAT_NORM_TOLERANCE):
     """Check shapes (always) and values (when concrete and ``throw``); broadcast batch axes.
+
+    Value checks: finite numbers, no zero quaternion, quaternion norms within
+    ``quat_norm_tolerance`` of 1 (``None``: any non-zero norm), no pose that repeats the
+    one before it.
 
     Returns ``(positions, quaternions, tangents, quat_tangents, mid_tangents)`` as arrays of
     one float dtype and one batch shape (optional ones stay ``None``).
@@ -91,10 +111,59 @@ def prepare_inputs(positions, quaternions, tangents, quat_tangents, mid_tangents
             if arr is not None:
                 _check_finite(arr, name, "batch..., index, coordinate")
         if is_concrete(quat):
-            norms = np.linalg.norm(np.asarray(quat), axis=-1)
-            small = norms < ZERO_QUATERNION_NORM
-            if small.any():
-                idx = tuple(int(i) for i in np.argwhere(small)[0])
-                raise ValueError(f"quaternions: zero quaternion (norm {norms[idx]:.3g}) at index {idx} "
-                                 "(batch..., pose); every pose needs an orientation")
+            _check_norms(np.asarray(quat), quat_norm_tolerance)
+        if is_concrete(pos) and is_concrete(quat):
+            _check_repeats(pos, quat)
     return pos, quat, optional["tangents"], optional["quat_tangents"], optional["mid_tangents"]
+
+
+def _check_norms(quat: np.ndarray, tolerance: float | None) -> None:
+    norms = np.linalg.norm(quat.astype(np.float64), axis=-1)
+    small = norms < ZERO_QUATERNION_NORM
+    if small.any():
+        idx = tuple(int(i) for i in np.argwhere(small)[0])
+        raise ValueError(f"quaternions: zero quaternion (norm {norms[idx]:.3g}) at index {idx} "
+                         "(batch..., pose); every pose needs an orientation")
+    if tolerance is not None:
+        off = np.abs(norms - 1.0) > tolerance
+        if off.any():
+            idx = tuple(int(i) for i in np.argwhere(off)[0])
+            raise ValueError(
+                f"quaternions: norm {norms[idx]:.6g} at index {idx} (batch..., pose), expected unit quaternions "
+                f"within quat_norm_tolerance = {tolerance:g}; check the columns (scalar first: w, x, y, z), or "
+                "pass quat_norm_tolerance=None to normalise any non-zero norm"
+            )
+
+
+@jax.jit
+def _repeat_mask(pos, quat):
+    return repeated_neighbours(pos, align_quaternions(quat)[0])
+
+
+def _check_repeats(pos, quat) -> None:
+    repeats = np.asarray(_repeat_mask(pos, quat))
+    if repeats.any():
+        idx = tuple(int(i) for i in np.argwhere(repeats)[0])
+        j = idx[-1]
+        raise ValueError(
+            f"positions, quaternions: pose {j + 1} repeats pose {j} (index {idx[:-1] + (j + 1,)}, batch..., pose): "
+            "a spline through both would have to stop there. Drop repeats with "
+            "keep = ~jaxmotion.repeated_poses(positions, quaternions), or pass throw=False to get "
+            "PairStatus.REPEATED_POSE for the pair"
+        )
+
+
+def repeated_poses(
+    positions: Float[ArrayLike, "*batch n 3"], quaternions: Float[ArrayLike, "*batch n 4"]
+) -> Bool[Array, "*batch n"]:
+    """True at pose j when it repeats pose j-1: equal position and the same rotation (unit,
+    sign-aligned quaternions equal within 4 eps). Pose 0 is never a repeat, so
+    ``positions[~mask]`` keeps the first pose of every run of repeats."""
+    pos = as_float_array(positions, "positions")
+    quat = as_float_array(quaternions, "quaternions")
+    if pos.ndim < 2 or pos.shape[-1] != 3 or quat.shape[:-1] != pos.shape[:-1] or quat.shape[-1] != 4:
+        raise ValueError(f"positions, quaternions: expected shapes (..., n, 3) and (..., n, 4), got {pos.shape} "
+                         f"and {quat.shape}")
+    dtype = jnp.result_type(pos, quat)
+    mask = _repeat_mask(pos.astype(dtype), quat.astype(dtype))
+    return jnp.concatenate([jnp.zeros_like(mask[..., :1]), mask], axis=-1)

@@ -37,6 +37,7 @@ def test_gradients_finite_at_degenerate_inputs():
     constant = np.broadcast_to(fixed_axis[0], (7, 4))
     in_s = SmoothMotion(np.random.default_rng(5)).samples(0.15, 7)[1]
     in_s[..., 3] = 0.0
+    in_s /= np.linalg.norm(in_s, axis=-1, keepdims=True)
     for q, code in ((fixed_axis, jm.PairStatus.FIXED_AXIS), (constant, jm.PairStatus.CONSTANT_ORIENTATION),
                     (in_s, jm.PairStatus.POSES_IN_SUBSPACE)):
         assert np.all(np.asarray(jm.interpolate(p, q).status) == code)

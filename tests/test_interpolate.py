@@ -29,7 +29,7 @@ def test_interpolates_every_pose(exact):
     q = q * scale
     if exact:  # derivative data belong to the quaternions as passed in
         kw["quat_tangents"] = kw["quat_tangents"] * scale[::2]
-    motion = jm.interpolate(p, q, **kw)
+    motion = jm.interpolate(p, q, quat_norm_tolerance=None, **kw)
     assert motion.admissible.all()
     pos_err, rot_err = jm.interpolation_error(motion, p, q)
     assert float(pos_err.max()) <= 1e-12 and float(rot_err.max()) <= 1e-12
@@ -268,6 +268,7 @@ def test_poses_in_subspace_motion():
     rng = np.random.default_rng(5)
     p, q, _, _ = SmoothMotion(rng).samples(0.15, 9)
     q[..., 3] = 0.0  # rotation axes in the xy-plane: every quaternion in {q3 = 0}
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
     motion = jm.interpolate(p, q)
     assert np.all(np.asarray(motion.status) == PairStatus.POSES_IN_SUBSPACE)
     pos_err, rot_err = jm.interpolation_error(motion, p, q)

@@ -9,8 +9,9 @@ from helpers import SmoothMotion, check_grads
 
 import jaxmotion as jm
 from jaxmotion._examples import load_example
-from jaxmotion._interpolate import align_quaternions, assemble
+from jaxmotion._interpolate import assemble
 from jaxmotion._objectives import TuningState
+from jaxmotion._quaternion import align_quaternions
 
 N = 41  # poses per excerpt: one compiled shape for every stride
 STRIDES = (1, 10, 50)

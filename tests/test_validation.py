@@ -62,19 +62,63 @@ def test_bad_rows_inside_jit_get_a_status_and_leave_other_motions_bit_identical(
     q = np.stack([r[1] for r in rows])
     clean = jax.jit(jm.interpolate)(p, q)
     p_bad, q_bad = p.copy(), q.copy()
-    p_bad[1, 4, 0] = np.nan
-    q_bad[2, 7] = 0.0
+    p_bad[1, 4, 0] = np.nan  # an even pose: pairs 1 and 2 contain it
+    q_bad[2, 7] = 0.0  # an odd pose: pair 3 only
     dirty = jax.jit(jm.interpolate)(p_bad, q_bad)
     status = np.asarray(dirty.status)
-    assert np.all(status[1, 1:3] == jm.PairStatus.NONFINITE_INPUT)
-    assert np.all(status[2, 3] == jm.PairStatus.NONFINITE_INPUT)
+    bad = status == jm.PairStatus.NONFINITE_INPUT
+    np.testing.assert_array_equal(bad[1], [False, True, True, False])
+    np.testing.assert_array_equal(bad[2], [False, False, False, True])
     for i in (0, 3):  # untouched motions: bit-identical
         for a, b in zip(jax.tree_util.tree_leaves(clean), jax.tree_util.tree_leaves(dirty)):
             np.testing.assert_array_equal(np.asarray(a)[i], np.asarray(b)[i])
-    # NaN stays inside the flagged pairs of the bad motion
-    finite = np.isfinite(np.asarray(dirty.quat_control[1])).all(axis=(-1, -2)).reshape(4, 2).all(-1)
-    finite &= np.isfinite(np.asarray(dirty.numerator_control[1])).all(axis=(-1, -2)).reshape(4, 2).all(-1)
-    np.testing.assert_array_equal(finite, status[1] != jm.PairStatus.NONFINITE_INPUT)
+    for i in (1, 2):  # NaN stays inside the flagged pairs of the bad motions
+        finite = np.isfinite(np.asarray(dirty.quat_control[i])).all(axis=(-1, -2)).reshape(4, 2).all(-1)
+        finite &= np.isfinite(np.asarray(dirty.numerator_control[i])).all(axis=(-1, -2)).reshape(4, 2).all(-1)
+        np.testing.assert_array_equal(finite, ~bad[i])
+
+
+def _many_motions(count: int, n: int, seed: int = 0):
+    """count random smooth motions of n poses (vectorised): quadratic paths, rotation vectors
+    with a quadratic term (not one fixed axis)."""
+    rng = np.random.default_rng(seed)
+    s = np.linspace(0.0, 1.0, n)[None, :, None]
+    p = rng.normal(size=(count, 1, 3)) * s + rng.normal(size=(count, 1, 3)) * s**2
+    rotvec = rng.normal(size=(count, 1, 3)) * 0.8 * s + rng.normal(size=(count, 1, 3)) * 0.5 * s**2
+    angle = np.linalg.norm(rotvec, axis=-1, keepdims=True)
+    q = np.concatenate([np.cos(angle / 2), np.sin(angle / 2) * rotvec / np.maximum(angle, 1e-300)], axis=-1)
+    return p, q
+
+
+def test_one_bad_motion_in_1e5_leaves_every_other_bit_identical_to_running_it_alone():
+    count, bad = 100_000, 54_321
+    p, q = _many_motions(count, 5)
+    p[bad, 2, 1] = np.nan
+    q[bad + 1, 3] = 0.0
+    build = jax.jit(jm.interpolate)
+    batch = build(p, q)
+    leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(batch)]
+    status = np.asarray(batch.status)
+    np.testing.assert_array_equal(status[bad], [jm.PairStatus.NONFINITE_INPUT] * 2)
+    np.testing.assert_array_equal(status[bad + 1] == jm.PairStatus.NONFINITE_INPUT, [False, True])
+    others = np.delete(status, [bad, bad + 1], axis=0)
+    assert not (others == jm.PairStatus.NONFINITE_INPUT).any()
+    # every other motion equals the batch without the bad rows, bit for bit ...
+    p_clean, q_clean = p.copy(), q.copy()
+    p_clean[bad], q_clean[bad:bad + 2] = p_clean[bad - 1], q_clean[bad - 2:bad]
+    clean = [np.asarray(x) for x in jax.tree_util.tree_leaves(build(p_clean, q_clean))]
+    keep = np.ones(count, bool)
+    keep[[bad, bad + 1]] = False
+    for a, b in zip(leaves, clean):
+        np.testing.assert_array_equal(a[keep], b[keep])
+    # ... and each motion run alone, checked on a sample incl. the neighbours of the bad rows
+    rng = np.random.default_rng(1)
+    for i in [0, bad - 1, bad + 2, count - 1, *rng.integers(0, count, 12)]:
+        if not keep[i]:
+            continue
+        alone = jax.tree_util.tree_leaves(build(p[i], q[i]))
+        for a, b in zip(alone, leaves):
+            np.testing.assert_array_equal(np.asarray(a), b[i])
 
 
 def test_throw_false_gives_status_eagerly():
@@ -89,3 +133,89 @@ def test_integer_inputs_are_promoted():
     p, q = _poses()
     motion = jm.interpolate(np.round(p * 10).astype(int), q)
     assert motion.quat_control.dtype == jnp.float64
+
+
+def test_half_precision_is_rejected():
+    p, q = _poses()
+    with pytest.raises(TypeError, match="positions: expected float32 or float64, got float16"):
+        jm.interpolate(p.astype(np.float16), q)
+
+
+def test_quaternion_norm_tolerance():
+    p, q = _poses()
+    ref = jm.interpolate(p, q)
+    q_off = q.copy()
+    q_off[2] *= 1.005  # within the default 1e-2: normalised
+    np.testing.assert_allclose(np.asarray(jm.interpolate(p, q_off).quat_control),
+                               np.asarray(ref.quat_control), atol=1e-15)
+    q_off[5] *= 1.5
+    with pytest.raises(ValueError, match=r"quaternions: norm 1\.5 at index \(5,\).*quat_norm_tolerance = 0\.01"):
+        jm.interpolate(p, q_off)
+    with pytest.raises(ValueError, match=r"norm 1\.005 at index \(2,\)"):
+        jm.interpolate(p, q_off, quat_norm_tolerance=1e-3)
+    loose = jm.interpolate(p, q_off, quat_norm_tolerance=None)
+    np.testing.assert_allclose(np.asarray(loose.quat_control), np.asarray(ref.quat_control), atol=1e-15)
+
+
+@pytest.mark.parametrize("scale", [1e-300, 1e-7, 1e200])
+def test_quaternions_of_extreme_norm_under_jit(scale):
+    p, q = _poses()
+    q_s = q.copy()
+    q_s[3] *= scale
+    motion = jax.jit(jm.interpolate)(p, q_s)
+    status = np.asarray(motion.status)
+    if scale < 1e-6:  # a zero quaternion: its pair is flagged, as the eager check rejects it
+        assert status[1] == jm.PairStatus.NONFINITE_INPUT
+        assert (np.delete(status, 1) <= jm.PairStatus.POSES_IN_SUBSPACE).all()
+    else:  # normalised without overflow
+        ref = jm.interpolate(p, q)
+        np.testing.assert_allclose(np.asarray(motion.quat_control), np.asarray(ref.quat_control), atol=1e-15)
+
+
+def test_repeated_pose_is_an_error_or_a_status():
+    p, q = _poses(9)
+    p[5], q[5] = p[4], -q[4]  # the same pose (q and -q are one rotation)
+    with pytest.raises(ValueError, match=r"positions, quaternions: pose 5 repeats pose 4 \(index \(5,\)"):
+        jm.interpolate(p, q)
+    motion = jm.interpolate(p, q, throw=False)
+    status = np.asarray(motion.status)
+    assert status[2] == jm.PairStatus.REPEATED_POSE
+    assert not motion.admissible[2]
+    assert np.isfinite(np.asarray(motion.quat_control)).all()
+    assert np.isfinite(np.asarray(motion.numerator_control)).all()
+    np.testing.assert_array_equal(np.asarray(jax.jit(jm.interpolate)(p, q).status), status)
+    mask = np.asarray(jm.repeated_poses(p, q))
+    np.testing.assert_array_equal(np.flatnonzero(mask), [5])
+    p2, q2 = p[~mask][:-1], q[~mask][:-1]  # the documented repair (then an odd count)
+    assert jm.interpolate(p2, q2).admissible.all()
+    p[5] += 1e-9  # a near-repeat is not a repeat
+    assert not np.asarray(jm.repeated_poses(p, q)).any()
+    jm.interpolate(p, q)
+
+
+def test_retime_and_contact_name_a_wrong_motion_argument():
+    with pytest.raises(TypeError, match="motion: expected a jaxmotion.Motion"):
+        jm.retime(np.zeros((3, 3)), [0.0, 1.0, 2.0])
+    with pytest.raises(TypeError, match="motion: expected a jaxmotion.Motion"):
+        jm.first_contact("motion", [[0.0, 0.0, 0.0]], [0.0, 0.0, 1.0], 0.0)
+
+
+def test_contact_through_missing_data_is_unknown_not_absent():
+    p, q = _poses(9)
+    motion = jm.interpolate(p, q)
+    z = np.asarray(motion.position(jnp.linspace(0.0, 8.0, 81)))[:, 2]
+    points = np.zeros((1, 3))
+    level = 0.5 * (z.min() + z.max())
+    first = float(jm.first_contact(motion, points, [0.0, 0.0, 1.0], level)[0])
+    assert 0.0 < first < 8.0
+    p[6, 2] = np.nan  # pair 3 (segments 6, 7) unknown
+    holey = jm.interpolate(p, q, throw=False)
+    got = np.asarray(jm.first_contact(holey, points, [0.0, 0.0, 1.0], level))
+    if first < 5.0:  # a contact before the hole is still found
+        np.testing.assert_allclose(got, first, rtol=1e-12)
+    never = np.asarray(jm.first_contact(holey, points, [0.0, 0.0, 1.0], 1e3))
+    assert np.isnan(never).all()  # not +inf: segments 5-7 are unknown
+    assert np.isinf(np.asarray(jm.first_contact(motion, points, [0.0, 0.0, 1.0], 1e3))).all()
+    found = jm.crossings(holey, points, [0.0, 0.0, 1.0], level)
+    np.testing.assert_array_equal(np.asarray(found.valid)[0], [True] * 5 + [False] * 3)  # segment 4 is finite
+    assert np.isnan(np.asarray(found.t)[0, 5:]).all()
