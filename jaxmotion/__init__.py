@@ -31,6 +31,8 @@ from ._objectives import AngularAcceleration as AngularAcceleration
 from ._objectives import G2Defect as G2Defect
 from ._objectives import Objective as Objective
 from ._objectives import TangentCloseness as TangentCloseness
+from ._precision import PrecisionWarning as PrecisionWarning
+from ._precision import precision_estimate as precision_estimate
 from ._quaternion import multiply as quaternion_multiply  # noqa: F401
 from ._quaternion import rotation_matrix as rotation_matrix
 from ._quaternion import wxyz_from_xyzw as wxyz_from_xyzw

@@ -113,10 +113,14 @@ def tolerances(dtype) -> tuple[float, float]:
 
     A determinant of (12) counts as zero when it is <= 64 eps times the product of its
     columns' norms; degenerate data (S not 3-dimensional, poses in S, one fixed axis,
-    constant orientation) are recognised by relative residuals <= sqrt(eps).
+    constant orientation) are recognised by relative residuals <= sqrt(eps) in float64 and
+    <= 32 eps in float32. sqrt(eps32) = 3.4e-4 classified smooth generic pairs as
+    FIXED_AXIS or POSES_IN_SUBSPACE and flipped 2.5-7% of admissibility decisions at
+    h = 0.1-0.4 (measured on 40 motions per h against 50 digits); eps^(2/3) = 2.4e-5 still
+    flipped 1% at h = 0.2, 32 eps = 3.8e-6 none (``benchmarks/precision.py``).
     """
     eps = float(jnp.finfo(dtype).eps)
-    return 64.0 * eps, eps**0.5
+    return 64.0 * eps, (eps**0.5 if eps < 1e-10 else 32.0 * eps)
 
 
 def solve_pairs(
@@ -238,9 +242,7 @@ def solve_pairs(
         (generic_ok, g_rho, g_sigma0, g_sigma2, g_lam, PairStatus.OK),
     ]
     rho, sigma0, sigma2, lam = one, one, one, one
-    lam_zero = rank3 & (ok_rho | in_s) & ok_d3 & ~ok_d2  # D2 = 0: λ1 = 0 and σ0 infinite
-    base = jnp.where(lam_zero, PairStatus.LAMBDA_NONPOSITIVE, PairStatus.DEGENERATE_SUBSPACE)
-    code = base.astype(jnp.int8)
+    code = jnp.full(rank3.shape, PairStatus.DEGENERATE_SUBSPACE, jnp.int8)  # incl. D2 = 0: λ1 = 0, σ0 infinite
     taken = jnp.zeros_like(rank3)
     for cond, r, s0, s2, lm, c in branches:
         pick = cond & ~taken

@@ -27,8 +27,8 @@ class PairStatus(enum.IntEnum):
     """A pose or a tangent of the pair is NaN/inf, or a quaternion is zero (norm below
     ``ZERO_QUATERNION_NORM`` = 1e-6). Its control points may be NaN."""
     DEGENERATE_SUBSPACE = 5
-    """The system (12) is singular and no closed form applies (e.g. a zero tangent u, or
-    Q1 parallel to S so that ρ1 is infinite).
+    """The system (12) is singular and no closed form applies (e.g. a zero tangent u,
+    Q1 parallel to S so that ρ1 is infinite, or D2 = 0 so that λ1 = 0 and σ0 is infinite).
     The pair carries the C0 fallback ρ1 = σ0 = σ2 = λ1 = 1 (not G1 at its knots)."""
     RHO_NONPOSITIVE = 6
     """ρ1 <= 0: the middle quaternion would have to be flipped."""

@@ -8,6 +8,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float
 
 from ._motion import Motion
+from ._precision import warn_float32
 from ._quaternion import ZERO_QUATERNION_NORM, align_quaternions, repeated_neighbours
 
 QUAT_NORM_TOLERANCE = 1e-2
@@ -114,6 +115,10 @@ def prepare_inputs(positions, quaternions, tangents, quat_tangents, mid_tangents
             _check_norms(np.asarray(quat), quat_norm_tolerance)
         if is_concrete(pos) and is_concrete(quat):
             _check_repeats(pos, quat)
+    if is_concrete(quat) and quat.dtype == jnp.float32:
+        finite = np.isfinite(np.asarray(quat)).all() and (np.linalg.norm(np.asarray(quat), axis=-1) > 0).all()
+        if finite:
+            warn_float32(np.asarray(quat), stacklevel=4)
     return pos, quat, optional["tangents"], optional["quat_tangents"], optional["mid_tangents"]
 
 

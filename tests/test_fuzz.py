@@ -1,0 +1,293 @@
+"""Fuzzing with hypothesis: adversarial poses through interpolate (under jit and eagerly),
+retime and the readers. Examples per test: the ``ci`` profile (tests/conftest.py) here,
+``HYPOTHESIS_PROFILE=long`` for the long runs quoted in the README.
+
+What every example asserts: no crash; no NaN outside a pair flagged NONFINITE_INPUT, and
+that flag only where the pair's own data are non-finite or a quaternion is zero; the status
+of every pair is consistent with its parameters (admissible iff all four are positive, each
+inadmissible code names a parameter that is not); every pose is interpolated, admissible or
+not; a valid motion batched with the adversarial one is bit-identical to it alone.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from helpers import SmoothMotion, qexp, qmul
+from hypothesis import given, note
+from hypothesis import strategies as st
+
+import jaxmotion as jm
+
+N = 9  # poses per fuzzed motion: one compiled shape
+PAIRS = (N - 1) // 2
+S = jm.PairStatus
+
+KINDS = ("smooth", "fixed_axis", "constant", "in_subspace", "antipodal", "random", "repeated", "dense")
+
+
+def _unit(q):
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def _base(kind: str, rng: np.random.Generator, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (N, 3) and unit quaternions (N, 4) of one adversarial family."""
+    p, q, _, _ = SmoothMotion(rng).samples(h, N, start=rng.uniform(0, 3))
+    if kind == "fixed_axis":  # one rotation axis: quaternions in a 2-plane of R^4
+        axis = _unit(rng.normal(size=3))
+        angles = np.cumsum(rng.uniform(0.05, 1.0, size=N)) * rng.choice([-1, 1])
+        q = qmul(qexp(0.5 * angles[:, None] * axis), np.broadcast_to(_unit(rng.normal(size=4)), (N, 4)))
+    elif kind == "constant":
+        q = np.broadcast_to(_unit(rng.normal(size=4)), (N, 4)).copy()
+    elif kind == "in_subspace":  # Q0, Q1, Q2 in one 3-space: rotation axes in a plane
+        q = q.copy()
+        q[:, 3] = 0.0
+        q = _unit(q)
+    elif kind == "antipodal":  # neighbours nearly opposite: rotation steps close to pi
+        axis = _unit(rng.normal(size=(N, 3)))
+        steps = np.pi - 10.0 ** rng.uniform(-8, -1, size=N)
+        q = np.empty((N, 4))
+        q[0] = _unit(rng.normal(size=4))
+        for j in range(1, N):
+            q[j] = qmul(qexp(0.5 * steps[j] * axis[j]), q[j - 1])
+    elif kind == "random":  # no smoothness at all
+        p = rng.normal(size=(N, 3)) * 10.0 ** rng.uniform(-3, 3)
+        q = _unit(rng.normal(size=(N, 4)))
+    elif kind == "repeated":
+        j = rng.integers(0, N - 1)
+        p[j + 1], q[j + 1] = p[j], q[j] * rng.choice([-1.0, 1.0])
+    elif kind == "dense":  # tiny steps: the rotation step's condition ~ 6 h^-3
+        p, q, _, _ = SmoothMotion(rng).samples(10.0 ** rng.uniform(-4, -2), N)
+    return np.asarray(p, np.float64), np.asarray(q, np.float64)
+
+
+@st.composite
+def adversarial_motions(draw):
+    """(positions, quaternions, description): a family from KINDS, then noise, scale,
+    offset, sign flips, norm changes within tolerance and non-finite entries on top."""
+    kind = draw(st.sampled_from(KINDS))
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    h = draw(st.sampled_from([0.02, 0.1, 0.3, 0.8]))
+    p, q = _base(kind, rng, h)
+    noise = draw(st.sampled_from([0.0, 1e-15, 1e-12, 1e-8, 1e-5, 1e-3]))
+    q = _unit(q + noise * rng.normal(size=q.shape))
+    p = p + noise * rng.normal(size=p.shape)
+    scale = 10.0 ** draw(st.sampled_from([-200, -12, -3, 0, 3, 12, 150, 200]))
+    offset = draw(st.sampled_from([0.0, 1e6, 1e12]))
+    p = p * scale + offset * rng.normal(size=3)
+    flips = draw(st.booleans())
+    if flips:
+        q = q * rng.choice([-1.0, 1.0], size=(N, 1))
+    q = q * (1.0 + draw(st.sampled_from([0.0, 1e-3, -5e-3])) * rng.uniform(-1, 1, size=(N, 1)))
+    bad = draw(st.sampled_from(["none", "none", "nan_position", "inf_quaternion", "zero_quaternion", "tiny"]))
+    j = int(rng.integers(0, N))
+    if bad == "nan_position":
+        p[j, rng.integers(0, 3)] = np.nan
+    elif bad == "inf_quaternion":
+        q[j, rng.integers(0, 4)] = np.inf
+    elif bad == "zero_quaternion":
+        q[j] = 0.0
+    elif bad == "tiny":
+        q[j] *= 1e-9
+    info = f"{kind} seed={seed} h={h} noise={noise} scale={scale:g} offset={offset:g} flips={flips} bad={bad}@{j}"
+    return p, q, info
+
+
+@functools.cache
+def _reference():
+    """A valid motion (positions, quaternions) and its result alone."""
+    p, q, _, _ = SmoothMotion(np.random.default_rng(123)).samples(0.2, N)
+    return p, q, jax.tree_util.tree_leaves(_build(p, q))
+
+
+@jax.jit
+def _build(p, q):
+    return jm.interpolate(p, q)
+
+
+def _pair_bad_input(p, q) -> np.ndarray:
+    """(PAIRS,) True where the pair's own poses have a non-finite value or a zero quaternion."""
+    norms = np.linalg.norm(np.where(np.isfinite(q), q, 1.0), axis=-1)
+    bad_pose = ~np.isfinite(p).all(-1) | ~np.isfinite(q).all(-1) | (norms < 1e-6)
+    return np.array([bad_pose[2 * k: 2 * k + 3].any() for k in range(PAIRS)])
+
+
+def _check_motion(motion, p, q, info):
+    status = np.asarray(motion.status)
+    params = np.stack([np.asarray(getattr(motion, k)) for k in ("rho1", "sigma0", "sigma2", "lam1")], -1)
+    qc = np.asarray(motion.quat_control).reshape(PAIRS, -1)
+    wc = np.asarray(motion.numerator_control).reshape(PAIRS, -1)
+    assert set(status.tolist()) <= {int(c) for c in S}, info
+    flagged = status == S.NONFINITE_INPUT
+    np.testing.assert_array_equal(flagged, _pair_bad_input(p, q), err_msg=f"NONFINITE_INPUT where? {info}")
+    finite = np.isfinite(qc).all(-1) & np.isfinite(wc).all(-1) & np.isfinite(params).all(-1)
+    assert finite[~flagged].all(), f"NaN/inf escaped into pairs {np.flatnonzero(~finite & ~flagged)}: {info}"
+    # the status explains every pair
+    positive = (params > 0).all(-1)
+    admissible = status <= S.POSES_IN_SUBSPACE
+    np.testing.assert_array_equal(np.asarray(motion.admissible), admissible)
+    assert positive[admissible].all(), f"admissible pair with a non-positive parameter: {info}"
+    rho, sig0, sig2, lam = params.T
+    for code, explained in (
+        (S.RHO_NONPOSITIVE, rho <= 0),
+        (S.LAMBDA_NONPOSITIVE, lam <= 0),
+        (S.SIGMA_NONPOSITIVE, (sig0 <= 0) | (sig2 <= 0)),
+        (S.DEGENERATE_SUBSPACE, (params == 1.0).all(-1)),  # the C0 fallback
+    ):
+        assert explained[status == code].all(), f"{code.name} not explained by {params[status == code]}: {info}"
+    # every pose of every pair that is not missing data is interpolated
+    ok_pose = np.ones(N, bool)
+    for k in np.flatnonzero(flagged):
+        ok_pose[2 * k: 2 * k + 3] = False
+    knots = jnp.arange(N, dtype=jnp.float64)
+    pos = np.asarray(motion.position(knots))
+    quat = np.asarray(motion.quaternion(knots))
+    size = np.abs(p[ok_pose]).max() if ok_pose.any() else 1.0
+    assert (np.abs(pos - p)[ok_pose] <= 1e-12 * size).all(), f"positions not interpolated: {info}"
+    unit_q = _unit(quat[ok_pose])
+    given_q = _unit(q[ok_pose])
+    dist = np.minimum(np.abs(unit_q - given_q).max(-1), np.abs(unit_q + given_q).max(-1))
+    assert (dist <= 1e-12).all(), f"orientations not interpolated (max {dist.max():.2g}): {info}"
+
+
+@given(adversarial_motions())
+def test_interpolate_under_jit_never_lets_nan_escape_and_explains_every_pair(case):
+    p, q, info = case
+    note(info)
+    ref_p, ref_q, ref_leaves = _reference()
+    batch = _build(np.stack([p, ref_p]), np.stack([q, ref_q]))
+    first = jax.tree_util.tree_map(lambda x: x[0], batch)
+    _check_motion(first, p, q, info)
+    for a, b in zip(jax.tree_util.tree_leaves(batch), ref_leaves):  # the valid motion: unchanged
+        np.testing.assert_array_equal(np.asarray(a)[1], np.asarray(b), err_msg=info)
+
+
+ARGUMENTS = ("positions", "quaternions", "tangents", "quat_tangents", "mid_tangents")
+
+
+@given(adversarial_motions())
+def test_interpolate_eagerly_raises_a_named_error_or_gives_the_jit_answer(case):
+    p, q, info = case
+    note(info)
+    try:
+        motion = jm.interpolate(p, q)
+    except ValueError as err:
+        assert str(err).split(":")[0].split(",")[0] in ARGUMENTS, f"unnamed error {err}: {info}"
+        assert "index" in str(err), f"error without an index: {err}"
+        return
+    # accepted: finite data, no zero quaternion, no repeat, and the same motion as under jit
+    assert np.isfinite(p).all() and np.isfinite(q).all(), info
+    assert not np.asarray(jm.repeated_poses(p, q)).any(), info
+    assert (np.asarray(motion.status) != S.NONFINITE_INPUT).all(), info
+    for a, b in zip(jax.tree_util.tree_leaves(motion), jax.tree_util.tree_leaves(_build(p, q))):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=info)
+
+
+@st.composite
+def time_stamps(draw):
+    """Timestamps (N,) that are mostly increasing with adversarial steps, repeats and holes."""
+    steps = draw(st.lists(st.sampled_from([1e-9, 1e-3, 0.01, 0.033, 1.0, 1e3, 0.0, -0.01]),
+                          min_size=N - 1, max_size=N - 1))
+    start = draw(st.sampled_from([0.0, 1.7e9, -5.0]))
+    times = start + np.concatenate([[0.0], np.cumsum(steps)])
+    if draw(st.booleans()) and draw(st.booleans()):
+        times[draw(st.integers(0, N - 1))] = draw(st.sampled_from([np.nan, np.inf]))
+    return times
+
+
+@functools.cache
+def _reference_motion():
+    p, q, _, _ = SmoothMotion(np.random.default_rng(7)).samples(0.2, N)
+    return jm.interpolate(p, q)
+
+
+@given(time_stamps())
+def test_retime_raises_a_named_error_or_is_c1_where_it_says(times):
+    motion = _reference_motion()
+    try:
+        timed = jm.retime(motion, times, warn=False)
+    except ValueError as err:
+        assert str(err).startswith("times: expected"), err
+        assert not (np.isfinite(times).all() and (np.diff(times) > 0).all()), err
+        return
+    assert np.isfinite(times).all() and (np.diff(times) > 0).all()
+    assert bool(np.asarray(timed.valid_times).all())
+    for x in (timed.motion.quat_control, timed.motion.numerator_control, timed.log_speed):
+        assert np.isfinite(np.asarray(x)).all()
+    left, right = (np.asarray(x) for x in timed.knot_velocities())
+    c1 = np.asarray(timed.c1)
+    scale = np.maximum(np.abs(left), np.abs(right)).max(-1)
+    jump = np.abs(left - right).max(-1) / np.maximum(scale, 1e-300)
+    assert (jump[c1] <= 1e-7).all(), (jump[c1].max(), times)
+    # under jit: flags instead of errors, never NaN in the motion
+    flagged = jax.jit(jm.retime)(motion, times)
+    assert np.isfinite(np.asarray(flagged.motion.numerator_control)).all()
+
+
+LINE_PIECES = st.sampled_from([
+    "0.5", "-1e3", "nan", "inf", "x", "", "1,2", "0 0 0 0", "1e400", "0x10", "1_000", "#", "  ", "\t", "1.5e-300",
+])
+
+
+@st.composite
+def tum_files(draw):
+    """TUM text: mostly valid lines, some broken (wrong counts, text, NaN, zero quaternions)."""
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    lines = []
+    for i in range(draw(st.integers(0, 12))):
+        kind = draw(st.sampled_from(["ok", "ok", "ok", "comment", "blank", "short", "long", "junk", "zero_q"]))
+        q = _unit(rng.normal(size=4))
+        fields = [f"{i * 0.01:.4f}"] + [f"{x:.4f}" for x in rng.normal(size=3)] + [f"{x:.6f}" for x in q]
+        if kind == "comment":
+            lines.append("# " + " ".join(fields))
+        elif kind == "blank":
+            lines.append("")
+        elif kind == "short":
+            lines.append(" ".join(fields[: draw(st.integers(0, 7))]))
+        elif kind == "long":
+            lines.append(" ".join(fields + ["1.0"]))
+        elif kind == "junk":
+            k = draw(st.integers(0, 7))
+            fields[k] = draw(LINE_PIECES)
+            lines.append(" ".join(fields))
+        elif kind == "zero_q":
+            lines.append(" ".join(fields[:4] + ["0", "0", "0", "0"]))
+        else:
+            lines.append(" ".join(fields))
+    return "\n".join(lines) + ("\n" if draw(st.booleans()) else "")
+
+
+@given(tum_files())
+def test_tum_reader_gives_a_line_numbered_error_or_exactly_the_valid_lines(tmp_path_factory, text):
+    path = tmp_path_factory.mktemp("fuzz") / "poses.txt"
+    path.write_text(text)
+    try:
+        poses = jm.read_tum(path)
+    except ValueError as err:
+        msg = str(err)
+        assert msg.startswith(f"{path}:"), msg
+        lineno = int(msg[len(str(path)) + 1:].split(":")[0])
+        line = text.splitlines()[lineno - 1]
+        fields = line.replace(",", " ").split()
+        assert len(fields) != 8 or not all(_is_finite_number(f) for f in fields) or _zero_q(fields), (msg, line)
+        return
+    valid = [ln for ln in text.splitlines() if ln.strip() and not ln.strip().startswith("#")]
+    assert len(poses.times) == len(valid)
+    for row, line in zip(zip(poses.times, poses.positions, poses.quaternions), valid):
+        f = [float(x) for x in line.replace(",", " ").split()]
+        assert row[0] == f[0] and list(row[1]) == f[1:4] and list(row[2]) == [f[7], f[4], f[5], f[6]]
+
+
+def _is_finite_number(text: str) -> bool:
+    try:
+        return bool(np.isfinite(float(text)))
+    except ValueError:
+        return False
+
+
+def _zero_q(fields) -> bool:
+    return float(np.linalg.norm([float(x) for x in fields[4:8]])) < 1e-6

@@ -1,0 +1,104 @@
+"""Precision: float32 and float64 accuracy against the sampling step, and the float32 warning.
+
+The documented law (jaxmotion._precision, README "Precision"): the median relative error of
+the pair parameters is about 65 eps h_q^-2.4, h_q = |Q_{j+1} - Q_j|. These tests measure it.
+"""
+
+import warnings
+
+import jax.numpy as jnp
+import mpmath
+import numpy as np
+import pytest
+from helpers import SmoothMotion, qexp, qmul
+
+import jaxmotion as jm
+from jaxmotion._quaternion import align_quaternions
+
+NAMES = ("rho1", "sigma0", "sigma2", "lam1")
+
+
+def _data(h, motions=20, n=21, seed=0):
+    rng = np.random.default_rng(seed)
+    rows = [SmoothMotion(rng).samples(h, n, start=rng.uniform(0, 5))[:2] for _ in range(motions)]
+    p = np.stack([r[0] for r in rows]).astype(np.float32)
+    q = np.stack([r[1] for r in rows]).astype(np.float32)
+    return p, q  # float32 data: both precisions see the same numbers
+
+
+def _params(motion):
+    return np.stack([np.asarray(getattr(motion, k), np.float64) for k in NAMES], -1)
+
+
+def _step(q):
+    qa = np.asarray(align_quaternions(jnp.asarray(q, jnp.float64))[0])
+    return float(np.median(np.linalg.norm(np.diff(qa, axis=-2), axis=-1)))
+
+
+@pytest.mark.parametrize("h", [0.2, 0.1, 0.05])
+def test_float32_error_follows_the_documented_law(h):
+    p, q = _data(h)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jm.PrecisionWarning)
+        m32 = jm.interpolate(p, q)
+    m64 = jm.interpolate(p.astype(np.float64), q.astype(np.float64))
+    assert m32.quat_control.dtype == jnp.float32
+    ok = np.asarray(m64.admissible)
+    err = (np.abs(_params(m32) - _params(m64)) / np.abs(_params(m64))).max(-1)[ok]
+    predicted = float(jm.precision_estimate(_step(q), np.float32))
+    median = float(np.median(err))
+    assert predicted / 5 <= median <= 5 * predicted, (median, predicted)
+    if _step(q) >= 0.2:  # documented: no admissibility decision differs there
+        np.testing.assert_array_equal(np.asarray(m32.admissible), ok)
+    # what a user sees: the float32 motion within 1e-4 of the float64 one (relative to its extent)
+    t = np.linspace(0.0, 20.0, 201)
+    extent = np.ptp(p, axis=1).max()
+    dist = np.abs(np.asarray(m32.position(t.astype(np.float32)), np.float64) - np.asarray(m64.position(t)))
+    assert np.median(dist) <= 1e-4 * extent
+    pos_err, rot_err = jm.interpolation_error(m32, p, q)
+    assert float(pos_err.max()) <= 1e-5 * extent and float(rot_err.max()) <= 1e-5
+
+
+def test_float64_error_follows_the_documented_law():
+    mpmath.mp.dps = 50
+    for h in (0.1, 0.01):
+        p, q = _data(h, motions=5)
+        m64 = jm.interpolate(p.astype(np.float64), q.astype(np.float64))
+        qa = np.asarray(align_quaternions(jnp.asarray(q, jnp.float64))[0])
+        u = np.asarray(jm.ProjectedBessel()(jnp.asarray(qa)))
+        errs = []
+        for i in range(qa.shape[0]):
+            for k in range(0, qa.shape[1] - 2, 2):
+                cols = [u[i, k], u[i, k + 2], qa[i, k], qa[i, k + 1]]
+                a = mpmath.matrix([[mpmath.mpf(float(c[r])) for c in cols] for r in range(4)])
+                aa, bb, cc, dd = mpmath.lu_solve(a, mpmath.matrix([mpmath.mpf(float(x)) for x in qa[i, k + 2]]))
+                exact = np.array([float(dd / (1 - cc)), float(2 * aa / cc), float(2 * bb), float(-cc)])
+                errs.append((np.abs(_params(m64)[i, k // 2] - exact) / np.abs(exact)).max())
+        predicted = float(jm.precision_estimate(_step(q), np.float64))
+        median = float(np.median(errs))
+        assert median <= 5 * predicted and median >= predicted / 20, (h, median, predicted)
+
+
+def test_float32_warns_where_it_cannot_deliver_and_only_there():
+    p, q = _data(0.02, motions=2)
+    with pytest.warns(jm.PrecisionWarning, match=r"float32: 20 of 20 pairs .* Use float64"):
+        jm.interpolate(p, q)
+    p, q = _data(0.8, motions=2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        jm.interpolate(p, q)  # coarse data: no warning
+        still = np.broadcast_to(q[:, :1], q.shape).copy()  # no rotation: the constant closed form
+        jm.interpolate(p, still)
+        jm.interpolate(p.astype(np.float64), jnp.asarray(_data(0.02, motions=2)[1], jnp.float64))  # float64: none
+
+
+def test_exactly_degenerate_float32_data_keep_their_closed_forms():
+    p = SmoothMotion(np.random.default_rng(0)).samples(0.2, 9)[0].astype(np.float32)
+    axis = np.array([0.0, 0.6, 0.8])
+    fixed = np.stack([qmul(qexp(0.5 * a * axis), np.full(4, 0.5)) for a in 0.3 * np.arange(9)]).astype(np.float32)
+    in_s = SmoothMotion(np.random.default_rng(5)).samples(0.15, 9)[1]
+    in_s[:, 3] = 0.0
+    in_s = (in_s / np.linalg.norm(in_s, axis=-1, keepdims=True)).astype(np.float32)
+    for q, code in ((fixed, jm.PairStatus.FIXED_AXIS), (np.broadcast_to(fixed[:1], (9, 4)).copy(),
+                    jm.PairStatus.CONSTANT_ORIENTATION), (in_s, jm.PairStatus.POSES_IN_SUBSPACE)):
+        np.testing.assert_array_equal(np.asarray(jm.interpolate(p, q).status), code)
