@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 from pathlib import Path
 
 import jax
@@ -57,7 +58,9 @@ def study(h: float, motions: int, seed: int = 0) -> dict:
     q32 = np.stack([r[1] for r in rows]).astype(np.float32)
     p64, q64 = p32.astype(np.float64), q32.astype(np.float64)
     m64 = jm.interpolate(p64, q64)
-    m32 = jm.interpolate(p32, q32)
+    with warnings.catch_warnings():  # the point here is to measure what float32 gives anyway
+        warnings.simplefilter("ignore", jm.PrecisionWarning)
+        m32 = jm.interpolate(p32, q32)
     names = ("rho1", "sigma0", "sigma2", "lam1")
     par64 = np.stack([np.asarray(getattr(m64, k)) for k in names], -1)
     par32 = np.stack([np.asarray(getattr(m32, k)) for k in names], -1).astype(np.float64)
@@ -123,8 +126,9 @@ def main() -> None:
     for key, dt in (("param_err_f32_median", np.float32), ("param_err_f64_median", np.float64),
                     ("param_err_f32_p95", np.float32)):
         err = np.array([r[key] for r in results])
-        slope, icept = np.polyfit(np.log(hq), np.log(err / float(np.finfo(dt).eps)), 1)
-        print(f"fit {key}: err = {np.exp(icept):.3g} eps h_q^{slope:.2f}")
+        use = err < 0.05  # past that float32 gives noise, not a trend
+        slope, icept = np.polyfit(np.log(hq[use]), np.log(err[use] / float(np.finfo(dt).eps)), 1)
+        print(f"fit {key} (h_q >= {hq[use].min():.2g}): err = {np.exp(icept):.3g} eps h_q^{slope:.2f}")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1))
 

@@ -127,9 +127,23 @@ def detect_format(path: str) -> str:
     return "tum"
 
 
-def read_poses(path: str, fmt: str | None, stride: int, trim: bool, reporter: Reporter):
-    """Poses of ``path`` (stride, trim and count checked) and the format read."""
+def _line_of(path: str, fmt: str, index: int) -> int:
+    """The file line that holds pose ``index`` (re-read; only for error messages)."""
+    from ._formats import _data_lines
+
+    lines = _data_lines(path)
+    if fmt == "csv":
+        next(lines, None)  # the header
+    for i, (lineno, _) in enumerate(lines):
+        if i == index:
+            return lineno
+    return -1
+
+
+def read_poses(path: str, fmt: str | None, stride: int, trim: bool, reporter: Reporter, drop_repeats: bool = False):
+    """Poses of ``path`` (stride, repeats, trim and count checked) and the format read."""
     from ._formats import read_csv, read_euroc, read_tum
+    from ._validate import repeated_poses
 
     if not os.path.isfile(path):
         raise UserError(f"{path}: no such file")
@@ -141,6 +155,16 @@ def read_poses(path: str, fmt: str | None, stride: int, trim: bool, reporter: Re
         raise UserError(str(err)) from None
     sel = slice(None, None, stride)
     poses = type(poses)(*(a[sel] for a in poses))
+    repeats = np.asarray(repeated_poses(poses.positions, poses.quaternions))
+    if repeats.any():
+        if not drop_repeats:
+            j = int(np.flatnonzero(repeats)[0])
+            lines = [_line_of(path, fmt, k * stride) for k in (j - 1, j)]
+            raise UserError(f"{path}:{lines[1]}: the pose repeats the one on line {lines[0]} ({int(repeats.sum())} "
+                            "repeated poses in all); a spline through both would have to stop there: pass "
+                            "--drop-repeats to keep the first of each run")
+        poses = type(poses)(*(a[~repeats] for a in poses))
+        sys.stderr.write(f"jaxmotion: dropped {int(repeats.sum())} repeated poses (--drop-repeats)\n")
     n = len(poses.times)
     where = f"{path}: {n} poses" + (f" after --stride {stride}" if stride > 1 else "")
     if n < 3:
@@ -186,14 +210,17 @@ def print_time_summary(timed, c0: int) -> None:
           + (f"; C0 only at {c0} knots next to inadmissible pairs (--tune makes them C1)" if c0 else ""))
 
 
-def build(poses, tune: bool, reporter: Reporter):
+def build(poses, tune: bool, reporter: Reporter, path: str = ""):
     import jaxmotion as jm
 
-    if tune:
-        with reporter.stage(f"tuning {len(poses.times) // 2} pairs (compiles first, about a minute)"):
-            return jm.tune(poses.positions, poses.quaternions)
-    with reporter.stage(f"interpolating {len(poses.times) // 2} pairs"):
-        return jm.interpolate(poses.positions, poses.quaternions)
+    try:
+        if tune:
+            with reporter.stage(f"tuning {len(poses.times) // 2} pairs (compiles first, about a minute)"):
+                return jm.tune(poses.positions, poses.quaternions)
+        with reporter.stage(f"interpolating {len(poses.times) // 2} pairs"):
+            return jm.interpolate(poses.positions, poses.quaternions)
+    except ValueError as err:  # what the readers do not check (they check lines, repeats and norms)
+        raise UserError(f"{path}: {err}") from None
 
 
 def _output_kind(path: str, allowed: tuple[str, ...], option: str) -> None:
@@ -207,8 +234,8 @@ def _output_kind(path: str, allowed: tuple[str, ...], option: str) -> None:
 
 # --- commands ---------------------------------------------------------------------------
 def cmd_check(args, reporter: Reporter) -> int:
-    poses, fmt = read_poses(args.input, args.format, args.stride, args.trim, reporter)
-    motion = build(poses, args.tune, reporter)
+    poses, fmt = read_poses(args.input, args.format, args.stride, args.trim, reporter, args.drop_repeats)
+    motion = build(poses, args.tune, reporter, args.input)
     timed = retime_or_explain(motion, poses, args.input, reporter) if use_time(args, fmt) else None
     s = summary(motion, poses.positions, poses.quaternions)
     print_summary(f"{args.input}: {'tuned' if args.tune else 'default estimates'}", s)
@@ -230,13 +257,15 @@ def cmd_interpolate(args, reporter: Reporter) -> int:
                         "--samples-out): give both or neither")
     if args.sample_dt is not None and args.time is False:
         raise UserError("--sample-dt samples in time: it needs the timestamps (drop --no-time)")
+    if args.sample_dt is not None and not args.sample_dt > 0:
+        raise UserError(f"--sample-dt {args.sample_dt}: expected a positive number of seconds")
     if args.samples_out is not None:
         _output_kind(args.samples_out, (".csv",), "--samples-out")
     if args.plot is not None:
         _output_kind(args.plot, (".png", ".pdf", ".svg"), "--plot")
-    poses, fmt = read_poses(args.input, args.format, args.stride, args.trim, reporter)
+    poses, fmt = read_poses(args.input, args.format, args.stride, args.trim, reporter, args.drop_repeats)
     timed_on = use_time(args, fmt) or args.sample_dt is not None
-    motion = build(poses, args.tune, reporter)
+    motion = build(poses, args.tune, reporter, args.input)
     timed = retime_or_explain(motion, poses, args.input, reporter) if timed_on else None
     with reporter.stage(f"writing {args.output}"):
         write_motion(args.output, motion, poses)
@@ -244,8 +273,6 @@ def cmd_interpolate(args, reporter: Reporter) -> int:
         if timed is not None:  # t in the file's time unit (seconds), C1 in time
             t0, t1 = float(poses.times[0]), float(poses.times[-1])
             if args.sample_dt is not None:
-                if not args.sample_dt > 0:
-                    raise UserError(f"--sample-dt {args.sample_dt}: expected a positive number of seconds")
                 t = t0 + args.sample_dt * np.arange(int(np.floor((t1 - t0) / args.sample_dt + 1e-9)) + 1)
             else:
                 t = np.linspace(t0, t1, args.samples)
@@ -360,6 +387,8 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--format", choices=FORMATS, help="file format (default: detected from the content)")
         p.add_argument("--stride", type=_positive, default=1, metavar="K", help="use every K-th pose")
         p.add_argument("--trim", action="store_true", help="drop the last pose if the count is even")
+        p.add_argument("--drop-repeats", action="store_true",
+                       help="drop poses that repeat the one before (equal position and rotation; default: error)")
         p.add_argument("--tune", action="store_true", help="tune the tangents (jaxmotion.tune) for admissibility")
         p.add_argument("--time", action=argparse.BooleanOptionalAction, default=None,
                        help="retime through the file's timestamps, C1 in time (jaxmotion.retime); "

@@ -15,6 +15,7 @@ import numpy as np
 
 from ._atomic import atomic_write
 from ._quaternion import ZERO_QUATERNION_NORM
+from ._validate import QUAT_NORM_TOLERANCE
 
 Progress = Callable[[float], None]
 """Called with the fraction (0..1) of the file read so far."""
@@ -69,6 +70,11 @@ def _poses(path, rows: array, ncols: int, linenos: array, time_col: int | None, 
         i = int(small[0])
         raise ValueError(f"{path}:{linenos[i]}: zero quaternion (norm {norms[i]:.3g}); "
                          "every pose needs an orientation (a unit quaternion)")
+    off = np.flatnonzero(np.abs(norms - 1.0) > QUAT_NORM_TOLERANCE)
+    if off.size:
+        i = int(off[0])
+        raise ValueError(f"{path}:{linenos[i]}: quaternion norm {norms[i]:.6g}, expected a unit quaternion (within "
+                         f"{QUAT_NORM_TOLERANCE:g}); check the column order or normalise the file")
     times = np.arange(len(data), dtype=np.float64) if time_col is None else data[:, time_col].copy()
     return Poses(times=times, positions=data[:, pos_cols].copy(), quaternions=quats.copy())
 
@@ -78,7 +84,7 @@ def read_tum(path: str | os.PathLike, *, progress: Progress | None = None) -> Po
 
     Lines starting with ``#`` and blank lines are skipped. Quaternions are returned scalar
     first. Raises ``ValueError`` naming the file and line for a malformed line, a non-finite
-    number or a zero quaternion.
+    number, a zero quaternion or one whose norm is off by more than 1e-2.
     """
     rows, linenos = array("d"), array("q")
     for lineno, text in _data_lines(path, progress):

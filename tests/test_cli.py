@@ -161,6 +161,12 @@ BAD_FILES = {
     "too few poses": ("\n".join(_tum_lines(2)) + "\n", r"bad.txt: 2 poses; expected at least 3"),
     "even count": ("\n".join(_tum_lines(4)) + "\n", r"bad.txt: 4 poses; expected an odd number .* --trim"),
     "empty file": ("", r"bad.txt: 0 poses; expected at least 3"),
+    "too many columns": ("\n".join(_tum_lines(2)) + "\n2.0 0.2 0 0 0 0 0 1 7\n", r"bad.txt:3: expected 8 columns"),
+    "quaternion not unit": ("\n".join(_tum_lines(2) + ["2.0 0.2 0 0 0 0 0 1.5"]) + "\n",
+                            r"bad.txt:3: quaternion norm 1\.5, expected a unit quaternion"),
+    "repeated pose": ("# c\n" + "\n".join(_tum_lines(3) + [_tum_lines(3)[-1].replace("2.0", "3.0", 1)]
+                                          + _tum_lines(6)[4:]) + "\n",
+                      r"bad.txt:5: the pose repeats the one on line 4 .* --drop-repeats"),
 }
 
 
@@ -203,3 +209,40 @@ def test_user_error_is_one_line_without_traceback(tmp_path):
     usage = subprocess.run([sys.executable, "-m", "jaxmotion", "check", str(bad), "--stride", "0"],
                            capture_output=True, text=True)
     assert usage.returncode == 2 and "expected a positive integer" in usage.stderr
+
+
+def test_drop_repeats_keeps_the_first_of_each_run(tmp_path, capsys):
+    lines = _tum_lines(6)
+    f = tmp_path / "rest.txt"  # poses 2, 3 and 4 are one pose held for two more timestamps
+    held = [lines[2].replace("2.0", f"{t}", 1) for t in ("2.5", "2.7")]
+    f.write_text("\n".join(lines[:3] + held + lines[3:]) + "\n")
+    out = tmp_path / "m.npz"
+    assert main(["interpolate", str(f), "--drop-repeats", "--trim", "-o", str(out)]) == 0
+    assert "dropped 2 repeated poses" in capsys.readouterr().err
+    stored = read_motion(out)
+    np.testing.assert_array_equal(stored.poses.times, [0.0, 1.0, 2.0, 3.0, 4.0])
+
+
+def test_million_line_file_with_a_bad_last_line(tmp_path):
+    """10^6 valid lines and a broken one at the end: the error names the line, nothing is
+    written, and the reader's memory stays a small multiple of the 64 MB of poses."""
+    n = 1_000_000
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    data = np.column_stack([np.arange(n) * 0.01, rng.normal(size=(n, 3)), q])
+    big = tmp_path / "big.txt"
+    with open(big, "w") as fh:
+        fh.write("# header line\n")
+        np.savetxt(fh, data, fmt="%.6f")
+        fh.write("10000.0 1 2 3 0 0 oops 1\n")
+    out = tmp_path / "out.npz"
+    code = ("import resource, sys\nfrom jaxmotion._cli import main\nrc = main(sys.argv[1:])\n"
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\nsys.exit(rc)")
+    run = subprocess.run([sys.executable, "-c", code, "interpolate", str(big), "-o", str(out)],
+                         capture_output=True, text=True)
+    assert run.returncode == 1, run.stderr
+    assert run.stderr.strip() == f"jaxmotion: error: {big}:{n + 2}: expected numbers, got '10000.0 1 2 3 0 0 oops 1'"
+    assert sorted(os.listdir(tmp_path)) == ["big.txt"]
+    peak_mb = int(run.stdout.strip()) / 1024  # ru_maxrss is in KiB on Linux
+    assert peak_mb < 600, peak_mb  # measured 245 MB, of which importing jax takes 220 MB
