@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 import os
+import zipfile
 from typing import NamedTuple
 
 import jax.numpy as jnp
@@ -86,8 +87,12 @@ def read_motion(path: str | os.PathLike) -> StoredMotion:
     for a file that does not follow the schema."""
     kind = _kind(path)
     if kind == "npz":
-        with np.load(path, allow_pickle=False) as npz:
-            data = {k: npz[k] for k in npz.files}
+        try:
+            with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as npz:  # np.load(path) leaks the
+                data = {k: npz[k] for k in npz.files}  # handle when the archive is broken
+        except (ValueError, TypeError, EOFError, zipfile.BadZipFile) as err:  # not an NPZ archive (TypeError: a
+            # single .npy array), or a truncated one
+            raise ValueError(f"{path}: not a readable .npz motion file ({type(err).__name__}: {err})") from None
         data = {k: (v.item() if v.ndim == 0 else v) for k, v in data.items()}
         dtype = data["quat_control"].dtype if "quat_control" in data else np.float64
     else:

@@ -137,7 +137,7 @@ def tune(
         lengths, positions, quaternions = _pad_ragged(lengths, positions, quaternions)
     pos, quat, t_even, u_even, t_mid = prepare_inputs(
         positions, quaternions, tangents, quat_tangents, mid_tangents, throw=throw,
-        quat_norm_tolerance=quat_norm_tolerance,
+        quat_norm_tolerance=quat_norm_tolerance, lengths=lengths,
     )
     if objectives is None:
         objectives = default_objectives()

@@ -54,12 +54,13 @@ def _check_finite(arr, name: str, axis_names: str) -> None:
 
 
 def prepare_inputs(positions, quaternions, tangents, quat_tangents, mid_tangents, *, throw: bool,
-                   quat_norm_tolerance: float | None = QUAT_NORM_TOLERANCE):
+                   quat_norm_tolerance: float | None = QUAT_NORM_TOLERANCE, lengths=None):
     """Check shapes (always) and values (when concrete and ``throw``); broadcast batch axes.
 
     Value checks: finite numbers, no zero quaternion, quaternion norms within
     ``quat_norm_tolerance`` of 1 (``None``: any non-zero norm), no pose that repeats the
-    one before it.
+    one before it (among the first ``lengths`` poses of each motion, when given: the rest is
+    padding).
 
     Returns ``(positions, quaternions, tangents, quat_tangents, mid_tangents)`` as arrays of
     one float dtype and one batch shape (optional ones stay ``None``).
@@ -114,7 +115,7 @@ def prepare_inputs(positions, quaternions, tangents, quat_tangents, mid_tangents
         if is_concrete(quat):
             _check_norms(np.asarray(quat), quat_norm_tolerance)
         if is_concrete(pos) and is_concrete(quat):
-            _check_repeats(pos, quat)
+            _check_repeats(pos, quat, lengths)
     if is_concrete(quat) and quat.dtype == jnp.float32:
         finite = np.isfinite(np.asarray(quat)).all() and (np.linalg.norm(np.asarray(quat), axis=-1) > 0).all()
         if finite:
@@ -145,8 +146,10 @@ def _repeat_mask(pos, quat):
     return repeated_neighbours(pos, align_quaternions(quat)[0])
 
 
-def _check_repeats(pos, quat) -> None:
+def _check_repeats(pos, quat, lengths=None) -> None:
     repeats = np.asarray(_repeat_mask(pos, quat))
+    if lengths is not None:  # pose j + 1 < length
+        repeats = repeats & (np.arange(1, repeats.shape[-1] + 1) < np.asarray(lengths)[..., None])
     if repeats.any():
         idx = tuple(int(i) for i in np.argwhere(repeats)[0])
         j = idx[-1]

@@ -291,3 +291,47 @@ def _is_finite_number(text: str) -> bool:
 
 def _zero_q(fields) -> bool:
     return float(np.linalg.norm([float(x) for x in fields[4:8]])) < 1e-6
+
+
+@st.composite
+def csv_files(draw):
+    """CSV with a header in any column order (scalar first or last, extra columns, a time
+    column or none), rows mostly valid, some broken; sometimes a broken header."""
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    names = ["x", "y", "z", "qw", "qx", "qy", "qz"] + draw(st.sampled_from([[], ["t"], ["time", "extra"]]))
+    names = list(rng.permutation(names))
+    if draw(st.integers(0, 9)) == 0:
+        names.remove(draw(st.sampled_from(names)))  # a missing column
+    rows = []
+    for i in range(draw(st.integers(0, 8))):
+        q = _unit(rng.normal(size=4))
+        value = dict(zip(["x", "y", "z", "qw", "qx", "qy", "qz"], [*rng.normal(size=3), *q]))
+        value.update(t=i * 0.1, time=i * 0.1, extra=7.0)
+        fields = [repr(float(value[c])) for c in names]
+        kind = draw(st.sampled_from(["ok", "ok", "ok", "short", "junk", "blank"]))
+        if kind == "short":
+            fields = fields[:-1]
+        elif kind == "junk":
+            fields[draw(st.integers(0, len(fields) - 1))] = draw(LINE_PIECES)
+        rows.append("" if kind == "blank" else ",".join(fields))
+    return ",".join(names) + "\n" + "\n".join(rows) + "\n", names
+
+
+@given(csv_files())
+def test_csv_reader_gives_a_line_numbered_error_or_exactly_the_valid_rows(tmp_path_factory, case):
+    text, names = case
+    path = tmp_path_factory.mktemp("fuzz") / "poses.csv"
+    path.write_text(text)
+    try:
+        poses = jm.read_csv(path)
+    except ValueError as err:
+        assert str(err).startswith(f"{path}:"), err
+        return
+    assert {"x", "y", "z", "qw", "qx", "qy", "qz"} <= set(names)
+    rows = [ln.split(",") for ln in text.splitlines()[1:] if ln.strip()]
+    assert len(poses.times) == len(rows)
+    col = {c: i for i, c in enumerate(names)}
+    for k, fields in enumerate(rows):
+        f = [float(x) for x in fields]
+        assert list(poses.positions[k]) == [f[col["x"]], f[col["y"]], f[col["z"]]]
+        assert list(poses.quaternions[k]) == [f[col["qw"]], f[col["qx"]], f[col["qy"]], f[col["qz"]]]

@@ -1,5 +1,6 @@
 """Motion files: NPZ and JSON round trips rebuild the same motion; bad files are named."""
 
+import io
 import json
 
 import numpy as np
@@ -74,3 +75,18 @@ def test_schema_errors_name_file_and_key(cube, tmp_path):
     with pytest.raises(ValueError, match=r"poses.positions: expected shape \(7, 3\)"):
         jm.write_motion(tmp_path / "m.npz", motion, poses._replace(positions=poses.positions[:5]))
     assert not (tmp_path / "m.npz").exists()
+
+
+def test_garbage_and_truncated_motion_files_are_named_errors(tmp_path):
+    p, q = cube_poses(2).positions, cube_poses(2).quaternions
+    good = tmp_path / "m.npz"
+    jm.write_motion(good, jm.interpolate(p, q))
+    raw = good.read_bytes()
+    buf = io.BytesIO()
+    np.save(buf, np.zeros(3))
+    for name, content in (("garbage.npz", b"garbage"), ("truncated.npz", raw[: len(raw) // 2]),
+                          ("array.npz", buf.getvalue())):
+        bad = tmp_path / name
+        bad.write_bytes(content)
+        with pytest.raises(ValueError, match=rf"{name}: not a readable .npz motion file"):
+            jm.read_motion(bad)

@@ -219,3 +219,17 @@ def test_contact_through_missing_data_is_unknown_not_absent():
     found = jm.crossings(holey, points, [0.0, 0.0, 1.0], level)
     np.testing.assert_array_equal(np.asarray(found.valid)[0], [True] * 5 + [False] * 3)  # segment 4 is finite
     assert np.isnan(np.asarray(found.t)[0, 5:]).all()
+
+
+def test_tune_checks_its_inputs_like_interpolate_before_compiling():
+    p, q = _poses(9)
+    p[5], q[5] = p[4], q[4]
+    with pytest.raises(ValueError, match="pose 5 repeats pose 4"):
+        jm.tune(p, q)
+    p, q = _poses(9)
+    q[2] *= 2.0
+    with pytest.raises(ValueError, match=r"quaternions: norm 2 at index \(2,\)"):
+        jm.tune(p, q)
+    p[3, 0] = np.inf
+    with pytest.raises(ValueError, match=r"positions: non-finite value inf at index \(3, 0\)"):
+        jm.tune(p, q, quat_norm_tolerance=None)
