@@ -2,7 +2,7 @@
 
 Writes synthetic TUM files (a smooth motion at 100 Hz, 4-6 decimals as in real files) of
 10^4 ... 10^6 lines and runs ``jaxmotion interpolate FILE -o OUT.npz`` (retimed, float64)
-in a fresh process each, reading its peak resident memory from the kernel (wait4).
+in a fresh process each, which reports its own peak resident memory (VmHWM).
 
     python benchmarks/bench_large_file.py [--lines 10000 100000 1000000] [--json out.json]
 """
@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import tempfile
@@ -32,13 +31,18 @@ def write_tum(path: Path, n: int) -> None:
     np.savetxt(path, data, fmt="%.6f %.4f %.4f %.4f %.6f %.6f %.6f %.6f", header="synthetic TUM", comments="# ")
 
 
+PEAK = ("import sys\nfrom jaxmotion._cli import main\ntry:\n    rc = main(sys.argv[1:])\nexcept SystemExit as e:\n"
+        "    rc = e.code\nprint(next(ln.split()[1] for ln in open('/proc/self/status') if ln.startswith('VmHWM')))\n"
+        "sys.exit(rc)")
+
+
 def run_cli(args: list[str]) -> tuple[int, float, float]:
-    """(exit code, wall seconds, peak RSS in MB) of ``python -m jaxmotion ARGS``."""
+    """(exit code, wall seconds, peak RSS in MB) of the jaxmotion command with ``args``, in a
+    fresh process that reports its own peak (VmHWM; ru_maxrss would include this process')."""
     start = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "jaxmotion", *args], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
-    _, status, usage = os.wait4(proc.pid, 0)
-    return os.waitstatus_to_exitcode(status), time.perf_counter() - start, usage.ru_maxrss / 1024
+    run = subprocess.run([sys.executable, "-c", PEAK, *args], capture_output=True, text=True)
+    wall = time.perf_counter() - start
+    return run.returncode, wall, int(run.stdout.strip().splitlines()[-1]) / 1024
 
 
 def main() -> None:

@@ -237,12 +237,14 @@ def test_million_line_file_with_a_bad_last_line(tmp_path):
         np.savetxt(fh, data, fmt="%.6f")
         fh.write("10000.0 1 2 3 0 0 oops 1\n")
     out = tmp_path / "out.npz"
-    code = ("import resource, sys\nfrom jaxmotion._cli import main\nrc = main(sys.argv[1:])\n"
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\nsys.exit(rc)")
+    # VmHWM is this process' own peak (ru_maxrss would include the parent's, inherited through fork)
+    code = ("import sys\nfrom jaxmotion._cli import main\nrc = main(sys.argv[1:])\n"
+            "print(next(ln.split()[1] for ln in open('/proc/self/status') if ln.startswith('VmHWM')))\n"
+            "sys.exit(rc)")
     run = subprocess.run([sys.executable, "-c", code, "interpolate", str(big), "-o", str(out)],
                          capture_output=True, text=True)
     assert run.returncode == 1, run.stderr
     assert run.stderr.strip() == f"jaxmotion: error: {big}:{n + 2}: expected numbers, got '10000.0 1 2 3 0 0 oops 1'"
     assert sorted(os.listdir(tmp_path)) == ["big.txt"]
-    peak_mb = int(run.stdout.strip()) / 1024  # ru_maxrss is in KiB on Linux
+    peak_mb = int(run.stdout.strip()) / 1024  # kB
     assert peak_mb < 600, peak_mb  # measured 245 MB, of which importing jax takes 220 MB
