@@ -273,7 +273,7 @@ def test_tum_reader_gives_a_line_numbered_error_or_exactly_the_valid_lines(tmp_p
         lineno = int(msg[len(str(path)) + 1:].split(":")[0])
         line = text.splitlines()[lineno - 1]
         fields = line.replace(",", " ").split()
-        assert len(fields) != 8 or not all(_is_finite_number(f) for f in fields) or _zero_q(fields), (msg, line)
+        assert len(fields) != 8 or not all(_is_finite_number(f) for f in fields) or _bad_q(fields), (msg, line)
         return
     valid = [ln for ln in text.splitlines() if ln.strip() and not ln.strip().startswith("#")]
     assert len(poses.times) == len(valid)
@@ -289,8 +289,10 @@ def _is_finite_number(text: str) -> bool:
         return False
 
 
-def _zero_q(fields) -> bool:
-    return float(np.linalg.norm([float(x) for x in fields[4:8]])) < 1e-6
+def _bad_q(fields) -> bool:
+    """Zero, or a norm off by more than the readers' tolerance (1e-2)."""
+    norm = float(np.linalg.norm([float(x) for x in fields[4:8]]))
+    return norm < 1e-6 or abs(norm - 1.0) > 1e-2
 
 
 @st.composite
@@ -328,7 +330,7 @@ def test_csv_reader_gives_a_line_numbered_error_or_exactly_the_valid_rows(tmp_pa
         assert str(err).startswith(f"{path}:"), err
         return
     assert {"x", "y", "z", "qw", "qx", "qy", "qz"} <= set(names)
-    rows = [ln.split(",") for ln in text.splitlines()[1:] if ln.strip()]
+    rows = [ln.split(",") for ln in text.splitlines()[1:] if ln.strip() and not ln.strip().startswith("#")]
     assert len(poses.times) == len(rows)
     col = {c: i for i, c in enumerate(names)}
     for k, fields in enumerate(rows):

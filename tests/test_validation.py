@@ -135,10 +135,16 @@ def test_integer_inputs_are_promoted():
     assert motion.quat_control.dtype == jnp.float64
 
 
-def test_half_precision_is_rejected():
+def test_half_precision_bool_complex_and_text_are_rejected():
     p, q = _poses()
     with pytest.raises(TypeError, match="positions: expected float32 or float64, got float16"):
         jm.interpolate(p.astype(np.float16), q)
+    with pytest.raises(TypeError, match="quaternions: expected real floating-point numbers, got dtype complex"):
+        jm.interpolate(p, q.astype(complex))
+    with pytest.raises(TypeError, match="positions: expected real floating-point numbers, got dtype bool"):
+        jm.interpolate(p > 0, q)
+    with pytest.raises(TypeError, match="positions: expected an array of numbers, got ndarray"):
+        jm.interpolate(np.full((7, 3), "x"), q)
 
 
 def test_quaternion_norm_tolerance():
