@@ -210,7 +210,7 @@ def print_time_summary(timed, c0: int) -> None:
           + (f"; C0 only at {c0} knots next to inadmissible pairs (--tune makes them C1)" if c0 else ""))
 
 
-def build(poses, tune: bool, reporter: Reporter, path: str = ""):
+def build(poses, tune: bool, reporter: Reporter, path: str):
     import jaxmotion as jm
 
     try:

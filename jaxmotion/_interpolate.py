@@ -10,10 +10,10 @@ from . import _bernstein as bz
 from ._estimate import BesselPositions, PositionEstimator, ProjectedBessel, QuaternionEstimator
 from ._motion import Motion
 from ._pair import solve_pairs, tolerances
-from ._quaternion import align_quaternions, repeated_neighbours
+from ._quaternion import align_quaternions
 from ._small import all_axis, dot
 from ._status import ADMISSIBLE_MAX, PairStatus
-from ._validate import QUAT_NORM_TOLERANCE, prepare_inputs
+from ._validate import QUAT_NORM_TOLERANCE, prepare_inputs, repeated_neighbours
 
 
 def interpolate(

@@ -38,14 +38,13 @@ def precision_estimate(step, dtype) -> np.ndarray:
     return ERROR_CONSTANT * eps / np.maximum(step, 1e-100) ** ERROR_EXPONENT
 
 
-def warn_float32(quat: np.ndarray, stacklevel: int = 3) -> None:
-    """PrecisionWarning when float32 unit quaternions ``quat (..., n, 4)`` (n odd) have a pair
-    whose rotation step is too small for float32. Pairs that do not rotate (both chords
-    below 64 eps: the constant-orientation closed form) are not counted."""
-    q = np.asarray(quat, np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    dots = np.sum(q[..., 1:, :] * q[..., :-1, :], axis=-1)
-    chord = np.linalg.norm(q[..., 1:, :] - np.where(dots[..., None] < 0, -1.0, 1.0) * q[..., :-1, :], axis=-1)
+def warn_float32(unit: np.ndarray, stacklevel: int = 3) -> None:
+    """PrecisionWarning when float32 data have a pair whose rotation step is too small for
+    float32. ``unit (..., n, 4)``: the unit, sign-aligned quaternions (n odd; rows of NaN,
+    from missing data, are not counted). Pairs that do not rotate (both chords below
+    64 eps: the constant-orientation closed form) are not counted either."""
+    q = np.asarray(unit, np.float64)
+    chord = np.linalg.norm(q[..., 1:, :] - q[..., :-1, :], axis=-1)
     pair_step = 0.5 * (chord[..., 0::2] + chord[..., 1::2])  # (..., m)
     rotating = np.maximum(chord[..., 0::2], chord[..., 1::2]) > 64 * float(np.finfo(np.float32).eps)
     predicted = np.where(rotating, precision_estimate(pair_step, np.float32), 0.0)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from ._small import all_axis, dot, sum_axis
+from ._small import dot, sum_axis
 
 ZERO_QUATERNION_NORM = 1e-6
 """Quaternions with |Q| below this are zero: they define no rotation (rejected eagerly,
@@ -118,11 +118,3 @@ def align_quaternions(quat: Array) -> tuple[Array, Array, Array]:
     signs = jnp.concatenate([jnp.ones_like(flips[..., :1]), jnp.cumprod(flips, axis=-1)], axis=-1)
     return quat * signs[..., None], signs, norm
 
-
-def repeated_neighbours(pos: Array, quat: Array) -> Array:
-    """(…, n-1): pose j+1 repeats pose j (equal positions; unit, sign-aligned quaternions
-    equal within 4 eps in every component)."""
-    eps = float(jnp.finfo(quat.dtype).eps)
-    same_pos = all_axis(pos[..., 1:, :] == pos[..., :-1, :], -1)
-    same_quat = all_axis(jnp.abs(quat[..., 1:, :] - quat[..., :-1, :]) <= 4.0 * eps, -1)
-    return same_pos & same_quat

@@ -9,7 +9,8 @@ from jaxtyping import Array, ArrayLike, Bool, Float
 
 from ._motion import Motion
 from ._precision import warn_float32
-from ._quaternion import ZERO_QUATERNION_NORM, align_quaternions, repeated_neighbours
+from ._quaternion import ZERO_QUATERNION_NORM, align_quaternions
+from ._small import all_axis
 
 QUAT_NORM_TOLERANCE = 1e-2
 """Default ``quat_norm_tolerance``: quaternions are normalised; with concrete inputs a
@@ -112,14 +113,15 @@ def prepare_inputs(positions, quaternions, tangents, quat_tangents, mid_tangents
         for name, arr in optional.items():
             if arr is not None:
                 _check_finite(arr, name, "batch..., index, coordinate")
+    unit = None  # unit, sign-aligned quaternions, computed once for the checks that need them
+    if throw:
         if is_concrete(quat):
             _check_norms(np.asarray(quat), quat_norm_tolerance)
         if is_concrete(pos) and is_concrete(quat):
-            _check_repeats(pos, quat, lengths)
+            unit = _aligned(quat)
+            _check_repeats(np.asarray(_repeats(pos, unit)), lengths)
     if is_concrete(quat) and quat.dtype == jnp.float32:
-        finite = np.isfinite(np.asarray(quat)).all() and (np.linalg.norm(np.asarray(quat), axis=-1) > 0).all()
-        if finite:
-            warn_float32(np.asarray(quat), stacklevel=4)
+        warn_float32(np.asarray(_aligned(quat) if unit is None else unit), stacklevel=4)
     return pos, quat, optional["tangents"], optional["quat_tangents"], optional["mid_tangents"]
 
 
@@ -141,13 +143,21 @@ def _check_norms(quat: np.ndarray, tolerance: float | None) -> None:
             )
 
 
-@jax.jit
-def _repeat_mask(pos, quat):
-    return repeated_neighbours(pos, align_quaternions(quat)[0])
+def repeated_neighbours(pos: Array, quat: Array) -> Array:
+    """(…, n-1): pose j+1 repeats pose j (equal positions; unit, sign-aligned quaternions
+    equal within 4 eps in every component)."""
+    eps = float(jnp.finfo(quat.dtype).eps)
+    same_pos = all_axis(pos[..., 1:, :] == pos[..., :-1, :], -1)
+    same_quat = all_axis(jnp.abs(quat[..., 1:, :] - quat[..., :-1, :]) <= 4.0 * eps, -1)
+    return same_pos & same_quat
 
 
-def _check_repeats(pos, quat, lengths=None) -> None:
-    repeats = np.asarray(_repeat_mask(pos, quat))
+_aligned = jax.jit(lambda quat: align_quaternions(quat)[0])
+_repeats = jax.jit(repeated_neighbours)
+
+
+def _check_repeats(repeats: np.ndarray, lengths=None) -> None:
+    """ValueError at the first True of ``repeats (..., n-1)`` (from :func:`repeated_neighbours`)."""
     if lengths is not None:  # pose j + 1 < length
         repeats = repeats & (np.arange(1, repeats.shape[-1] + 1) < np.asarray(lengths)[..., None])
     if repeats.any():
@@ -173,5 +183,5 @@ def repeated_poses(
         raise ValueError(f"positions, quaternions: expected shapes (..., n, 3) and (..., n, 4), got {pos.shape} "
                          f"and {quat.shape}")
     dtype = jnp.result_type(pos, quat)
-    mask = _repeat_mask(pos.astype(dtype), quat.astype(dtype))
+    mask = _repeats(pos.astype(dtype), _aligned(quat.astype(dtype)))
     return jnp.concatenate([jnp.zeros_like(mask[..., :1]), mask], axis=-1)
