@@ -20,6 +20,7 @@ constant orientation, all poses in S) are detected and solved by their closed fo
 from __future__ import annotations
 
 import jax.numpy as jnp
+from jax import lax
 from jaxtyping import Array, Float, Int
 
 from ._small import cdot, components
@@ -32,6 +33,17 @@ def _norm(a: Vec) -> Array:
     sq = cdot(a, a)
     pos = sq > 0
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
+
+
+def _inv_norm(sq: Array) -> Array:
+    """1 / sqrt(sq) where sq > 0, else 0 (finite gradients on both sides)."""
+    pos = sq > 0
+    return jnp.where(pos, lax.rsqrt(jnp.where(pos, sq, 1.0)), 0.0)
+
+
+def _reciprocal(den: Array, ok: Array) -> Array:
+    """1 / den where ok, else 0: one division shared by several quotients."""
+    return jnp.where(ok, 1.0 / jnp.where(ok, den, 1.0), 0.0)
 
 
 def _lin(*terms: tuple[Array | float, Vec]) -> Vec:
@@ -185,13 +197,14 @@ def pair_fields(
     basis: list[Vec] = []
     residuals = []
     for v in (U0, d20, U2):
-        size = _norm(v)
+        size_sq = cdot(v, v)
         for _ in range(2):
             for f in basis:
                 v = _lin((1.0, v), (-cdot(v, f), f))
-        res = _norm(v)
-        residuals.append(res > tol_c * size)
-        basis.append(tuple(_safe_div(c, res, res > 0) for c in v))
+        res_sq = cdot(v, v)
+        residuals.append(res_sq > (tol_c * tol_c) * size_sq)
+        inv = _inv_norm(res_sq)
+        basis.append(tuple(c * inv for c in v))
     rank3 = residuals[0] & residuals[1] & residuals[2]
     n_hat = cross4(*basis)  # unit normal of S: det[F, x] = n_hat · x
 
@@ -207,45 +220,51 @@ def pair_fields(
     dq1 = _lin((1.0, Q2), (-1.0, mid_g))
     cu0, cq0, cq1, cu2 = (tuple(cdot(f, v) for f in basis) for v in (U0, dq0, dq1, U2))
     d1, d2, d3, d4 = _det3(cq0, cq1, cu2), _det3(cu0, cq1, cu2), _det3(cu0, cq0, cu2), _det3(cu0, cq0, cq1)
-    d_scale = n_u0 * n_u2 * jnp.maximum(_norm(dq0), _norm(dq1))
+    d_scale = n_u0 * n_u2 * jnp.sqrt(jnp.maximum(cdot(dq0, dq0), cdot(dq1, dq1)))
     ok_d2 = jnp.abs(d2) > tol * d_scale
     ok_d3 = jnp.abs(d3) > tol * d_scale
     generic_ok = rank3 & (ok_rho | in_s) & ok_d2 & ok_d3
+    inv_d3 = _reciprocal(d3, ok_d3)
     g_sigma0 = 2.0 * _safe_div(d1, d2, ok_d2)
-    g_sigma2 = 2.0 * _safe_div(d4, d3, ok_d3)
-    g_lam = _safe_div(d2, d3, ok_d3)
+    g_sigma2 = 2.0 * d4 * inv_d3
+    g_lam = d2 * inv_d3
     # Constant orientation: zero tangents and equal quaternions.
-    constant = (jnp.maximum(n_u0, n_u2) <= tol_c) & (jnp.maximum(_norm(d10), _norm(d20)) <= tol_c)
+    tol_c2 = tol_c * tol_c
+    constant = (jnp.maximum(n_u0, n_u2) <= tol_c) & (jnp.maximum(cdot(d10, d10), cdot(d20, d20)) <= tol_c2)
 
     # One fixed axis: everything in the plane span(Q0, e), closed form with ρ1 = 1.
     p1 = _lin((1.0, Q1), (-cdot(Q1, Q0), Q0))
     p2 = _lin((1.0, Q2), (-cdot(Q2, Q0), Q0))
-    use1 = _norm(p1) >= _norm(p2)
+    sp1, sp2 = cdot(p1, p1), cdot(p2, p2)
+    use1 = sp1 >= sp2
     perp = tuple(jnp.where(use1, a, b) for a, b in zip(p1, p2))
-    perp_norm = _norm(perp)
-    e = tuple(_safe_div(c, perp_norm, perp_norm > 0) for c in perp)
+    perp_sq = jnp.maximum(sp1, sp2)
+    inv_perp = _inv_norm(perp_sq)
+    e = tuple(c * inv_perp for c in perp)
 
-    def off_plane(v: Vec) -> Array:
-        return _norm(_lin((1.0, v), (-cdot(v, Q0), Q0), (-cdot(v, e), e)))
+    def off_plane_sq(v: Vec) -> Array:
+        w = _lin((1.0, v), (-cdot(v, Q0), Q0), (-cdot(v, e), e))
+        return cdot(w, w)
 
     planar = (
-        (perp_norm > 0)
-        & (off_plane(Q1) <= tol_c)
-        & (off_plane(Q2) <= tol_c)
-        & (off_plane(U0) <= tol_c * jnp.maximum(n_u0, 1.0))
-        & (off_plane(U2) <= tol_c * jnp.maximum(n_u2, 1.0))
+        (perp_sq > 0)
+        & (off_plane_sq(Q1) <= tol_c2)
+        & (off_plane_sq(Q2) <= tol_c2)
+        & (off_plane_sq(U0) <= tol_c2 * jnp.maximum(n_u0 * n_u0, 1.0))
+        & (off_plane_sq(U2) <= tol_c2 * jnp.maximum(n_u2 * n_u2, 1.0))
     )
     # Angles alpha_i of Q_i = cos(alpha_i) Q0 + sin(alpha_i) e in the plane, used through
     # half-angle tangents only: tan(a/2) = sin a / (1 + cos a), by square roots and
     # divisions instead of atan2, tan, sin and cos. Sign-aligned poses keep |alpha| < pi.
     x1, y1, x2, y2 = cdot(Q1, Q0), cdot(Q1, e), cdot(Q2, Q0), cdot(Q2, e)
     r1 = jnp.sqrt(x1 * x1 + y1 * y1)
-    r2 = jnp.sqrt(x2 * x2 + y2 * y2)
+    inv_r2 = _inv_norm(x2 * x2 + y2 * y2)
+    r2 = (x2 * x2 + y2 * y2) * inv_r2
     den0 = r1 + x1
     den1 = r1 * r2 + x1 * x2 + y1 * y2
     tan0 = _safe_div(y1, den0, den0 > 0)
     tan1 = _safe_div(x1 * y2 - y1 * x2, den1, den1 > 0)
-    tau2 = tuple(_safe_div(c, r2, r2 > 0) for c in _lin((-y2, Q0), (x2, e)))
+    tau2 = tuple(c * inv_r2 for c in _lin((-y2, Q0), (x2, e)))
     u0e = cdot(U0, e)
     u2t = cdot(U2, tau2)
     ok_t0 = jnp.abs(tan0) > tol
@@ -258,31 +277,31 @@ def pair_fields(
     f_q12 = _lin((1.0, Q2), (-tan1, tau2))
 
     # Select, in order of precedence: constant, fixed axis, poses in S, generic, fallback.
+    # The branch index k is computed as sqrt(k^2): XLA CPU evaluates a sqrt once, into
+    # memory, while it would recompute a cheap expression (these conditions are most of
+    # the kernel) inside each of the 17 outputs' loops (the kernel 1.6-1.8x faster).
+    branch_sq = jnp.where(
+        constant, 0.0, jnp.where(planar, 1.0, jnp.where(generic_ok & in_s, 4.0, jnp.where(generic_ok, 9.0, 16.0)))
+    ).astype(dtype)
+    branch = jnp.sqrt(branch_sq)  # exact: 0, 1, 2, 3, 4
+    is_const, is_planar, is_in_s, is_generic = (branch == k for k in range(4))
+    taken = branch < 4
     one = jnp.ones_like(n_u0)
-    branches = [  # (condition, rho1, sigma0, sigma2, lam1, code)
-        (constant, one, one, one, one, PairStatus.CONSTANT_ORIENTATION),
-        (planar, one, f_sigma0, f_sigma2, f_lam, PairStatus.FIXED_AXIS),
-        (generic_ok & in_s, one, g_sigma0, g_sigma2, g_lam, PairStatus.POSES_IN_SUBSPACE),
-        (generic_ok, g_rho, g_sigma0, g_sigma2, g_lam, PairStatus.OK),
-    ]
-    rho, sigma0, sigma2, lam = one, one, one, one
+    rho = jnp.where(is_generic, g_rho, one)
+    sigma0 = jnp.where(is_planar, f_sigma0, jnp.where(is_in_s | is_generic, g_sigma0, one))
+    sigma2 = jnp.where(is_planar, f_sigma2, jnp.where(is_in_s | is_generic, g_sigma2, one))
+    lam = jnp.where(is_planar, f_lam, jnp.where(is_in_s | is_generic, g_lam, one))
+    codes = [PairStatus.CONSTANT_ORIENTATION, PairStatus.FIXED_AXIS, PairStatus.POSES_IN_SUBSPACE, PairStatus.OK]
     code = jnp.full(rank3.shape, PairStatus.DEGENERATE_SUBSPACE, jnp.int8)  # incl. D2 = 0: λ1 = 0, σ0 infinite
-    taken = jnp.zeros_like(rank3)
-    for cond, r, s0, s2, lm, c in branches:
-        pick = cond & ~taken
-        rho = jnp.where(pick, r, rho)
-        sigma0 = jnp.where(pick, s0, sigma0)
-        sigma2 = jnp.where(pick, s2, sigma2)
-        lam = jnp.where(pick, lm, lam)
-        code = jnp.where(pick, jnp.int8(c), code)
-        taken = taken | pick
+    for k, c in enumerate(codes):
+        code = jnp.where(branch == k, jnp.int8(c), code)
 
     # Control points from the parameters, except the closed forms that give them directly.
     mid = tuple(rho * c for c in Q1)
     q01 = _lin((1.0, Q0), (0.5 * sigma0, U0))
     q12 = _lin((1.0, Q2), (-0.5 * sigma2, U2))
-    planar_pick = planar & ~constant
-    const_pick = constant
+    planar_pick = is_planar
+    const_pick = is_const
     q01 = tuple(jnp.where(planar_pick, f, g) for f, g in zip(f_q01, q01))
     q12 = tuple(jnp.where(planar_pick, f, g) for f, g in zip(f_q12, q12))
     q01 = tuple(jnp.where(const_pick, a, b) for a, b in zip(Q0, q01))
