@@ -70,12 +70,12 @@ def stage_temp_bytes(pos, quat) -> int:
     from jaxmotion import _interpolate as stages
     from jaxmotion._estimate import BesselPositions, ProjectedBessel
 
-    inputs = stages._stage_inputs(pos, quat, None, None, None, BesselPositions(), ProjectedBessel())
+    inputs = (pos, *stages._stage_inputs(pos, quat, None, None, None, BesselPositions(), ProjectedBessel()))
     fields = stages._stage_pairs(inputs[1], inputs[3])
     compiled = [
         stages._stage_inputs.lower(pos, quat, None, None, None, BesselPositions(), ProjectedBessel()).lowered.compile(),
         stages._stage_pairs.lower(inputs[1], inputs[3]).compile(),
-        stages._stage_motion.lower(fields, *inputs).lowered.compile(),
+        stages._stage_motion.lower(fields, *inputs).compile(),
     ]
     temps = [c.memory_analysis().temp_size_in_bytes for c in compiled if c.memory_analysis() is not None]
     return int(max(temps)) if temps else 0

@@ -99,10 +99,13 @@ def _build(
     args = (pos, quat, t_even, u_even, t_mid)
     if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(args)):
         return _build_fused(*args, position_estimator, quaternion_estimator)
-    inputs = _stage_inputs(*args, position_estimator, quaternion_estimator)
+    inputs = (pos, *_stage_inputs(*args, position_estimator, quaternion_estimator))
     quat, u_even = inputs[1], inputs[3]
     fields = _stage_pairs(quat, u_even)
-    return _stage_motion(fields, *inputs)
+    quat_control, numerator_control, admissible, status = _stage_motion(fields, *inputs)
+    rho1, sigma0, sigma2, lam1 = fields[12:16]  # the pair stage's own arrays: not copied again
+    return Motion(quat_control=quat_control, numerator_control=numerator_control, rho1=rho1, sigma0=sigma0,
+                  sigma2=sigma2, lam1=lam1, admissible=admissible, status=status)
 
 
 def _complete_inputs(
@@ -138,7 +141,10 @@ def _build_fused(pos, quat, t_even, u_even, t_mid, position_estimator, quaternio
     return assemble(*(None if x is None else fence_array(x) for x in inputs))[0]
 
 
-_stage_inputs = eqx.filter_jit(_complete_inputs)
+@eqx.filter_jit
+def _stage_inputs(pos, quat, t_even, u_even, t_mid, position_estimator, quaternion_estimator) -> tuple:
+    """:func:`_complete_inputs` without ``pos``, which a compiled stage would copy to return."""
+    return _complete_inputs(pos, quat, t_even, u_even, t_mid, position_estimator, quaternion_estimator)[1:]
 
 
 @jax.jit
@@ -147,9 +153,12 @@ def _stage_pairs(quat: Array, u_even: Array) -> tuple[Array, ...]:
     return pair_fields(q0, q1, q2, u_even[..., :-1, :], u_even[..., 1:, :])
 
 
-@eqx.filter_jit
-def _stage_motion(fields, pos, quat, t_even, u_even, t_mid, t_mid_estimate, u_mid_estimate) -> Motion:
-    return _assemble_components(pos, quat, t_even, u_even, t_mid, t_mid_estimate, u_mid_estimate, fields=fields)
+@jax.jit  # arrays, tuples and None only: jax.jit dispatches faster than eqx.filter_jit
+def _stage_motion(fields, pos, quat, t_even, u_even, t_mid, t_mid_estimate, u_mid_estimate) -> tuple:
+    """``(quat_control, numerator_control, admissible, status)`` of the motion; its ρ1, σ0, σ2
+    and λ1 are ``fields[12:16]`` (returned from here, they would be copied)."""
+    motion = _assemble_components(pos, quat, t_even, u_even, t_mid, t_mid_estimate, u_mid_estimate, fields=fields)
+    return motion.quat_control, motion.numerator_control, motion.admissible, motion.status
 
 
 def align_quat_tangents(u_even: Array, signs: Array, norm: Array) -> Array:
