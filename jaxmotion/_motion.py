@@ -7,6 +7,7 @@ from typing import Any
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+from jax import lax
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from . import _bernstein as bz
@@ -91,7 +92,7 @@ class Motion(eqx.Module):
         """Unit quaternion (scalar first) at parameter(s) t."""
         j, s = self._locate(t)
         q = bz.evaluate(self._take(self.quat_control, j), s)
-        return q / jnp.sqrt(dot(q, q, keepdims=True))
+        return q * lax.rsqrt(dot(q, q, keepdims=True))
 
     def rotation(self, t: ArrayLike) -> Float[Array, "*batch *t 3 3"]:
         """Rotation matrix R(t)."""
@@ -103,7 +104,8 @@ class Motion(eqx.Module):
         j, s = self._locate(t)
         q = bz.evaluate(self._take(self.quat_control, j), s)
         w = bz.evaluate(self._take(self.numerator_control, j), s)
-        return w / dot(q, q, keepdims=True)
+        inv = lax.rsqrt(dot(q, q, keepdims=True))  # shared with quaternion(t) in one program
+        return w * (inv * inv)
 
     def velocity(self, t: ArrayLike) -> Float[Array, "*batch *t 3"]:
         """Linear velocity v'(t) of the origin, per unit of the knot parameter."""
