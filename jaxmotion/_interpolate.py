@@ -61,7 +61,7 @@ def interpolate(
     **Returns:** a :class:`Motion` with batch shape ``*batch``. Pairs are solved
     independently; an inadmissible pair still carries a finite motion through its poses,
     flagged in ``admissible`` and ``status``. Called eagerly the construction runs as three
-    compiled stages, 2-3x faster on CPU; traced (``jit``, ``vmap``, ``grad``) as one program.
+    compiled stages, 1.4-1.5x faster on CPU; traced (``jit``, ``vmap``, ``grad``) as one program.
     The two agree to rounding, not bit for bit (README, "Speed").
 
     The numerator w_j is the paper's cubic, built in a frame centred at the midpoint of
@@ -92,8 +92,9 @@ def _build(
     pair kernel is re-emitted for each array its fields are packed into (hence its fence,
     :func:`_pair._fence`), and the tangent estimates for each output component (hence
     :func:`fence_array` there). Compiled apart, the kernel writes its 17 fields once
-    (:func:`pair_fields`) and the motion stage reads them from memory: 2-3x faster than the
-    one program at 10^5-10^6 pairs on CPU (README, "Speed"). The two round differently (XLA
+    (:func:`pair_fields`) and the motion stage reads them from memory: 1.4-1.5x faster than
+    the one program at 10^5-10^6 pairs on CPU (2-3x before the pair kernel computed its branch
+    once; README, "Speed"). The two round differently (XLA
     contracts multiply-adds per fusion): they agree to rounding, each is bit-reproducible.
     """
     args = (pos, quat, t_even, u_even, t_mid)
