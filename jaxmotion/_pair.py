@@ -293,25 +293,22 @@ def pair_fields(
     lam = jnp.where(is_planar, f_lam, jnp.where(is_in_s | is_generic, g_lam, one))
     codes = [PairStatus.CONSTANT_ORIENTATION, PairStatus.FIXED_AXIS, PairStatus.POSES_IN_SUBSPACE, PairStatus.OK]
     code = jnp.full(rank3.shape, PairStatus.DEGENERATE_SUBSPACE, jnp.int8)  # incl. D2 = 0: λ1 = 0, σ0 infinite
-    for k, c in enumerate(codes):
-        code = jnp.where(branch == k, jnp.int8(c), code)
+    for is_k, c in zip((is_const, is_planar, is_in_s, is_generic), codes):
+        code = jnp.where(is_k, jnp.int8(c), code)
 
     # Control points from the parameters, except the closed forms that give them directly.
     mid = tuple(rho * c for c in Q1)
     q01 = _lin((1.0, Q0), (0.5 * sigma0, U0))
     q12 = _lin((1.0, Q2), (-0.5 * sigma2, U2))
-    planar_pick = is_planar
-    const_pick = is_const
-    q01 = tuple(jnp.where(planar_pick, f, g) for f, g in zip(f_q01, q01))
-    q12 = tuple(jnp.where(planar_pick, f, g) for f, g in zip(f_q12, q12))
-    q01 = tuple(jnp.where(const_pick, a, b) for a, b in zip(Q0, q01))
-    q12 = tuple(jnp.where(const_pick, a, b) for a, b in zip(Q2, q12))
+    q01 = tuple(jnp.where(is_planar, f, g) for f, g in zip(f_q01, q01))
+    q12 = tuple(jnp.where(is_planar, f, g) for f, g in zip(f_q12, q12))
+    q01 = tuple(jnp.where(is_const, a, b) for a, b in zip(Q0, q01))
+    q12 = tuple(jnp.where(is_const, a, b) for a, b in zip(Q2, q12))
 
     # Admissibility of what was taken (the closed forms too).
-    solved = taken
-    code = jnp.where(solved & (sigma0 <= 0) | solved & (sigma2 <= 0), jnp.int8(PairStatus.SIGMA_NONPOSITIVE), code)
-    code = jnp.where(solved & (lam <= 0), jnp.int8(PairStatus.LAMBDA_NONPOSITIVE), code)
-    code = jnp.where(solved & (rho <= 0), jnp.int8(PairStatus.RHO_NONPOSITIVE), code)
+    code = jnp.where(taken & ((sigma0 <= 0) | (sigma2 <= 0)), jnp.int8(PairStatus.SIGMA_NONPOSITIVE), code)
+    code = jnp.where(taken & (lam <= 0), jnp.int8(PairStatus.LAMBDA_NONPOSITIVE), code)
+    code = jnp.where(taken & (rho <= 0), jnp.int8(PairStatus.RHO_NONPOSITIVE), code)
     code = jnp.where(finite, code, jnp.int8(PairStatus.NONFINITE_INPUT))
 
     return (*q01, *mid, *q12, rho, sigma0, sigma2, lam, code)
