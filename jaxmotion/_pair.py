@@ -41,11 +41,6 @@ def _inv_norm(sq: Array) -> Array:
     return jnp.where(pos, lax.rsqrt(jnp.where(pos, sq, 1.0)), 0.0)
 
 
-def _reciprocal(den: Array, ok: Array) -> Array:
-    """1 / den where ok, else 0: one division shared by several quotients."""
-    return jnp.where(ok, 1.0 / jnp.where(ok, den, 1.0), 0.0)
-
-
 def _lin(*terms: tuple[Array | float, Vec]) -> Vec:
     return tuple(sum(c * v[i] for c, v in terms) for i in range(4))  # type: ignore[return-value]
 
@@ -224,7 +219,7 @@ def pair_fields(
     ok_d2 = jnp.abs(d2) > tol * d_scale
     ok_d3 = jnp.abs(d3) > tol * d_scale
     generic_ok = rank3 & (ok_rho | in_s) & ok_d2 & ok_d3
-    inv_d3 = _reciprocal(d3, ok_d3)
+    inv_d3 = _safe_div(1.0, d3, ok_d3)  # one division for both quotients
     g_sigma0 = 2.0 * _safe_div(d1, d2, ok_d2)
     g_sigma2 = 2.0 * d4 * inv_d3
     g_lam = d2 * inv_d3
@@ -258,8 +253,9 @@ def pair_fields(
     # divisions instead of atan2, tan, sin and cos. Sign-aligned poses keep |alpha| < pi.
     x1, y1, x2, y2 = cdot(Q1, Q0), cdot(Q1, e), cdot(Q2, Q0), cdot(Q2, e)
     r1 = jnp.sqrt(x1 * x1 + y1 * y1)
-    inv_r2 = _inv_norm(x2 * x2 + y2 * y2)
-    r2 = (x2 * x2 + y2 * y2) * inv_r2
+    r2_sq = x2 * x2 + y2 * y2
+    inv_r2 = _inv_norm(r2_sq)
+    r2 = r2_sq * inv_r2
     den0 = r1 + x1
     den1 = r1 * r2 + x1 * x2 + y1 * y2
     tan0 = _safe_div(y1, den0, den0 > 0)
@@ -288,9 +284,10 @@ def pair_fields(
     taken = branch < 4
     one = jnp.ones_like(n_u0)
     rho = jnp.where(is_generic, g_rho, one)
-    sigma0 = jnp.where(is_planar, f_sigma0, jnp.where(is_in_s | is_generic, g_sigma0, one))
-    sigma2 = jnp.where(is_planar, f_sigma2, jnp.where(is_in_s | is_generic, g_sigma2, one))
-    lam = jnp.where(is_planar, f_lam, jnp.where(is_in_s | is_generic, g_lam, one))
+    cramer = is_in_s | is_generic
+    sigma0 = jnp.where(is_planar, f_sigma0, jnp.where(cramer, g_sigma0, one))
+    sigma2 = jnp.where(is_planar, f_sigma2, jnp.where(cramer, g_sigma2, one))
+    lam = jnp.where(is_planar, f_lam, jnp.where(cramer, g_lam, one))
     codes = [PairStatus.CONSTANT_ORIENTATION, PairStatus.FIXED_AXIS, PairStatus.POSES_IN_SUBSPACE, PairStatus.OK]
     code = jnp.full(rank3.shape, PairStatus.DEGENERATE_SUBSPACE, jnp.int8)  # incl. D2 = 0: λ1 = 0, σ0 infinite
     for is_k, c in zip((is_const, is_planar, is_in_s, is_generic), codes):
