@@ -29,6 +29,30 @@ def _ghosts(x: Float[Array, "*batch n d"]) -> tuple[Array, Array]:
     return before, after
 
 
+def _stencil(x: Array, before: Array, after: Array, n: int, width: int, rule) -> Array:
+    """``rule(at)`` for rows j = 0..n-1, where ``at(k)`` (k < ``width``) is ext[j + k] along
+    axis -2 of ext = [NaN, before, x, after, NaN] (one row each for the NaN pads and the
+    ghosts ``before``, ``after``).
+
+    Only the two rows at each end read the padded ends; the interior reads slices of ``x``
+    itself, so that XLA fuses the rule into its consumers. Built as one padded array, ext is
+    materialised and read once per window (1.5x the time of the inputs stage at 10^6 poses).
+    """
+    pad = jnp.full_like(x[..., :1, :], jnp.nan)
+    length = x.shape[-2]
+
+    def rows(ext: Array, count: int) -> Array:
+        return rule(lambda k: ext[..., k : k + count, :])
+
+    tail = length + 3 - width  # the first row whose window reaches the pad after the ghost
+    if tail < 3:
+        return rows(jnp.concatenate([pad, before, x, after, pad], axis=-2), n)
+    head = rows(jnp.concatenate([pad, before, x[..., : width - 1, :]], axis=-2), 2)
+    interior = rows(x, tail - 2)  # ext[j + k] = x[j - 2 + k] for 2 <= j < tail
+    end = rows(jnp.concatenate([x[..., tail - 2 :, :], after, pad], axis=-2), n - tail)
+    return jnp.concatenate([head, interior, end], axis=-2)
+
+
 def _bessel(x: Float[Array, "*batch n d"]) -> Float[Array, "*batch n d"]:
     """Local-parabola (Bessel) derivatives at uniform knots, m_j = (x_{j+1} - x_{j-1}) / 2.
 
@@ -42,17 +66,14 @@ def _bessel(x: Float[Array, "*batch n d"]) -> Float[Array, "*batch n d"]:
     pairs that contain it.
     """
     before, after = _ghosts(x)
-    pad = jnp.full_like(x[..., :1, :], jnp.nan)
-    ext = jnp.concatenate([pad, before, x, after, pad], axis=-2)  # x_j at ext[j + 2]
-    n = x.shape[-2]
 
-    def at(k: int) -> Array:  # ext[j + k] for j = 0..n-1
-        return ext[..., k : k + n, :]
+    def rule(at):  # x_j at at(2)
+        central = 0.5 * (at(3) - at(1))
+        forward = 0.5 * (-3.0 * at(2) + 4.0 * at(3) - at(4))
+        backward = 0.5 * (3.0 * at(2) - 4.0 * at(1) + at(0))
+        return _first_finite(central, forward, backward)
 
-    central = 0.5 * (at(3) - at(1))
-    forward = 0.5 * (-3.0 * at(2) + 4.0 * at(3) - at(4))
-    backward = 0.5 * (3.0 * at(2) - 4.0 * at(1) + at(0))
-    return _first_finite(central, forward, backward)
+    return _stencil(x, before, after, x.shape[-2], 5, rule)
 
 
 def _first_finite(*candidates: Array) -> Array:
@@ -115,16 +136,13 @@ class LogBessel(QuaternionEstimator):
         else:
             before = 2.0 * half[..., :1, :] - half[..., 1:2, :]
             after = 2.0 * half[..., -1:, :] - half[..., -2:-1, :]
-        pad = jnp.full_like(half[..., :1, :], jnp.nan)
-        ext = jnp.concatenate([pad, before, half, after, pad], axis=-2)  # ω_{j-1/2} at ext[j + 1]
-        n = q.shape[-2]
 
-        def at(k: int) -> Array:  # ext[j + k] for j = 0..n-1
-            return ext[..., k : k + n, :]
+        def rule(at):  # ω_{j-1/2} at at(1)
+            central = 0.5 * (at(1) + at(2))
+            forward = 0.5 * (3.0 * at(2) - at(3))
+            backward = 0.5 * (3.0 * at(1) - at(0))
+            return _first_finite(central, forward, backward)
 
-        central = 0.5 * (at(1) + at(2))
-        forward = 0.5 * (3.0 * at(2) - at(3))
-        backward = 0.5 * (3.0 * at(1) - at(0))
-        omega = _first_finite(central, forward, backward)
+        omega = _stencil(half, before, after, q.shape[-2], 4, rule)
         pure = jnp.concatenate([jnp.zeros_like(omega[..., :1]), omega], axis=-1)
         return 0.5 * multiply(pure, q)

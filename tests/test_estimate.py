@@ -57,3 +57,85 @@ def test_a_missing_quaternion_spoils_only_the_pairs_that_contain_it(estimator, m
     for k in set(range(8)) - containing:  # the others are solved from finite data
         assert np.isfinite(np.asarray(motion.quat_control[2 * k : 2 * k + 2])).all()
         assert np.isfinite(np.asarray(motion.numerator_control[2 * k : 2 * k + 2])).all()
+
+
+def _first_finite_rows(ext: np.ndarray, rules) -> np.ndarray:
+    """Row by row: the first of ``rules`` (functions of the window ext[j : j + 5]) whose
+    value is all finite, else the last."""
+    n = ext.shape[0] - 4
+    out = []
+    for j in range(n):
+        window = ext[j : j + 5]
+        values = [rule(window) for rule in rules]
+        out.append(next((v for v in values[:-1] if np.isfinite(v).all()), values[-1]))
+    return np.array(out)
+
+
+def _padded(x: np.ndarray, before: np.ndarray, after: np.ndarray) -> np.ndarray:
+    pad = np.full_like(x[:1], np.nan)
+    return np.concatenate([pad, before[None], x, after[None], pad, pad])
+
+
+def _bessel_reference(x: np.ndarray) -> np.ndarray:
+    """The documented rule of BesselPositions, one row at a time (NumPy)."""
+    if len(x) >= 4:
+        before, after = 4 * x[0] - 6 * x[1] + 4 * x[2] - x[3], 4 * x[-1] - 6 * x[-2] + 4 * x[-3] - x[-4]
+    else:
+        before, after = 3 * x[0] - 3 * x[1] + x[2], 3 * x[-1] - 3 * x[-2] + x[-3]
+    ext = _padded(x, before, after)[:-1]  # x_j at ext[j + 2]
+    return _first_finite_rows(ext, [
+        lambda w: 0.5 * (w[3] - w[1]),
+        lambda w: 0.5 * (-3 * w[2] + 4 * w[3] - w[4]),
+        lambda w: 0.5 * (3 * w[2] - 4 * w[1] + w[0]),
+    ])
+
+
+def _log_bessel_reference(q: np.ndarray) -> np.ndarray:
+    """The documented rule of LogBessel, one row at a time (NumPy quaternion algebra)."""
+
+    def mul(a, b):
+        w1, v1, w2, v2 = a[..., 0], a[..., 1:], b[..., 0], b[..., 1:]
+        w = w1 * w2 - np.sum(v1 * v2, -1)
+        return np.concatenate([w[..., None], w1[..., None] * v2 + w2[..., None] * v1 + np.cross(v1, v2)], -1)
+
+    rel = mul(q[1:], q[:-1] * np.array([1, -1, -1, -1]))
+    rel = np.where(rel[:, :1] < 0, -rel, rel)  # the shorter way
+    s = np.linalg.norm(rel[:, 1:], axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        half = 2 * np.where(s > 0, rel[:, 1:] * np.arctan2(s, rel[:, :1]) / s, rel[:, 1:])
+    if len(half) >= 3:
+        before, after = 3 * half[0] - 3 * half[1] + half[2], 3 * half[-1] - 3 * half[-2] + half[-3]
+    else:
+        before, after = 2 * half[0] - half[1], 2 * half[-1] - half[-2]
+    ext = _padded(half, before, after)  # ω_{j-1/2} at ext[j + 1]
+    omega = _first_finite_rows(ext, [
+        lambda w: 0.5 * (w[1] + w[2]),
+        lambda w: 0.5 * (3 * w[2] - w[3]),
+        lambda w: 0.5 * (3 * w[1] - w[0]),
+    ])
+    return 0.5 * mul(np.concatenate([np.zeros_like(omega[:, :1]), omega], -1), q)
+
+
+@pytest.mark.parametrize("jit", [False, True], ids=["eager", "jit"])
+@pytest.mark.parametrize("n", [3, 4, 5, 6, 7, 8, 9, 10, 13])
+def test_estimators_match_their_rules_row_by_row_with_missing_samples(n, jit):
+    """The estimators are computed from slices (ends apart from the interior, for speed):
+    they must give the documented rule at every row, for every length and wherever samples
+    are missing, including next to the ends."""
+    import jax
+
+    rng = np.random.default_rng(n)
+    for missing in [None, *range(n), (1, n - 2)]:
+        x = rng.normal(size=(n, 3))
+        q = np.cumsum(rng.normal(size=(n, 4)), axis=0) + np.array([4.0, 0, 0, 0])
+        q /= np.linalg.norm(q, axis=-1, keepdims=True)
+        if missing is not None:
+            x[np.atleast_1d(missing), rng.integers(0, 3)] = np.nan
+            q[np.atleast_1d(missing)] = np.nan
+        for estimator, data, reference in (
+            (jm.BesselPositions(), x, _bessel_reference(x)),
+            (jm.LogBessel(), q, _log_bessel_reference(q)),
+        ):
+            got = np.asarray((jax.jit(estimator) if jit else estimator)(jnp.asarray(data)))
+            np.testing.assert_array_equal(np.isfinite(got), np.isfinite(reference), err_msg=f"{estimator}, {missing}")
+            np.testing.assert_allclose(got, reference, rtol=1e-12, atol=1e-14, err_msg=f"{estimator}, {missing}")
