@@ -32,11 +32,11 @@ def _ghosts(x: Float[Array, "*batch n d"]) -> tuple[Array, Array]:
 def _stencil(x: Array, before: Array, after: Array, n: int, width: int, rule) -> Array:
     """``rule(at)`` for rows j = 0..n-1, where ``at(k)`` (k < ``width``) is ext[j + k] along
     axis -2 of ext = [NaN, before, x, after, NaN] (one row each for the NaN pads and the
-    ghosts ``before``, ``after``).
+    ghosts ``before``, ``after``); the windows must fit in ext: n + width <= len(x) + 5.
 
     Only the two rows at each end read the padded ends; the interior reads slices of ``x``
     itself, so that XLA fuses the rule into its consumers. Built as one padded array, ext is
-    materialised and read once per window (1.5x the time of the inputs stage at 10^6 poses).
+    materialised and read once per window (the inputs stage took 1.5x as long at 10^6 pairs).
     """
     pad = jnp.full_like(x[..., :1, :], jnp.nan)
     length = x.shape[-2]
