@@ -8,6 +8,7 @@ Estimators are small immutable objects so that users can plug in their own (subc
 from __future__ import annotations
 
 import abc
+from collections.abc import Callable
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -29,10 +30,12 @@ def _ghosts(x: Float[Array, "*batch n d"]) -> tuple[Array, Array]:
     return before, after
 
 
-def _stencil(x: Array, before: Array, after: Array, n: int, width: int, rule) -> Array:
-    """``rule(at)`` for rows j = 0..n-1, where ``at(k)`` (k < ``width``) is ext[j + k] along
-    axis -2 of ext = [NaN, before, x, after, NaN] (one row each for the NaN pads and the
-    ghosts ``before``, ``after``); the windows must fit in ext: n + width <= len(x) + 5.
+def _stencil(
+    x: Array, before: Array, after: Array, width: int, rule: Callable[[Callable[[int], Array]], Array]
+) -> Array:
+    """``rule(at)`` for every window of ``width`` rows along axis -2 of ext = [NaN, before, x,
+    after, NaN] (one row each for the NaN pads and the ghosts ``before``, ``after``): row j of
+    the result has ``at(k)`` = ext[j + k], k < ``width``; len(x) + 5 - width rows.
 
     Only the two rows at each end read the padded ends; the interior reads slices of ``x``
     itself, so that XLA fuses the rule into its consumers. Built as one padded array, ext is
@@ -46,10 +49,10 @@ def _stencil(x: Array, before: Array, after: Array, n: int, width: int, rule) ->
 
     tail = length + 3 - width  # the first row whose window reaches the pad after the ghost
     if tail < 3:
-        return rows(jnp.concatenate([pad, before, x, after, pad], axis=-2), n)
+        return rows(jnp.concatenate([pad, before, x, after, pad], axis=-2), length + 5 - width)
     head = rows(jnp.concatenate([pad, before, x[..., : width - 1, :]], axis=-2), 2)
     interior = rows(x, tail - 2)  # ext[j + k] = x[j - 2 + k] for 2 <= j < tail
-    end = rows(jnp.concatenate([x[..., tail - 2 :, :], after, pad], axis=-2), n - tail)
+    end = rows(jnp.concatenate([x[..., tail - 2 :, :], after, pad], axis=-2), 2)
     return jnp.concatenate([head, interior, end], axis=-2)
 
 
@@ -73,7 +76,7 @@ def _bessel(x: Float[Array, "*batch n d"]) -> Float[Array, "*batch n d"]:
         backward = 0.5 * (3.0 * at(2) - 4.0 * at(1) + at(0))
         return _first_finite(central, forward, backward)
 
-    return _stencil(x, before, after, x.shape[-2], 5, rule)
+    return _stencil(x, before, after, 5, rule)
 
 
 def _first_finite(*candidates: Array) -> Array:
@@ -143,6 +146,6 @@ class LogBessel(QuaternionEstimator):
             backward = 0.5 * (3.0 * at(1) - at(0))
             return _first_finite(central, forward, backward)
 
-        omega = _stencil(half, before, after, q.shape[-2], 4, rule)
+        omega = _stencil(half, before, after, 4, rule)
         pure = jnp.concatenate([jnp.zeros_like(omega[..., :1]), omega], axis=-1)
         return 0.5 * multiply(pure, q)

@@ -1,5 +1,6 @@
 """Tangent estimators: order of accuracy, tangency to S^3, and what a missing pose spoils."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -122,8 +123,6 @@ def test_estimators_match_their_rules_row_by_row_with_missing_samples(n, jit):
     """The estimators are computed from slices (ends apart from the interior, for speed):
     they must give the documented rule at every row, for every length and wherever samples
     are missing, including next to the ends."""
-    import jax
-
     rng = np.random.default_rng(n)
     for missing in [None, *range(n), (1, n - 2)]:
         x = rng.normal(size=(n, 3))
