@@ -7,6 +7,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
 from ._motion import Motion
+from ._small import scaled_norm
 
 
 class G1Check(eqx.Module):
@@ -25,6 +26,10 @@ class G1Check(eqx.Module):
 def g1_check(motion: Motion) -> G1Check:
     """G1 factor and relative defect at every interior knot of ``motion`` (see :class:`G1Check`)."""
     left, right = motion.knot_derivatives()
+    # scaled per knot first: derivatives of positions near 1e200 would overflow when squared
+    big = jnp.maximum(jnp.max(jnp.abs(left), axis=-1, keepdims=True), jnp.max(jnp.abs(right), axis=-1, keepdims=True))
+    big = jnp.where(big > 0, big, 1.0)
+    left, right = left / big, right / big
     ll = jnp.sum(left * left, axis=-1)
     ok = ll > 0
     lam = jnp.where(ok, jnp.sum(left * right, axis=-1) / jnp.where(ok, ll, 1.0), 0.0)
@@ -39,12 +44,13 @@ def interpolation_error(
 ) -> tuple[Float[Array, "*batch n"], Float[Array, "*batch n"]]:
     """Errors at the knots: ``(|v(j) - C_j|, rotation angle between R(j) and R(Q_j))``.
 
-    Quaternions may have any norm and sign (compared up to sign).
+    Quaternions may have any norm and sign (compared up to sign). Norms are scaled before
+    squaring (no overflow for positions near 1e200).
     """
     positions = jnp.asarray(positions, motion.quat_control.dtype)
     quaternions = jnp.asarray(quaternions, motion.quat_control.dtype)
     knots = jnp.arange(motion.num_segments + 1, dtype=positions.dtype)
-    pos_err = jnp.linalg.norm(motion.position(knots) - positions, axis=-1)
+    pos_err = scaled_norm(motion.position(knots) - positions, axis=-1)
     q = motion.quaternion(knots)
     qn = quaternions / jnp.linalg.norm(quaternions, axis=-1, keepdims=True)
     # With φ the angle between q and q̂ in R^4, atan2(|q - q̂|, |q + q̂|) = φ/2 and the

@@ -12,7 +12,14 @@ set is never empty for a pair with a usable u0, and a sweep from the first pair 
 last that keeps each estimated u2 when its pair is admissible, and otherwise replaces it by
 the tangent that realises the pair's own parameters with the bad ones reset to 1 (and all
 clamped to [1/bound, bound]), makes every pair admissible. A changed u2 is the start
-tangent of the next pair, which the sweep checks next: admissible pairs stay admissible.
+tangent of the next pair, which the sweep checks next.
+
+The argument needs a pair of generic data. In a degenerate pair the closed form of
+:func:`solve_pairs` decides instead (one fixed rotation axis: ρ1 = 1 and σ0 set by u0
+alone), and the replacement may leave the pair inadmissible while it changes the next
+pair's u0; so a replacement is made only where it makes its own pair admissible, checked by
+solving the pair again (fuzzing tune found yaw-only motions whose admissible pairs the sweep
+broke this way).
 """
 
 from __future__ import annotations
@@ -62,8 +69,11 @@ def sweep_quat_tangents(
         mid = rho1[..., None] * q1
         q12 = mid + lam1[..., None] * (mid - q01)
         u2_new = 2.0 * (q2 - q12) / sigma2[..., None]
-        u2_out = jnp.where(bad[..., None], u2_new, u2)
-        return u2_out, (u2_out, bad)
+        # only a replacement that repairs its own pair (module docstring: degenerate pairs)
+        _, _, status_new = solve_pairs(q0, q1, q2, u0, u2_new)
+        replace = bad & (status_new <= ADMISSIBLE_MAX)
+        u2_out = jnp.where(replace[..., None], u2_new, u2)
+        return u2_out, (u2_out, replace)
 
     _, (u2_out, changed) = jax.lax.scan(step, u_even[..., 0, :], (q0s, q1s, q2s, u2s, masks))
     u_out = jnp.concatenate([u_even[..., :1, :], jnp.moveaxis(u2_out, 0, -2)], axis=-2)

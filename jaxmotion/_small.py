@@ -5,11 +5,13 @@ quaternions) as a separate, poorly vectorised loop, 5-20x slower than the same s
 as a chain of adds, which fuses with its neighbours into one pass over memory (measured on
 evaluation: positions at 2·10^5 parameters 27.6 ms with ``jnp.sum``, 1.9 ms unrolled). The
 hot paths use these instead; results are identical up to the order of the additions.
+:func:`scaled_norm` is the Euclidean norm that neither overflows nor underflows.
 """
 
 from __future__ import annotations
 
 import jax
+import jax.numpy as jnp
 from jaxtyping import Array
 
 
@@ -47,3 +49,13 @@ def cdot(a: tuple[Array, ...], b: tuple[Array, ...]) -> Array:
     for x, y in zip(a[1:], b[1:]):
         out = out + x * y
     return out
+
+
+def scaled_norm(x: Array, axis: int | None = None) -> Array:
+    """Euclidean norm of ``x`` over ``axis`` (all of it for None), scaled by the largest
+    entry first, so that the squares neither overflow nor underflow for any finite ``x``
+    (positions of 1e200 or 1e-200). 0 for a zero vector."""
+    big = jnp.max(jnp.abs(x), axis=axis, keepdims=True)
+    safe = jnp.where(big > 0, big, 1.0)
+    scaled = x / safe
+    return jnp.squeeze(safe, axis) * jnp.sqrt(jnp.sum(scaled * scaled, axis=axis))

@@ -42,6 +42,7 @@ from ._objectives import (
     TuningState,
 )
 from ._quaternion import align_quaternions
+from ._small import scaled_norm
 from ._status import PairStatus
 from ._validate import QUAT_NORM_TOLERANCE, prepare_inputs
 
@@ -241,7 +242,7 @@ def _interleave(even: Array, odd: Array) -> Array:
 
 def _typical(x: Array, valid: Array) -> Array:
     """Median norm of the valid rows of x (their mean if the median is 0; 1 if all are 0)."""
-    size = jnp.where(valid, jnp.linalg.norm(x, axis=-1), jnp.nan)
+    size = jnp.where(valid, scaled_norm(x, axis=-1), jnp.nan)
     med = jnp.nanmedian(size)
     mean = jnp.nanmean(size)
     return jnp.where(med > 0, med, jnp.where(mean > 0, mean, 1.0))
@@ -444,9 +445,9 @@ def _solve_window(pos, quat, t0, u0, t_ref, u_ref, free_t, free_u, pair_mask, *,
     state0 = states(x0)
     norms = []
     for o in config.objectives:
-        if o.normalised:
-            v = jax.lax.stop_gradient(o.value(state0))
-            norms.append(jnp.where(v > 0, 1.0 / jnp.sqrt(jnp.where(v > 0, v, 1.0)), 1.0))
+        if o.normalised:  # 1 / sqrt(value), the square root taken before the squares overflow
+            v = jax.lax.stop_gradient(scaled_norm(o(state0)))
+            norms.append(jnp.where(v > 0, 1.0 / jnp.where(v > 0, v, 1.0), 1.0))
         else:
             norms.append(jnp.ones((), pos.dtype))
 

@@ -96,6 +96,20 @@ def test_g1_check_detects_a_kink():
     assert float(jm.g1_check(bent).defect[1]) > 1e-3
 
 
+@pytest.mark.parametrize("scale", [1e-200, 1e200])
+def test_diagnostics_hold_at_extreme_position_scales(scale):
+    # the checks scale before squaring: at 1e200 the squared derivatives would overflow, at
+    # 1e-200 underflow, and g1_check would report no G1 factor
+    p, q, _ = _data()
+    motion = jm.interpolate(scale * p, q)
+    check = jm.g1_check(motion)
+    assert float(check.defect.max()) <= 1e-10
+    np.testing.assert_allclose(np.asarray(check.factor)[0::2], np.asarray(motion.lam1), rtol=1e-10)
+    pos_err, rot_err = jm.interpolation_error(motion, scale * p, q)
+    assert np.isfinite(np.asarray(pos_err)).all()
+    assert float(pos_err.max()) <= 1e-13 * scale and float(rot_err.max()) <= 1e-12
+
+
 def _random_unit_quaternion(rng):
     g = rng.normal(size=4)
     return g / np.linalg.norm(g)

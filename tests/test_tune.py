@@ -104,6 +104,55 @@ def test_minimisers_plug_in():
     assert np.all(np.asarray(mo.admissible))
 
 
+def _yaw_motions(count: int, n: int = 9, seed: int = 0):
+    """Rotations about one fixed axis (a ground robot's yaw): quaternions in a 2-plane of
+    R^4, where the pair's closed form (FIXED_AXIS) fixes σ0 by u0 alone."""
+    rng = np.random.default_rng(seed)
+    p, theta = [], []
+    for _ in range(count):
+        p.append(SmoothMotion(rng).samples(0.3, n)[0])
+        theta.append(np.cumsum(rng.uniform(0.05, 1.0, size=n)) * rng.choice([-1, 1]))
+    theta = np.stack(theta)
+    zero = np.zeros_like(theta)
+    return np.stack(p), np.stack([np.cos(theta / 2), zero, zero, np.sin(theta / 2)], -1)
+
+
+@pytest.fixture(scope="module")
+def yaw_and_extreme_scales():
+    """16 yaw-only motions and one smooth motion at positions scaled by 1e200 and 1e-200,
+    tuned in one batch (one compilation)."""
+    p, q = _yaw_motions(16)
+    ps, qs, _, _ = SmoothMotion(np.random.default_rng(8)).samples(0.2, 9)
+    p = np.concatenate([p, 1e200 * ps[None], 1e-200 * ps[None]])
+    q = np.concatenate([q, qs[None], qs[None]])
+    return p, q, jm.interpolate(p, q), jm.tune(p, q)
+
+
+def test_one_axis_rotations_keep_their_admissible_pairs(yaw_and_extreme_scales):
+    p, q, est, mo = yaw_and_extreme_scales
+    before, after = np.asarray(est.admissible)[:16], np.asarray(mo.admissible)[:16]
+    status = np.asarray(est.status)[:16]
+    # the data reach the case: a first pair made inadmissible by its start tangent
+    # (σ0 < 0, which no end tangent changes) followed by admissible FIXED_AXIS pairs
+    assert np.any((status[:, 0] == jm.PairStatus.SIGMA_NONPOSITIVE) & before[:, 1:].all(-1))
+    assert (status[before] == jm.PairStatus.FIXED_AXIS).all()
+    assert not np.any(before & ~after), np.argwhere(before & ~after)
+    assert after.sum() > before.sum()  # end pairs are repaired
+
+
+def test_extreme_position_scales_tune_like_any_other(yaw_and_extreme_scales):
+    # objectives are normalised by their start values with the square root taken first,
+    # and typical sizes scaled before squaring: nothing overflows at 1e200 or underflows at 1e-200
+    p, q, _, mo = yaw_and_extreme_scales
+    for i in (16, 17):
+        assert np.asarray(mo.admissible[i]).all(), np.asarray(mo.status[i])
+        assert np.isfinite(np.asarray(mo.numerator_control[i])).all()
+        pos_err, rot_err = jm.interpolation_error(jax.tree_util.tree_map(lambda x: x[i], mo), p[i], q[i])
+        assert float(jnp.max(pos_err)) <= 1e-12 * np.abs(p[i]).max() and float(jnp.max(rot_err)) <= 1e-12
+    assert np.isfinite(np.asarray(mo.tuning.tangents[16:])).all()
+    assert (np.asarray(mo.tuning.step_fraction[16:]) > 0).all()
+
+
 def test_bad_options_are_rejected():
     p, q, _, _ = SmoothMotion(np.random.default_rng(5)).samples(0.3, 7)
     with pytest.raises(TypeError, match="objectives"):
