@@ -1,12 +1,13 @@
 """Fuzzing with hypothesis: adversarial poses through interpolate (under jit and eagerly),
-retime and the readers. Examples per test: the ``ci`` profile (tests/conftest.py) here,
+tune, retime and the readers. Examples per test: the ``ci`` profile (tests/conftest.py) here,
 ``HYPOTHESIS_PROFILE=long`` for the long runs quoted in the README.
 
 What every example asserts: no crash; no NaN outside a pair flagged NONFINITE_INPUT, and
 that flag only where the pair's own data are non-finite or a quaternion is zero; the status
 of every pair is consistent with its parameters (admissible iff all four are positive, each
 inadmissible code names a parameter that is not); every pose is interpolated, admissible or
-not; a valid motion batched with the adversarial one is bit-identical to it alone.
+not; a valid motion batched with the adversarial one is bit-identical to it alone (tune:
+equal to 1e-9). For tune also: pairs that the estimates make clearly admissible stay so.
 """
 
 from __future__ import annotations
@@ -164,6 +165,46 @@ def test_interpolate_under_jit_never_lets_nan_escape_and_explains_every_pair(cas
     _check_motion(first, p, q, info)
     for a, b in zip(jax.tree_util.tree_leaves(batch), ref_leaves):  # the valid motion: unchanged
         np.testing.assert_array_equal(np.asarray(a)[1], np.asarray(b), err_msg=info)
+
+
+@functools.cache
+def _tuned_reference():
+    """The valid motion of :func:`_reference` tuned alone."""
+    p, q, _ = _reference()
+    return jax.tree_util.tree_leaves(jm.tune(p, q))
+
+
+def _well_conditioned(q) -> bool:
+    """Every pose usable and both rotation steps of every pair large enough for float64 to
+    decide its admissibility: predicted parameter error (jm.precision_estimate) below 1e-8."""
+    norm = np.linalg.norm(q, axis=-1, keepdims=True)
+    if not (np.isfinite(q).all() and (norm > 1e-6).all()):
+        return False
+    unit = q / norm
+    a, b = unit[1:], unit[:-1]
+    chord = np.minimum(np.linalg.norm(a - b, axis=-1), np.linalg.norm(a + b, axis=-1))
+    step = np.minimum(chord[0::2], chord[1::2])  # the smaller chord: a near-repeat is ill-conditioned
+    return bool(np.all(jm.precision_estimate(step, np.float64) < 1e-8))
+
+
+@given(adversarial_motions())
+def test_tune_never_lets_nan_escape_keeps_admissible_pairs_and_leaves_its_neighbour_alone(case):
+    p, q, info = case
+    note(info)
+    ref_p, ref_q, _ = _reference()
+    batch = jm.tune(np.stack([p, ref_p]), np.stack([q, ref_q]), throw=False)
+    first = jax.tree_util.tree_map(lambda x: x[0], batch)
+    _check_motion(first, p, q, info)
+    # a pair that the estimates make clearly admissible stays admissible (the sweep only
+    # replaces a tangent when that makes its own pair admissible; the final check keeps the rest)
+    est = jm.interpolate(p, q, throw=False)
+    params = np.stack([np.asarray(getattr(est, k)) for k in ("rho1", "sigma0", "sigma2", "lam1")], -1)
+    clear = np.asarray(est.admissible) & (params.min(-1) > 1e-3)
+    if _well_conditioned(q):
+        lost = clear & ~np.asarray(first.admissible)
+        assert not lost.any(), f"tune lost admissible pairs {np.flatnonzero(lost)}: {info}"
+    for a, b in zip(jax.tree_util.tree_leaves(batch), _tuned_reference()):  # the valid motion: as alone
+        np.testing.assert_allclose(np.asarray(a)[1], np.asarray(b), rtol=1e-9, atol=1e-12, err_msg=info)
 
 
 ARGUMENTS = ("positions", "quaternions", "tangents", "quat_tangents", "mid_tangents")
