@@ -19,7 +19,9 @@ The argument needs a pair of generic data. In a degenerate pair the closed form 
 alone), and the replacement may leave the pair inadmissible while it changes the next
 pair's u0; so a replacement is made only where it makes its own pair admissible, checked by
 solving the pair again (fuzzing tune found yaw-only motions whose admissible pairs the sweep
-broke this way).
+broke this way). The first pair's start tangent is free: where the forward sweep leaves that
+pair inadmissible, the same repair is run on the reversed pair, which replaces u0 (the
+parameter FIXED_AXIS ties to it, σ0, becomes reachable).
 """
 
 from __future__ import annotations
@@ -38,6 +40,22 @@ def repair_parameter(x: Array, bound: float) -> Array:
     return jnp.where(good, jnp.clip(jnp.where(good, x, 1.0), 1.0 / bound, bound), 1.0)
 
 
+def _repaired_end_tangent(q0, q1, q2, u0, u2, active, bound):
+    """(u2, replaced): the end tangent of the pair, replaced where the pair is active and
+    inadmissible by the one that realises its own parameters with the bad ones reset to 1,
+    if that makes the pair admissible (checked by solving it again)."""
+    params, _, status = solve_pairs(q0, q1, q2, u0, u2)
+    bad = active & (status > ADMISSIBLE_MAX) & (status != PairStatus.NONFINITE_INPUT)
+    sigma0, sigma2, lam1, rho1 = (repair_parameter(params[k], bound) for k in ("sigma0", "sigma2", "lam1", "rho1"))
+    q01 = q0 + 0.5 * sigma0[..., None] * u0
+    mid = rho1[..., None] * q1
+    q12 = mid + lam1[..., None] * (mid - q01)
+    u2_new = 2.0 * (q2 - q12) / sigma2[..., None]
+    _, _, status_new = solve_pairs(q0, q1, q2, u0, u2_new)  # degenerate pairs: module docstring
+    replace = bad & (status_new <= ADMISSIBLE_MAX)
+    return jnp.where(replace[..., None], u2_new, u2), replace
+
+
 def sweep_quat_tangents(
     quat: Float[Array, "*batch n 4"],
     u_even: Float[Array, "*batch m+1 4"],
@@ -49,8 +67,9 @@ def sweep_quat_tangents(
 
     ``quat``: unit, sign-aligned quaternions; ``u_even``: initial tangents. Pairs outside
     ``pair_mask`` (default: all pairs) are left as they are. Returns the tangents and a
-    mask of the pairs whose end tangent was replaced. Pairs that cannot be repaired
-    (non-finite data, a degenerate u0) keep their status; see :func:`solve_pairs`.
+    mask of the pairs whose tangents were replaced (for the first pair, either tangent).
+    Pairs that cannot be repaired (non-finite data, a degenerate u0) keep their status; see
+    :func:`solve_pairs`.
     """
     m = quat.shape[-2] // 2
     if pair_mask is None:
@@ -61,20 +80,17 @@ def sweep_quat_tangents(
     masks = jnp.moveaxis(pair_mask, -1, 0)
 
     def step(u0: Array, xs: tuple[Array, ...]) -> tuple[Array, tuple[Array, Array]]:
-        q0, q1, q2, u2, active = xs
-        params, _, status = solve_pairs(q0, q1, q2, u0, u2)
-        bad = active & (status > ADMISSIBLE_MAX) & (status != PairStatus.NONFINITE_INPUT)
-        sigma0, sigma2, lam1, rho1 = (repair_parameter(params[k], bound) for k in ("sigma0", "sigma2", "lam1", "rho1"))
-        q01 = q0 + 0.5 * sigma0[..., None] * u0
-        mid = rho1[..., None] * q1
-        q12 = mid + lam1[..., None] * (mid - q01)
-        u2_new = 2.0 * (q2 - q12) / sigma2[..., None]
-        # only a replacement that repairs its own pair (module docstring: degenerate pairs)
-        _, _, status_new = solve_pairs(q0, q1, q2, u0, u2_new)
-        replace = bad & (status_new <= ADMISSIBLE_MAX)
-        u2_out = jnp.where(replace[..., None], u2_new, u2)
-        return u2_out, (u2_out, replace)
+        u2_out, replaced = _repaired_end_tangent(xs[0], xs[1], xs[2], u0, xs[3], xs[4], bound)
+        return u2_out, (u2_out, replaced)
 
     _, (u2_out, changed) = jax.lax.scan(step, u_even[..., 0, :], (q0s, q1s, q2s, u2s, masks))
-    u_out = jnp.concatenate([u_even[..., :1, :], jnp.moveaxis(u2_out, 0, -2)], axis=-2)
-    return u_out, jnp.moveaxis(changed, 0, -1)
+    u_ends = jnp.moveaxis(u2_out, 0, -2)
+    # the first pair's start tangent belongs to no other pair: repair it backwards in time
+    # (poses Q2, Q1, Q0 with tangents -u2, -u0)
+    minus_u0, start_replaced = _repaired_end_tangent(
+        quat[..., 2, :], quat[..., 1, :], quat[..., 0, :], -u_ends[..., 0, :], -u_even[..., 0, :],
+        pair_mask[..., 0], bound,
+    )
+    u_out = jnp.concatenate([-minus_u0[..., None, :], u_ends], axis=-2)
+    changed = jnp.moveaxis(changed, 0, -1)
+    return u_out, changed.at[..., 0].set(changed[..., 0] | start_replaced)

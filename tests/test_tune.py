@@ -137,7 +137,8 @@ def test_one_axis_rotations_keep_their_admissible_pairs(yaw_and_extreme_scales):
     assert np.any((status[:, 0] == jm.PairStatus.SIGMA_NONPOSITIVE) & before[:, 1:].all(-1))
     assert (status[before] == jm.PairStatus.FIXED_AXIS).all()
     assert not np.any(before & ~after), np.argwhere(before & ~after)
-    assert after.sum() > before.sum()  # end pairs are repaired
+    # and every pair is repaired: last pairs by their end tangent, first pairs by their start tangent
+    assert after.all(), np.asarray(mo.status)[:16]
 
 
 def test_extreme_position_scales_tune_like_any_other(yaw_and_extreme_scales):
