@@ -80,7 +80,8 @@ def sweep_quat_tangents(
     masks = jnp.moveaxis(pair_mask, -1, 0)
 
     def step(u0: Array, xs: tuple[Array, ...]) -> tuple[Array, tuple[Array, Array]]:
-        u2_out, replaced = _repaired_end_tangent(xs[0], xs[1], xs[2], u0, xs[3], xs[4], bound)
+        q0, q1, q2, u2, active = xs
+        u2_out, replaced = _repaired_end_tangent(q0, q1, q2, u0, u2, active, bound)
         return u2_out, (u2_out, replaced)
 
     _, (u2_out, changed) = jax.lax.scan(step, u_even[..., 0, :], (q0s, q1s, q2s, u2s, masks))

@@ -117,9 +117,14 @@ def _pair_bad_input(p, q) -> np.ndarray:
     return np.array([bad_pose[2 * k: 2 * k + 3].any() for k in range(PAIRS)])
 
 
+def _params(motion) -> np.ndarray:
+    """(PAIRS, 4): ρ1, σ0, σ2, λ1 of every pair."""
+    return np.stack([np.asarray(getattr(motion, k)) for k in ("rho1", "sigma0", "sigma2", "lam1")], -1)
+
+
 def _check_motion(motion, p, q, info):
     status = np.asarray(motion.status)
-    params = np.stack([np.asarray(getattr(motion, k)) for k in ("rho1", "sigma0", "sigma2", "lam1")], -1)
+    params = _params(motion)
     qc = np.asarray(motion.quat_control).reshape(PAIRS, -1)
     wc = np.asarray(motion.numerator_control).reshape(PAIRS, -1)
     assert set(status.tolist()) <= {int(c) for c in S}, info
@@ -198,7 +203,7 @@ def test_tune_never_lets_nan_escape_keeps_admissible_pairs_and_leaves_its_neighb
     # a pair that the estimates make clearly admissible stays admissible (the sweep only
     # replaces a tangent when that makes its own pair admissible; the final check keeps the rest)
     est = jm.interpolate(p, q, throw=False)
-    params = np.stack([np.asarray(getattr(est, k)) for k in ("rho1", "sigma0", "sigma2", "lam1")], -1)
+    params = _params(est)
     clear = np.asarray(est.admissible) & (params.min(-1) > 1e-3)
     if _well_conditioned(q):
         lost = clear & ~np.asarray(first.admissible)
