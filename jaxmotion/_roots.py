@@ -167,9 +167,9 @@ def roots_unit_interval(
     root, which saves the compaction where only the first root is needed); direction
     +1 where p goes from negative to positive, -1 the reverse, 0 at a tangential contact
     (p' = 0 at the root). A polynomial that vanishes identically reports no roots.
-    Exclusion: where all coefficients have one strict sign there is no root in [0, 1]
-    (convex hull property of the Bernstein form); such rows are masked to no roots, which
-    can never drop a real one. Shapes are fixed, so excluded rows are still computed.
+    Exclusion: where all coefficients have one strict sign (beyond the rounding level
+    ``SNAP``) there is no root in [0, 1] (convex hull property of the Bernstein form); such
+    rows are masked to no roots, which can never drop a real one. Shapes are fixed, so excluded rows are still computed.
     """
     d = c.shape[-1] - 1
     scale = jnp.max(jnp.abs(c), axis=-1)
@@ -190,7 +190,10 @@ def roots_unit_interval(
         for k in range(d - 3, -1, -1):
             lvl_scale = jnp.max(jnp.abs(derivs[k]), axis=-1) if k else scale
             roots, breaks = _level_roots(derivs[k], breaks, lvl_scale, max_iter, half_open=(k == 0))
-    excluded = jnp.all(c > 0, axis=-1) | jnp.all(c < 0, axis=-1) | (scale == 0)
+    # Strict signs beyond the end snap: an end value within rounding of zero is a root
+    # (_level_roots snaps it), so it must not be excluded by a coefficient of -1e-16.
+    snap = SNAP * jnp.finfo(c.dtype).eps * scale[..., None]
+    excluded = jnp.all(c > snap, axis=-1) | jnp.all(c < -snap, axis=-1) | (scale == 0)
     roots = jnp.where(excluded[..., None], jnp.nan, roots)
     _, slope = _horner(a, jnp.where(jnp.isnan(roots), 0.5, roots))
     tiny = SNAP * jnp.finfo(c.dtype).eps * d * scale[..., None]

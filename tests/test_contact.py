@@ -199,3 +199,13 @@ def test_bad_inputs_name_the_argument():
         jm.first_contact(motion, np.array([[0, 0, np.nan]]), np.ones(3), 0.0)
     with pytest.raises(ValueError, match="offset: expected a scalar"):
         jm.first_contact_moving_plane(motion, np.ones(3), np.zeros(2), np.zeros((2, 3)))
+
+
+def test_a_root_within_rounding_of_an_end_is_not_excluded():
+    """Bernstein coefficients all negative, the last -2.2e-16: p(1) is zero to rounding, a
+    root at the segment's end (seen on a contact exactly at a knot). The convex-hull
+    exclusion must not drop it; a clear one-signed row is still excluded."""
+    c = jnp.array([[-0.388, -0.254, -0.14, -0.054, -2.2e-16], [-0.388, -0.254, -0.14, -0.054, -1e-3]])
+    roots, direction = roots_unit_interval(c)
+    np.testing.assert_allclose(np.asarray(roots[0, 0]), 1.0, atol=1e-15)
+    assert np.isnan(np.asarray(roots[1])).all()
