@@ -7,9 +7,10 @@ Every figure is measured in this one run, side by side (the calls of one row int
 medians; compile time reported apart, never included):
 
 - construction: ``jm.interpolate(positions, quaternions, throw=False)`` called eagerly on
-  one motion of 2N+1 poses (default estimates; it runs as three compiled stages), vs a
-  jitted memory copy of as many bytes as its inputs and outputs (the physical limit). Also
-  the same call with the eager input checks (``throw=True``, the default), and
+  one motion of 2N+1 poses (default estimates; on CPU the inputs stage and the compiled
+  kernel), vs a jitted memory copy of as many bytes as its inputs and outputs (the
+  physical limit). Also the same call with the eager input checks (``throw=True``, the
+  default), with the pure-JAX stages instead of the kernel (``JAXMOTION_NATIVE=0``), and
   ``jax.jit(jm.interpolate)``, the construction as one program (as inside a user's jit);
 - vs the paper's QR route for the pair step written straightforwardly in NumPy (batched
   ``np.linalg.qr`` / ``det``; rotation parameters only, so it does less work than ours);
@@ -28,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import time
 
@@ -38,6 +40,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxmotion as jm  # noqa: E402
+from jaxmotion import _native  # noqa: E402
 
 
 def median_time(fn, *args, repeat: int = 7, block=jax.block_until_ready) -> float:
@@ -114,6 +117,19 @@ def peak_bytes(compiled) -> dict:
             "temp": int(m.temp_size_in_bytes)}
 
 
+def stages_only(pos, quat):
+    """``jm.interpolate(pos, quat, throw=False)`` with the pure-JAX stages (no compiled kernel)."""
+    previous = os.environ.get("JAXMOTION_NATIVE")
+    os.environ["JAXMOTION_NATIVE"] = "0"
+    try:
+        return jm.interpolate(pos, quat, throw=False)
+    finally:
+        if previous is None:
+            del os.environ["JAXMOTION_NATIVE"]
+        else:
+            os.environ["JAXMOTION_NATIVE"] = previous
+
+
 def run(sizes, dtypes, results):
     from scipy.spatial.transform import Rotation, RotationSpline
 
@@ -127,7 +143,7 @@ def run(sizes, dtypes, results):
     for dtype in dtypes:
         print(f"\n{np.dtype(dtype).name}")
         print(f"{'pairs N':>9} {'compile s':>9} {'build ms':>9} {'copy ms':>8} {'/copy':>6} {'Mpairs/s':>8} "
-              f"{'checked':>7} {'1-prog':>7} {'numpyQR ms':>10} {'x':>6} {'scipy ms':>9} {'x/key':>6} "
+              f"{'checked':>7} {'stages':>7} {'1-prog':>7} {'numpyQR ms':>10} {'x':>6} {'scipy ms':>9} {'x/key':>6} "
               f"{'eval Ms/s':>9} {'scipy Ms/s':>10} {'x':>6} {'temp MB':>8} {'1-prog MB':>9}")
         for n in sizes:
             pos_np, quat_np = poses(n, dtype)
@@ -135,6 +151,7 @@ def run(sizes, dtypes, results):
             jax.clear_caches()
             t0 = time.perf_counter()
             motion = jax.block_until_ready(jm.interpolate(pos, quat, throw=False))  # compiles the stages
+            jax.block_until_ready(stages_only(pos, quat))
             first_s = time.perf_counter() - t0
             compiled = build.lower(pos, quat).compile()
             out_bytes = sum(x.nbytes for x in jax.tree_util.tree_leaves(motion))
@@ -144,6 +161,7 @@ def run(sizes, dtypes, results):
                 "build": lambda: jm.interpolate(pos, quat, throw=False),
                 "copy": lambda: copy(buf),
                 "checked": lambda: jm.interpolate(pos, quat),
+                "stages": lambda: stages_only(pos, quat),
                 "program": lambda: compiled(pos, quat),
             })
             t_build, t_copy = times["build"], times["copy"]
@@ -168,7 +186,8 @@ def run(sizes, dtypes, results):
             row = {
                 "dtype": np.dtype(dtype).name, "pairs": n, "compile_s": compile_s, "build_s": t_build,
                 "copy_s": t_copy, "bytes": int(nbytes), "ratio_copy": t_build / t_copy,
-                "checked_s": times["checked"], "one_program_s": times["program"],
+                "checked_s": times["checked"], "stages_s": times["stages"],
+                "ratio_copy_stages": times["stages"] / t_copy, "one_program_s": times["program"],
                 "ratio_copy_one_program": times["program"] / t_copy,
                 "numpy_qr_s": t_np, "ratio_numpy_qr": t_np / t_build,
                 "scipy_build_s": t_sp, "ratio_scipy_build_per_key": t_sp / t_build,
@@ -178,7 +197,8 @@ def run(sizes, dtypes, results):
             }
             results.append(row)
             print(f"{n:>9} {compile_s:>9.2f} {1e3 * t_build:>9.2f} {1e3 * t_copy:>8.2f} {t_build / t_copy:>6.1f} "
-                  f"{n / t_build / 1e6:>8.2f} {times['checked'] / t_copy:>7.1f} {times['program'] / t_copy:>7.1f} "
+                  f"{n / t_build / 1e6:>8.2f} {times['checked'] / t_copy:>7.1f} {times['stages'] / t_copy:>7.1f} "
+                  f"{times['program'] / t_copy:>7.1f} "
                   f"{1e3 * t_np:>10.1f} {t_np / t_build:>6.1f} {1e3 * t_sp:>9.1f} "
                   f"{t_sp / t_build:>6.1f} {ts.size / t_eval / 1e6:>9.2f} {ts.size / t_sp_eval / 1e6:>10.3f} "
                   f"{t_sp_eval / t_eval:>6.1f} {stage_temp / 1e6:>8.1f} {mem.get('temp', 0) / 1e6:>9.1f}",
@@ -221,7 +241,8 @@ def main() -> None:
     args = parser.parse_args()
     device = jax.devices()[0]
     print(f"device: {device.device_kind} ({device.platform}), {len(jax.devices())} device(s); "
-          f"jax {jax.__version__}; {platform.processor() or platform.machine()}")
+          f"jax {jax.__version__}; {platform.processor() or platform.machine()}; "
+          f"compiled CPU kernel {'built' if _native.available() else 'not built'}")
     sizes = [10**3, 10**4, 10**5] + ([] if args.quick else [10**6])
     results: list[dict] = []
     run(sizes, [np.float64, np.float32], results)

@@ -8,6 +8,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
 from . import _bernstein as bz
+from . import _native
 from ._estimate import BesselPositions, PositionEstimator, ProjectedBessel, QuaternionEstimator
 from ._motion import Motion
 from ._pair import fence_array, pair_fields, solve_pairs, tolerances
@@ -60,9 +61,11 @@ def interpolate(
 
     **Returns:** a :class:`Motion` with batch shape ``*batch``. Pairs are solved
     independently; an inadmissible pair still carries a finite motion through its poses,
-    flagged in ``admissible`` and ``status``. Called eagerly the construction runs as three
-    compiled stages, 1.4-1.5x faster on CPU; traced (``jit``, ``vmap``, ``grad``) as one program.
-    The two agree to rounding, not bit for bit (README, "Speed").
+    flagged in ``admissible`` and ``status``. Called eagerly on one CPU device the
+    construction runs as a compiled inputs stage and a compiled C++ kernel for the pairs and
+    the motion (``JAXMOTION_NATIVE=0`` or a build without a compiler: three pure-JAX stages);
+    traced (``jit``, ``vmap``, ``grad``), on GPU or on sharded inputs, as JAX stages or one
+    program. They agree to rounding, not bit for bit (README, "Speed").
 
     The numerator w_j is the paper's cubic, built in a frame centred at the midpoint of
     the segment's two positions (the paper uses the world origin, which makes its scheme
@@ -85,8 +88,9 @@ def _build(
     position_estimator: PositionEstimator,
     quaternion_estimator: QuaternionEstimator,
 ) -> Motion:
-    """The construction after validation, as three compiled stages when called eagerly and as
-    one program when traced (inside a user's jit, vmap or grad).
+    """The construction after validation: called eagerly, the inputs stage and then the
+    compiled kernel (:mod:`jaxmotion._native`) where it applies, else three compiled stages;
+    traced (inside a user's jit, vmap or grad), one program.
 
     Why stages: XLA CPU fuses cheap operations into every consumer, so in one program the
     pair kernel is re-emitted for each array its fields are packed into (hence its fence,
@@ -101,6 +105,12 @@ def _build(
     if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(args)):
         return _build_fused(*args, position_estimator, quaternion_estimator)
     inputs = (pos, *_stage_inputs(*args, position_estimator, quaternion_estimator))
+    if _native.usable(*inputs):  # the compiled kernel: pairs and motion in one pass
+        pos, quat, t_even, u_even, t_mid, t_mid_estimate, u_mid_estimate = inputs
+        out = _native.construct(pos, quat, t_even, u_even, t_mid_estimate if t_mid is None else t_mid,
+                                u_mid_estimate if t_mid is None else None)
+        names = ("quat_control", "numerator_control", "rho1", "sigma0", "sigma2", "lam1", "admissible", "status")
+        return Motion(**dict(zip(names, out)))
     quat, u_even = inputs[1], inputs[3]
     fields = _stage_pairs(quat, u_even)
     quat_control, numerator_control, admissible, status = _stage_motion(fields, *inputs)
@@ -228,8 +238,8 @@ def _flagged_motion(pos, quat, quat_control, numerator_control, rho1, sigma0, si
     or tangent data, or an overflow), as for bad quaternions."""
     batch, m = rho1.shape[:-1], rho1.shape[-1]
 
-    def pair_finite(x: Array) -> Array:
-        return all_axis(jnp.isfinite(x.reshape(batch + (m, -1))), -1)
+    def pair_finite(x: Array) -> Array:  # x (..., 2m, k, d); sizes explicit for an empty batch
+        return all_axis(jnp.isfinite(x.reshape(batch + (m, 2 * x.shape[-2] * x.shape[-1]))), -1)
 
     finite = pair_finite(quat_control) & pair_finite(numerator_control)
     repeats = repeated_neighbours(pos, quat)  # (..., 2m): segment j repeats its start pose

@@ -224,6 +224,14 @@ def test_interpolate_eagerly_raises_a_named_error_or_gives_the_unchecked_answer(
     except ValueError as err:
         assert str(err).split(":")[0].split(",")[0] in ARGUMENTS, f"unnamed error {err}: {info}"
         assert "index" in str(err), f"error without an index: {err}"
+        # unchecked, the eager construction (the compiled kernel) keeps the invariants of the
+        # one program under jit on the same bad data, and leaves a valid neighbour alone
+        ref_p, ref_q, _ = _reference()
+        batch = jm.interpolate(np.stack([p, ref_p]), np.stack([q, ref_q]), throw=False)
+        _check_motion(jax.tree_util.tree_map(lambda x: x[0], batch), p, q, info)
+        alone = jm.interpolate(ref_p, ref_q, throw=False)
+        for a, b in zip(jax.tree_util.tree_leaves(batch), jax.tree_util.tree_leaves(alone)):
+            np.testing.assert_array_equal(np.asarray(a)[1], np.asarray(b), err_msg=info)
         return
     # accepted: finite data, no zero quaternion, no repeat; the checks change nothing (the
     # same compiled stages as throw=False, bit for bit), and the staged construction keeps

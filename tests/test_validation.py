@@ -193,7 +193,14 @@ def test_repeated_pose_is_an_error_or_a_status():
     assert not motion.admissible[2]
     assert np.isfinite(np.asarray(motion.quat_control)).all()
     assert np.isfinite(np.asarray(motion.numerator_control)).all()
-    np.testing.assert_array_equal(np.asarray(jax.jit(jm.interpolate)(p, q).status), status)
+    # Eagerly (the compiled kernel) and under jit (XLA) the statuses agree, except pair 1: its
+    # u2 is estimated across the repeat, and its exact λ1 is 1.9e-14 (50 digits), on the
+    # threshold of D2 = 0, where the two round to different sides (OK with λ1 ~ 1e-12, or
+    # DEGENERATE_SUBSPACE).
+    jitted = jax.jit(jm.interpolate)(p, q)
+    np.testing.assert_array_equal(np.asarray(jitted.status)[[0, 2, 3]], status[[0, 2, 3]])
+    for m in (motion, jitted):
+        assert m.status[1] == jm.PairStatus.DEGENERATE_SUBSPACE or 0 < m.lam1[1] < 1e-10
     mask = np.asarray(jm.repeated_poses(p, q))
     np.testing.assert_array_equal(np.flatnonzero(mask), [5])
     p2, q2 = p[~mask][:-1], q[~mask][:-1]  # the documented repair (then an odd count)

@@ -1,0 +1,87 @@
+"""The construction's compiled CPU kernel (``_kernel.cc``): the pair step and the motion in
+one pass over the pairs, called through XLA FFI.
+
+:func:`jaxmotion.interpolate` called eagerly uses it for float32/float64 inputs that live on
+one CPU device; otherwise (traced code, GPU, inputs sharded over several devices, the
+extension not built, or ``JAXMOTION_NATIVE=0`` in the environment) it runs its pure-JAX
+stages. The kernel transcribes :func:`jaxmotion._pair.pair_fields` and the motion stage
+operation for operation; the two agree to rounding (tests/test_native.py).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array
+
+try:
+    from . import _kernel
+except ImportError:  # built without a C++ compiler: the pure-JAX stages are used
+    _kernel = None
+
+# dtype -> (XLA FFI target name, the capsule of its handler in _kernel)
+_TARGETS = {
+    jnp.dtype(jnp.float64): ("jaxmotion_construct_f64", "construct_f64"),
+    jnp.dtype(jnp.float32): ("jaxmotion_construct_f32", "construct_f32"),
+}
+
+
+@functools.cache
+def _registered() -> bool:
+    if _kernel is None:
+        return False
+    for target, capsule in _TARGETS.values():
+        jax.ffi.register_ffi_target(target, getattr(_kernel, capsule), platform="cpu")
+    return True
+
+
+def available() -> bool:
+    """Whether the compiled kernel is built and registered with XLA (CPU)."""
+    return _registered()
+
+
+def usable(*arrays: Array | None) -> bool:
+    """True where :func:`construct` applies: the kernel is available and not switched off
+    (``JAXMOTION_NATIVE=0``), and every array is a float32/float64 array on one CPU device."""
+    if os.environ.get("JAXMOTION_NATIVE", "1") == "0" or not available():
+        return False
+    present = [a for a in arrays if a is not None]
+    devices = set()
+    for a in present:
+        if isinstance(a, jax.core.Tracer) or not isinstance(a, jax.Array):
+            return False
+        if a.dtype not in _TARGETS or a.dtype != present[0].dtype:
+            return False
+        devices |= a.sharding.device_set
+    return len(devices) == 1 and next(iter(devices)).platform == "cpu"
+
+
+def construct(pos: Array, quat: Array, t_even: Array, u_even: Array, t_mid: Array, u_mid: Array | None) -> tuple:
+    """``(quat_control, numerator_control, rho1, sigma0, sigma2, lam1, admissible, status)``
+    of the motion from complete inputs: ``pos (*b, n, 3)``, unit sign-aligned ``quat
+    (*b, n, 4)``, ``t_even (*b, m+1, 3)``, ``u_even (*b, m+1, 4)``, and ``t_mid (*b, m, 3)``
+    given (``u_mid=None``) or the odd-pose estimates with ``u_mid (*b, m, 4)``, which then
+    set t_mid = κ T_mid as in :func:`jaxmotion._interpolate.assemble`."""
+    if not _registered():
+        raise RuntimeError("jaxmotion's compiled kernel is not built (see README, 'Speed')")
+    return _construct(pos, quat, t_even, u_even, t_mid, u_mid)
+
+
+@jax.jit
+def _construct(pos: Array, quat: Array, t_even: Array, u_even: Array, t_mid: Array, u_mid: Array | None) -> tuple:
+    batch, m, dtype = pos.shape[:-2], t_mid.shape[-2], pos.dtype
+    out = jax.ShapeDtypeStruct
+    shapes = (
+        out(batch + (2 * m, 3, 4), dtype),
+        out(batch + (2 * m, 5, 3), dtype),
+        *(out(batch + (m,), dtype) for _ in range(4)),
+        out(batch + (m,), jnp.bool_),
+        out(batch + (m,), jnp.int8),
+    )
+    given = u_mid is None
+    u_mid = jnp.zeros((0,), dtype) if given else u_mid
+    call = jax.ffi.ffi_call(_TARGETS[jnp.dtype(dtype)][0], shapes)
+    return call(pos, quat, t_even, u_even, t_mid, u_mid, given_mid=given)

@@ -1,0 +1,153 @@
+"""The compiled CPU kernel (jaxmotion/_kernel.cc) against the pure-JAX stages it transcribes."""
+
+import os
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from helpers import SmoothMotion, qexp
+
+import jaxmotion as jm
+from jaxmotion import PairStatus, _interpolate, _native
+
+ESTIMATORS = (jm.BesselPositions(), jm.ProjectedBessel())
+
+
+def test_the_kernel_is_built():
+    """CI builds the extension; a build without a C++ compiler falls back to the stages
+    (README, "Speed"), and must say so by setting JAXMOTION_NATIVE=0 to run this suite."""
+    if os.environ.get("JAXMOTION_NATIVE") == "0":
+        pytest.skip("JAXMOTION_NATIVE=0: the pure-JAX stages are tested instead")
+    assert _native.available()
+
+
+def _every_kind(n=9, seed=0):
+    """Motions of n poses: generic, one fixed axis, constant orientation, quaternions in a
+    3-space, a NaN position, a repeated pose, a zero quaternion, a cusp (rotation reversed
+    midway), and a fast generic one (large steps)."""
+    rng = np.random.default_rng(seed)
+    p, q, dp, dq = SmoothMotion(rng).samples(0.15, n)
+    axis = np.array([0.2, -0.5, 0.8]) / np.linalg.norm([0.2, -0.5, 0.8])
+    fixed = np.stack([qexp(0.5 * a * axis) for a in 0.3 * np.arange(n)])
+    flat = q.copy()
+    flat[..., 3] = 0.0
+    flat /= np.linalg.norm(flat, axis=-1, keepdims=True)
+    repeated = q.copy()
+    repeated[5] = -repeated[4]
+    zero = q.copy()
+    zero[2] = 0.0
+    back = np.stack([qexp(0.5 * a * axis) for a in 0.3 * np.minimum(np.arange(n), 5 - np.arange(n))])
+    fast_p, fast_q, _, _ = SmoothMotion(rng).samples(0.6, n)
+    quats = np.stack([q, fixed, np.broadcast_to(q[0], q.shape), flat, q, repeated, zero, back, fast_q])
+    pos = np.stack([p] * 8 + [fast_p])
+    pos[4, 3, 1] = np.nan
+    pos[5, 5] = pos[5, 4]
+    return pos, quats, dp
+
+
+def _stages(pos, quat, **tangents):
+    """The pure-JAX eager construction and the kernel's, on the same complete inputs."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jm.PrecisionWarning)  # float32 on the slow motions: known
+        prepared = _interpolate.prepare_inputs(pos, quat, tangents.get("tangents"), None,
+                                               tangents.get("mid_tangents"), throw=False)
+    inputs = (prepared[0], *_interpolate._stage_inputs(*prepared, *ESTIMATORS))
+    fields = _interpolate._stage_pairs(inputs[1], inputs[3])
+    qc, wc, adm, status = _interpolate._stage_motion(fields, *inputs)
+    xla = dict(quat_control=qc, numerator_control=wc, rho1=fields[12], sigma0=fields[13], sigma2=fields[14],
+               lam1=fields[15], admissible=adm, status=status)
+    p, qn, t_even, u_even, t_mid, t_est, u_est = inputs
+    out = _native.construct(p, qn, t_even, u_even, t_est if t_mid is None else t_mid, u_est if t_mid is None else None)
+    names = ("quat_control", "numerator_control", "rho1", "sigma0", "sigma2", "lam1", "admissible", "status")
+    return xla, dict(zip(names, out))
+
+
+@pytest.mark.skipif(not _native.available(), reason="kernel not built")
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("data", ["estimated", "mid tangents given"])
+def test_kernel_matches_the_stages_on_every_kind_of_pair(dtype, data):
+    pos, quats, dp = _every_kind()
+    tangents = {}
+    if data == "mid tangents given":
+        tangents = dict(tangents=np.broadcast_to(dp[::2], (len(pos),) + dp[::2].shape).astype(dtype),
+                        mid_tangents=np.broadcast_to(dp[1::2], (len(pos),) + dp[1::2].shape).astype(dtype))
+    xla, native = _stages(pos.astype(dtype), quats.astype(dtype), **tangents)
+    status = np.asarray(xla["status"])
+    np.testing.assert_array_equal(np.asarray(native["status"]), status)
+    np.testing.assert_array_equal(np.asarray(native["admissible"]), np.asarray(xla["admissible"]))
+    kinds = {int(s) for s in status.ravel()}
+    expected = {PairStatus.OK, PairStatus.FIXED_AXIS, PairStatus.CONSTANT_ORIENTATION, PairStatus.NONFINITE_INPUT,
+                PairStatus.REPEATED_POSE}
+    assert expected <= kinds, kinds
+    assert kinds - expected, kinds  # and at least one inadmissible or in-subspace kind besides
+    # Both round: the finest rotation step of the batch sets their error (the precision law).
+    step = np.linalg.norm(np.diff(quats[0], axis=0), axis=-1).min()
+    rtol = 20 * float(jm.precision_estimate(step, dtype))
+    assert rtol < (0.1 if dtype == np.float32 else 1e-10)
+    for name in ("rho1", "sigma0", "sigma2", "lam1", "quat_control", "numerator_control"):
+        a, b = np.asarray(native[name]), np.asarray(xla[name])
+        assert a.dtype == b.dtype == dtype, name
+        np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=name)
+        ok = np.isfinite(b)
+        np.testing.assert_allclose(a[ok], b[ok], rtol=rtol, atol=rtol * np.abs(b[ok]).max(), err_msg=name)
+
+
+@pytest.mark.skipif(not _native.available(), reason="kernel not built")
+@pytest.mark.parametrize("batch", [(), (3, 2), (0,)])
+def test_interpolate_uses_the_kernel_eagerly_and_the_switch_turns_it_off(batch, monkeypatch):
+    rng = np.random.default_rng(1)
+    count = int(np.prod(batch)) if batch else 1
+    rows = [SmoothMotion(rng).samples(0.2, 11)[:2] for _ in range(count)]
+    p = np.stack([r[0] for r in rows]).reshape(batch + (11, 3)) if count else np.zeros(batch + (11, 3))
+    q = np.stack([r[1] for r in rows]).reshape(batch + (11, 4)) if count else np.ones(batch + (11, 4))
+    calls = []
+    construct = _native.construct
+    monkeypatch.setattr(_native, "construct", lambda *a: calls.append(1) or construct(*a))
+    with_kernel = jm.interpolate(p, q)
+    assert calls == [1]
+    monkeypatch.setenv("JAXMOTION_NATIVE", "0")
+    stages = jm.interpolate(p, q)
+    assert calls == [1]
+    np.testing.assert_array_equal(np.asarray(with_kernel.status), np.asarray(stages.status))
+    steps = np.linalg.norm(np.diff(q, axis=-2), axis=-1)
+    rtol = 20 * float(jm.precision_estimate(steps.min(), np.float64)) if count else 0.0  # rounding (precision law)
+    assert rtol < 1e-9
+    for name in ("quat_control", "numerator_control", "rho1", "sigma0", "sigma2", "lam1", "admissible", "status"):
+        a, b = getattr(with_kernel, name), getattr(stages, name)
+        assert a.shape == b.shape and a.dtype == b.dtype, name
+        atol = rtol * max(1.0, np.abs(b).max(initial=0))
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=rtol, atol=atol, err_msg=name)
+    if count:  # every pose interpolated (inadmissible pairs too)
+        pos_err, rot_err = jm.interpolation_error(with_kernel, p, q)
+        assert float(pos_err.max()) < 1e-12 and float(rot_err.max()) < 1e-12
+
+
+@pytest.mark.skipif(not _native.available(), reason="kernel not built")
+def test_traced_and_non_cpu_float_inputs_do_not_use_the_kernel():
+    p, q, _, _ = SmoothMotion(np.random.default_rng(2)).samples(0.2, 7)
+    assert _native.usable(jnp.asarray(p), jnp.asarray(q))
+    assert not _native.usable(jnp.asarray(p), jnp.asarray(q, jnp.float32))  # mixed dtypes
+    assert not _native.usable(jnp.asarray(p, jnp.bfloat16))
+    seen = []
+    jax.jit(lambda a, b: seen.append(_native.usable(a, b)) or jm.interpolate(a, b))(p, q)
+    assert seen == [False]
+
+
+@pytest.mark.skipif(not _native.available(), reason="kernel not built")
+def test_one_bad_motion_leaves_its_neighbours_alone_in_the_kernel():
+    """A NaN pose and an inf tangent in one motion of a batch change nothing in the others."""
+    pos, quats, dp = _every_kind()
+    good = [0, 1, 3, 8]
+    tangents = np.broadcast_to(dp[::2], (len(pos),) + dp[::2].shape).copy()
+    tangents[2, 1, 0] = np.inf
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jm.PrecisionWarning)
+        batch = jm.interpolate(pos, quats, tangents=tangents, throw=False)
+        for i in good:
+            alone = jm.interpolate(pos[i], quats[i], tangents=tangents[i], throw=False)
+            for name in ("quat_control", "numerator_control", "lam1", "status"):
+                np.testing.assert_array_equal(np.asarray(getattr(batch, name))[i], np.asarray(getattr(alone, name)))
+    status = np.asarray(batch.status)
+    assert status[2, 0] == status[2, 1] == PairStatus.NONFINITE_INPUT  # both pairs of the inf tangent's pose
