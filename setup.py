@@ -25,9 +25,10 @@ setup(
             sources=["jaxmotion/_kernel.cc"],
             include_dirs=[_xla_ffi_include()],
             language="c++",
-            # Portable x86-64 / aarch64 code (no -march=native, so a built wheel runs on any
-            # machine of its platform); ISO C++ keeps multiply-adds uncontracted.
-            extra_compile_args=["-std=c++17", "-O3", "-fvisibility=hidden", "-Wno-attributes"],
+            # Portable code (no -march=native, so a built wheel runs on any machine of its
+            # platform); on x86-64 the kernel also has an AVX2+FMA build, picked at run time.
+            # Multiply-adds are contracted, as XLA does (the pair step needs it on dense data).
+            extra_compile_args=["-std=c++17", "-O3", "-ffp-contract=fast", "-fvisibility=hidden", "-Wno-attributes"],
             optional=True,
         )
     ]

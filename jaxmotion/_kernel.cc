@@ -30,6 +30,10 @@ namespace ffi = xla::ffi;
 
 namespace {
 
+// Every helper is inlined into run_pairs_body, so that it is compiled for the instruction
+// set of the function that calls it (see run_pairs).
+#define JM_INLINE inline __attribute__((always_inline))
+
 // PairStatus codes (jaxmotion/_status.py).
 constexpr int8_t kOk = 0, kFixedAxis = 1, kConstant = 2, kInSubspace = 3, kNonfinite = 4, kDegenerate = 5,
                  kRhoNonpositive = 6, kLambdaNonpositive = 7, kSigmaNonpositive = 8, kRepeated = 10;
@@ -42,29 +46,29 @@ struct V4 {
 };
 
 template <typename T>
-inline V4<T> load4(const T* p) { return {{p[0], p[1], p[2], p[3]}}; }
+JM_INLINE V4<T> load4(const T* p) { return {{p[0], p[1], p[2], p[3]}}; }
 template <typename T>
-inline T dot4(const V4<T>& a, const V4<T>& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]; }
+JM_INLINE T dot4(const V4<T>& a, const V4<T>& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]; }
 template <typename T>  // a + c b
-inline V4<T> axpy(const V4<T>& a, T c, const V4<T>& b) {
+JM_INLINE V4<T> axpy(const V4<T>& a, T c, const V4<T>& b) {
   V4<T> r;
   for (int i = 0; i < 4; ++i) r[i] = a[i] + c * b[i];
   return r;
 }
 template <typename T>
-inline V4<T> scale(T c, const V4<T>& a) {
+JM_INLINE V4<T> scale(T c, const V4<T>& a) {
   V4<T> r;
   for (int i = 0; i < 4; ++i) r[i] = c * a[i];
   return r;
 }
 template <typename T>  // _pair._norm
-inline T norm_of_sq(T sq) { return sq > T(0) ? std::sqrt(sq) : T(0); }
+JM_INLINE T norm_of_sq(T sq) { return sq > T(0) ? std::sqrt(sq) : T(0); }
 template <typename T>  // _pair._inv_norm
-inline T inv_norm(T sq) { return sq > T(0) ? T(1) / std::sqrt(sq) : T(0); }
+JM_INLINE T inv_norm(T sq) { return sq > T(0) ? T(1) / std::sqrt(sq) : T(0); }
 template <typename T>  // _pair._safe_div
-inline T safe_div(T num, T den, bool ok) { return ok ? num / den : T(0); }
+JM_INLINE T safe_div(T num, T den, bool ok) { return ok ? num / den : T(0); }
 template <typename T>
-inline T det3(const T* a, const T* b, const T* c) {
+JM_INLINE T det3(const T* a, const T* b, const T* c) {
   return a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0]) + a[2] * (b[0] * c[1] - b[1] * c[0]);
 }
 
@@ -77,7 +81,7 @@ struct Pair {
 
 // _pair.pair_fields for one pair.
 template <typename T>
-inline Pair<T> solve_pair(const V4<T>& Q0, const V4<T>& Q1, const V4<T>& Q2, const V4<T>& U0, const V4<T>& U2, T tol,
+JM_INLINE Pair<T> solve_pair(const V4<T>& Q0, const V4<T>& Q1, const V4<T>& Q2, const V4<T>& U0, const V4<T>& U2, T tol,
                           T tol_c) {
   bool finite = true;
   for (int i = 0; i < 4; ++i)
@@ -189,7 +193,7 @@ inline Pair<T> solve_pair(const V4<T>& Q0, const V4<T>& Q1, const V4<T>& Q2, con
 
 // _interpolate._numerator: the quartic numerator of one segment, 5 x 3 control points.
 template <typename T>
-inline void numerator(const V4<T>& p0, const V4<T>& p1, const V4<T>& p2, const T* c_a, const T* c_b, const T* d_a,
+JM_INLINE void numerator(const V4<T>& p0, const V4<T>& p1, const V4<T>& p2, const T* c_a, const T* c_b, const T* d_a,
                       const T* d_b, T* out) {
   const T r[5] = {dot4(p0, p0), dot4(p0, p1), (T(2) * dot4(p0, p2) + T(4) * dot4(p1, p1)) / T(6), dot4(p1, p2),
                   dot4(p2, p2)};
@@ -218,7 +222,7 @@ struct Job {
 
 // Pairs [lo, hi) of the flattened (B, m) batch.
 template <typename T>
-void run_pairs(const Job<T>& job, int64_t lo, int64_t hi) {
+JM_INLINE void run_pairs_body(const Job<T>& job, int64_t lo, int64_t hi) {
   const T four_eps = T(4) * std::numeric_limits<T>::epsilon();
   const T reg = job.tol_c * job.tol_c;
   const int64_t m = job.m, n = 2 * m + 1;
@@ -277,6 +281,33 @@ void run_pairs(const Job<T>& job, int64_t lo, int64_t hi) {
     job.admissible[i] = s <= kInSubspace;
     job.rho1[i] = p.rho, job.sigma0[i] = p.sigma0, job.sigma2[i] = p.sigma2, job.lam1[i] = p.lam;
   }
+}
+
+// Fused multiply-adds: XLA contracts a*b + c into one rounding, and the pair step needs it
+// on dense data (h = 0.01: median parameter error 1.1e-9 without, within the precision law's
+// 1.9e-10 with; tests/test_precision.py). x86-64 has FMA from x86-64-v3 (AVX2 + FMA,
+// Haswell and later) on: run_pairs picks that build of the body at run time, the baseline
+// one elsewhere. The build compiles with -ffp-contract=fast, so aarch64 contracts too.
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#define JM_X86_DISPATCH 1
+template <typename T>
+__attribute__((target("avx2,fma"))) void run_pairs_fma(const Job<T>& job, int64_t lo, int64_t hi) {
+  run_pairs_body(job, lo, hi);
+}
+#endif
+
+template <typename T>
+void run_pairs_baseline(const Job<T>& job, int64_t lo, int64_t hi) {
+  run_pairs_body(job, lo, hi);
+}
+
+template <typename T>
+void run_pairs(const Job<T>& job, int64_t lo, int64_t hi) {
+#ifdef JM_X86_DISPATCH
+  static const bool fma = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+  if (fma) return run_pairs_fma(job, lo, hi);
+#endif
+  run_pairs_baseline(job, lo, hi);
 }
 
 // Split the pairs over XLA's intra-op thread pool (the caller runs the first share).

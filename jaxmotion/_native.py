@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import os
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -31,10 +32,21 @@ _TARGETS = {
 
 @functools.cache
 def _registered() -> bool:
+    """Register the handlers and make one trial call (3 poses): an XLA runtime that rejects
+    the kernel (e.g. a jaxlib older than the headers it was built with) then falls back to
+    the pure-JAX stages with a warning instead of failing inside ``interpolate``."""
     if _kernel is None:
         return False
-    for target, capsule in _TARGETS.values():
-        jax.ffi.register_ffi_target(target, getattr(_kernel, capsule), platform="cpu")
+    try:
+        for target, capsule in _TARGETS.values():
+            jax.ffi.register_ffi_target(target, getattr(_kernel, capsule), platform="cpu")
+        cpu = jax.devices("cpu")[0]
+        zeros = [jax.device_put(jnp.zeros(shape), cpu) for shape in ((3, 3), (3, 4), (2, 3), (2, 4), (1, 3), (1, 4))]
+        jax.block_until_ready(_construct(*zeros))
+    except Exception as err:  # any failure means: do not use the kernel
+        warnings.warn(f"jaxmotion: the compiled CPU kernel could not be used ({type(err).__name__}: {err}); "
+                      "interpolate runs its pure-JAX stages instead", RuntimeWarning, stacklevel=2)
+        return False
     return True
 
 

@@ -5,6 +5,7 @@ import warnings
 
 import jax
 import jax.numpy as jnp
+import mpmath
 import numpy as np
 import pytest
 from helpers import SmoothMotion, qexp
@@ -61,7 +62,16 @@ def _stages(pos, quat, **tangents):
     p, qn, t_even, u_even, t_mid, t_est, u_est = inputs
     out = _native.construct(p, qn, t_even, u_even, t_est if t_mid is None else t_mid, u_est if t_mid is None else None)
     names = ("quat_control", "numerator_control", "rho1", "sigma0", "sigma2", "lam1", "admissible", "status")
-    return xla, dict(zip(names, out))
+    return xla, dict(zip(names, out)), (qn, u_even)
+
+
+def _exact_pair(q0, q1, q2, u0, u2):
+    """50-digit solution of Q2 = a u0 + b u2 + c Q0 + d Q1 -> (ρ1, σ0, σ2, λ1) (NOTES)."""
+    mpmath.mp.dps = 50
+    a = mpmath.matrix([[mpmath.mpf(float(v[r])) for v in (u0, u2, q0, q1)] for r in range(4)])
+    x = mpmath.lu_solve(a, mpmath.matrix([mpmath.mpf(float(q2[r])) for r in range(4)]))
+    aa, b, c, d = x
+    return np.array([float(d / (1 - c)), float(2 * aa / c), float(2 * b), float(-c)])
 
 
 @pytest.mark.skipif(not _native.available(), reason="kernel not built")
@@ -73,10 +83,23 @@ def test_kernel_matches_the_stages_on_every_kind_of_pair(dtype, data):
     if data == "mid tangents given":
         tangents = dict(tangents=np.broadcast_to(dp[::2], (len(pos),) + dp[::2].shape).astype(dtype),
                         mid_tangents=np.broadcast_to(dp[1::2], (len(pos),) + dp[1::2].shape).astype(dtype))
-    xla, native = _stages(pos.astype(dtype), quats.astype(dtype), **tangents)
+    xla, native, (quat, u_even) = _stages(pos.astype(dtype), quats.astype(dtype), **tangents)
     status = np.asarray(xla["status"])
-    np.testing.assert_array_equal(np.asarray(native["status"]), status)
-    np.testing.assert_array_equal(np.asarray(native["admissible"]), np.asarray(xla["admissible"]))
+    # Equal statuses, except on a decision threshold: a pair whose exact parameters (50
+    # digits, from the same rounded inputs) have one within 1e-10 of zero, where the two
+    # implementations may round to different sides (one such pair here: the neighbour of
+    # the repeated pose, exact λ1 = 1.9e-14 in float64).
+    differ = np.argwhere(np.asarray(native["status"]) != status)
+    assert len(differ) <= 1, differ
+    for b, k in differ:
+        exact = _exact_pair(*(np.asarray(x, np.float64)[b, i] for x, i in
+                              ((quat, 2 * k), (quat, 2 * k + 1), (quat, 2 * k + 2), (u_even, k), (u_even, k + 1))))
+        assert np.min(np.abs(exact)) < 1e-10, (b, k, exact)
+        assert {int(native["status"][b, k]), int(status[b, k])} <= {
+            PairStatus.OK, PairStatus.DEGENERATE_SUBSPACE, PairStatus.LAMBDA_NONPOSITIVE,
+            PairStatus.SIGMA_NONPOSITIVE, PairStatus.RHO_NONPOSITIVE}
+    same = np.asarray(native["status"]) == status
+    np.testing.assert_array_equal(np.asarray(native["admissible"])[same], np.asarray(xla["admissible"])[same])
     kinds = {int(s) for s in status.ravel()}
     expected = {PairStatus.OK, PairStatus.FIXED_AXIS, PairStatus.CONSTANT_ORIENTATION, PairStatus.NONFINITE_INPUT,
                 PairStatus.REPEATED_POSE}
@@ -89,6 +112,9 @@ def test_kernel_matches_the_stages_on_every_kind_of_pair(dtype, data):
     for name in ("rho1", "sigma0", "sigma2", "lam1", "quat_control", "numerator_control"):
         a, b = np.asarray(native[name]), np.asarray(xla[name])
         assert a.dtype == b.dtype == dtype, name
+        pair_same = same.reshape(same.shape + (1,) * (a.ndim - 2)) if a.ndim == 2 else np.repeat(same, 2, axis=-1)
+        pair_same = pair_same.reshape(pair_same.shape + (1,) * (a.ndim - pair_same.ndim))
+        a, b = np.where(pair_same, a, 0.0), np.where(pair_same, b, 0.0)
         np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=name)
         ok = np.isfinite(b)
         np.testing.assert_allclose(a[ok], b[ok], rtol=rtol, atol=rtol * np.abs(b[ok]).max(), err_msg=name)
@@ -151,3 +177,27 @@ def test_one_bad_motion_leaves_its_neighbours_alone_in_the_kernel():
                 np.testing.assert_array_equal(np.asarray(getattr(batch, name))[i], np.asarray(getattr(alone, name)))
     status = np.asarray(batch.status)
     assert status[2, 0] == status[2, 1] == PairStatus.NONFINITE_INPUT  # both pairs of the inf tangent's pose
+
+
+def test_a_kernel_that_the_runtime_rejects_falls_back_with_a_warning(monkeypatch):
+    """If the trial call at registration fails (e.g. an older XLA runtime), the kernel is
+    not used, a RuntimeWarning says so, and interpolate still works (the stages)."""
+    if _native._kernel is None:
+        pytest.skip("kernel not built")
+
+    def rejected(*args):
+        raise RuntimeError("UNIMPLEMENTED: no such FFI context")
+
+    monkeypatch.setattr(_native, "_construct", rejected)
+    _native._registered.cache_clear()
+    try:
+        with pytest.warns(RuntimeWarning, match="could not be used.*pure-JAX stages"):
+            assert not _native.available()
+        p, q, _, _ = SmoothMotion(np.random.default_rng(3)).samples(0.2, 7)
+        motion = jm.interpolate(p, q)
+        assert np.isfinite(np.asarray(motion.numerator_control)).all()
+        assert float(jm.interpolation_error(motion, p, q)[0].max()) < 1e-12
+    finally:
+        monkeypatch.undo()
+        _native._registered.cache_clear()
+    assert _native.available()

@@ -25,14 +25,25 @@ SCRIPT = textwrap.dedent(
     shard = NamedSharding(mesh, P("motions"))
     pos_s, quat_s = jax.device_put(pos, shard), jax.device_put(quat, shard)
 
-    # under jit (one program) and eagerly (compiled stages), each against itself on one device
+    # under jit (one program) and eagerly (compiled stages), each against itself on one device;
+    # eagerly on one device interpolate would use the compiled CPU kernel, which sharded
+    # inputs do not (README, "Sharding"), so the one-device reference runs the stages too
+    import os
     build = jax.jit(jm.interpolate)
-    runs = ((build(pos_s, quat_s), build(pos, quat)), (jm.interpolate(pos_s, quat_s), jm.interpolate(pos, quat)))
+    os.environ["JAXMOTION_NATIVE"] = "0"
+    eager_single = jm.interpolate(pos, quat)
+    del os.environ["JAXMOTION_NATIVE"]
+    runs = ((build(pos_s, quat_s), build(pos, quat)), (jm.interpolate(pos_s, quat_s), eager_single))
     for sharded, single in runs:
         for name in ("quat_control", "numerator_control", "rho1", "sigma0", "sigma2", "lam1", "status"):
             a, b = getattr(sharded, name), getattr(single, name)
             assert a.sharding.is_equivalent_to(shard, a.ndim), (name, a.sharding)
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-13, atol=1e-15, err_msg=name)
+    kernel = jm.interpolate(pos, quat)  # the compiled kernel: the same motion, to rounding
+    np.testing.assert_array_equal(np.asarray(kernel.status), np.asarray(sharded.status))
+    for name in ("quat_control", "numerator_control", "rho1", "sigma0", "sigma2", "lam1"):
+        np.testing.assert_allclose(np.asarray(getattr(kernel, name)), np.asarray(getattr(sharded, name)),
+                                   rtol=1e-9, atol=1e-12, err_msg=name)
 
     t = jnp.linspace(0.0, 20.0, 64)
     ev = jax.jit(lambda m: (m.position(t), m.quaternion(t)))(sharded)
