@@ -106,11 +106,7 @@ def _build(
         return _build_fused(*args, position_estimator, quaternion_estimator)
     inputs = (pos, *_stage_inputs(*args, position_estimator, quaternion_estimator))
     if _native.usable(*inputs):  # the compiled kernel: pairs and motion in one pass
-        pos, quat, t_even, u_even, t_mid, t_mid_estimate, u_mid_estimate = inputs
-        out = _native.construct(pos, quat, t_even, u_even, t_mid_estimate if t_mid is None else t_mid,
-                                u_mid_estimate if t_mid is None else None)
-        names = ("quat_control", "numerator_control", "rho1", "sigma0", "sigma2", "lam1", "admissible", "status")
-        return Motion(**dict(zip(names, out)))
+        return _native.construct(*inputs)
     quat, u_even = inputs[1], inputs[3]
     fields = _stage_pairs(quat, u_even)
     quat_control, numerator_control, admissible, status = _stage_motion(fields, *inputs)

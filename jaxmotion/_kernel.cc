@@ -249,7 +249,7 @@ JM_INLINE void run_pairs_body(const Job<T>& job, int64_t lo, int64_t hi) {
       kappa = (dot4(ta, tb) + reg) / (dot4(tb, tb) + reg);
       kappa = (std::isfinite(kappa) & (kappa > T(0))) ? kappa : T(1);
     }
-    for (int c = 0; c < 3; ++c) t1[c] = job.given_mid ? tm[c] : kappa * tm[c];
+    for (int c = 0; c < 3; ++c) t1[c] = kappa * tm[c];  // exact: kappa = 1 where t_mid is given
     T d0[3], d1[3], d2[3];
     for (int c = 0; c < 3; ++c) {
       d0[c] = p.sigma0 * t[c];
@@ -297,17 +297,12 @@ __attribute__((target("avx2,fma"))) void run_pairs_fma(const Job<T>& job, int64_
 #endif
 
 template <typename T>
-void run_pairs_baseline(const Job<T>& job, int64_t lo, int64_t hi) {
-  run_pairs_body(job, lo, hi);
-}
-
-template <typename T>
 void run_pairs(const Job<T>& job, int64_t lo, int64_t hi) {
 #ifdef JM_X86_DISPATCH
   static const bool fma = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
   if (fma) return run_pairs_fma(job, lo, hi);
 #endif
-  run_pairs_baseline(job, lo, hi);
+  run_pairs_body(job, lo, hi);
 }
 
 // Split the pairs over XLA's intra-op thread pool (the caller runs the first share).
@@ -346,10 +341,9 @@ ffi::Error construct(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Buffer<D> qu
   const int64_t m = dims.back(), total = rho1->element_count();
   if (total == 0) return ffi::Error::Success();
   const int64_t n = 2 * m + 1, motions = total / m;
-  const int64_t mid_size = given_mid ? 3 : 4;
   if (pos.element_count() != motions * n * 3 || quat.element_count() != motions * n * 4 ||
       t_even.element_count() != motions * (m + 1) * 3 || u_even.element_count() != motions * (m + 1) * 4 ||
-      t_mid.element_count() != motions * m * 3 || (!given_mid && u_mid.element_count() != motions * m * mid_size) ||
+      t_mid.element_count() != motions * m * 3 || (!given_mid && u_mid.element_count() != motions * m * 4) ||
       quat_control->element_count() != total * 24 || numerator_control->element_count() != total * 30)
     return ffi::Error::InvalidArgument("jaxmotion construct: inconsistent buffer sizes");
   const T eps = std::numeric_limits<T>::epsilon();

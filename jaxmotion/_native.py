@@ -18,6 +18,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
+from ._motion import Motion
+
 try:
     from . import _kernel
 except ImportError:  # built without a C++ compiler: the pure-JAX stages are used
@@ -28,6 +30,10 @@ _TARGETS = {
     jnp.dtype(jnp.float64): ("jaxmotion_construct_f64", "construct_f64"),
     jnp.dtype(jnp.float32): ("jaxmotion_construct_f32", "construct_f32"),
 }
+
+
+_FIELDS = ("quat_control", "numerator_control", "rho1", "sigma0", "sigma2", "lam1", "admissible", "status")
+"""The kernel's outputs, in order: the fields of :class:`Motion`."""
 
 
 @functools.cache
@@ -41,8 +47,9 @@ def _registered() -> bool:
         for target, capsule in _TARGETS.values():
             jax.ffi.register_ffi_target(target, getattr(_kernel, capsule), platform="cpu")
         cpu = jax.devices("cpu")[0]
-        zeros = [jax.device_put(jnp.zeros(shape), cpu) for shape in ((3, 3), (3, 4), (2, 3), (2, 4), (1, 3), (1, 4))]
-        jax.block_until_ready(_construct(*zeros))
+        pos, quat, t_even, u_even, t_est, u_est = (
+            jax.device_put(jnp.zeros(shape), cpu) for shape in ((3, 3), (3, 4), (2, 3), (2, 4), (1, 3), (1, 4)))
+        jax.block_until_ready(_construct(pos, quat, t_even, u_even, None, t_est, u_est))
     except Exception as err:  # any failure means: do not use the kernel
         warnings.warn(f"jaxmotion: the compiled CPU kernel could not be used ({type(err).__name__}: {err}); "
                       "interpolate runs its pure-JAX stages instead", RuntimeWarning, stacklevel=2)
@@ -71,20 +78,22 @@ def usable(*arrays: Array | None) -> bool:
     return len(devices) == 1 and next(iter(devices)).platform == "cpu"
 
 
-def construct(pos: Array, quat: Array, t_even: Array, u_even: Array, t_mid: Array, u_mid: Array | None) -> tuple:
-    """``(quat_control, numerator_control, rho1, sigma0, sigma2, lam1, admissible, status)``
-    of the motion from complete inputs: ``pos (*b, n, 3)``, unit sign-aligned ``quat
-    (*b, n, 4)``, ``t_even (*b, m+1, 3)``, ``u_even (*b, m+1, 4)``, and ``t_mid (*b, m, 3)``
-    given (``u_mid=None``) or the odd-pose estimates with ``u_mid (*b, m, 4)``, which then
-    set t_mid = κ T_mid as in :func:`jaxmotion._interpolate.assemble`."""
+def construct(pos: Array, quat: Array, t_even: Array, u_even: Array, t_mid: Array | None,
+              t_mid_estimate: Array | None = None, u_mid_estimate: Array | None = None) -> Motion:
+    """The :class:`Motion` from complete inputs, as the inputs stage returns them: ``pos
+    (*b, n, 3)``, unit sign-aligned ``quat (*b, n, 4)``, ``t_even (*b, m+1, 3)``, ``u_even
+    (*b, m+1, 4)``, and ``t_mid (*b, m, 3)`` given, or None with the odd-pose estimates
+    ``t_mid_estimate (*b, m, 3)``, ``u_mid_estimate (*b, m, 4)``, which then set t_mid =
+    κ T_mid as in :func:`jaxmotion._interpolate.assemble`."""
     if not _registered():
         raise RuntimeError("jaxmotion's compiled kernel is not built (see README, 'Speed')")
-    return _construct(pos, quat, t_even, u_even, t_mid, u_mid)
+    fields = _construct(pos, quat, t_even, u_even, t_mid, t_mid_estimate, u_mid_estimate)
+    return Motion(**dict(zip(_FIELDS, fields)))
 
 
 @jax.jit
-def _construct(pos: Array, quat: Array, t_even: Array, u_even: Array, t_mid: Array, u_mid: Array | None) -> tuple:
-    batch, m, dtype = pos.shape[:-2], t_mid.shape[-2], pos.dtype
+def _construct(pos, quat, t_even, u_even, t_mid, t_mid_estimate, u_mid_estimate) -> tuple:
+    batch, m, dtype = pos.shape[:-2], t_even.shape[-2] - 1, pos.dtype
     out = jax.ShapeDtypeStruct
     shapes = (
         out(batch + (2 * m, 3, 4), dtype),
@@ -93,7 +102,7 @@ def _construct(pos: Array, quat: Array, t_even: Array, u_even: Array, t_mid: Arr
         out(batch + (m,), jnp.bool_),
         out(batch + (m,), jnp.int8),
     )
-    given = u_mid is None
-    u_mid = jnp.zeros((0,), dtype) if given else u_mid
+    given = t_mid is not None
+    mid, u_mid = (t_mid, jnp.zeros((0,), dtype)) if given else (t_mid_estimate, u_mid_estimate)
     call = jax.ffi.ffi_call(_TARGETS[jnp.dtype(dtype)][0], shapes)
-    return call(pos, quat, t_even, u_even, t_mid, u_mid, given_mid=given)
+    return call(pos, quat, t_even, u_even, mid, u_mid, given_mid=given)

@@ -169,7 +169,8 @@ def roots_unit_interval(
     (p' = 0 at the root). A polynomial that vanishes identically reports no roots.
     Exclusion: where all coefficients have one strict sign (beyond the rounding level
     ``SNAP``) there is no root in [0, 1] (convex hull property of the Bernstein form); such
-    rows are masked to no roots, which can never drop a real one. Shapes are fixed, so excluded rows are still computed.
+    rows are masked to no roots, which can never drop a real one. Shapes are fixed, so
+    excluded rows are still computed.
     """
     d = c.shape[-1] - 1
     scale = jnp.max(jnp.abs(c), axis=-1)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import mpmath
 import numpy as np
 
 
@@ -56,6 +57,15 @@ class SmoothMotion:
         s = start + h * np.arange(n)
         return (self.position(s), self.quaternion(s),
                 h * self._diff(self.position, s), h * self._diff(self.quaternion, s))
+
+
+def exact_pair(q0, q1, q2, u0, u2) -> np.ndarray:
+    """50-digit solution of Q2 = a u0 + b u2 + c Q0 + d Q1 (NOTES) -> (ρ1, σ0, σ2, λ1) =
+    (d / (1 - c), 2a / c, 2b, -c), from the float inputs as given."""
+    mpmath.mp.dps = 50
+    a = mpmath.matrix([[mpmath.mpf(float(v[r])) for v in (u0, u2, q0, q1)] for r in range(4)])
+    aa, b, c, d = mpmath.lu_solve(a, mpmath.matrix([mpmath.mpf(float(q2[r])) for r in range(4)]))
+    return np.array([float(d / (1 - c)), float(2 * aa / c), float(2 * b), float(-c)])
 
 
 def paper_qr_pair(Q0, Q1, Q2, u0, u2):

@@ -5,10 +5,9 @@ import warnings
 
 import jax
 import jax.numpy as jnp
-import mpmath
 import numpy as np
 import pytest
-from helpers import SmoothMotion, qexp
+from helpers import SmoothMotion, exact_pair, qexp
 
 import jaxmotion as jm
 from jaxmotion import PairStatus, _interpolate, _native
@@ -59,19 +58,8 @@ def _stages(pos, quat, **tangents):
     qc, wc, adm, status = _interpolate._stage_motion(fields, *inputs)
     xla = dict(quat_control=qc, numerator_control=wc, rho1=fields[12], sigma0=fields[13], sigma2=fields[14],
                lam1=fields[15], admissible=adm, status=status)
-    p, qn, t_even, u_even, t_mid, t_est, u_est = inputs
-    out = _native.construct(p, qn, t_even, u_even, t_est if t_mid is None else t_mid, u_est if t_mid is None else None)
-    names = ("quat_control", "numerator_control", "rho1", "sigma0", "sigma2", "lam1", "admissible", "status")
-    return xla, dict(zip(names, out)), (qn, u_even)
-
-
-def _exact_pair(q0, q1, q2, u0, u2):
-    """50-digit solution of Q2 = a u0 + b u2 + c Q0 + d Q1 -> (ρ1, σ0, σ2, λ1) (NOTES)."""
-    mpmath.mp.dps = 50
-    a = mpmath.matrix([[mpmath.mpf(float(v[r])) for v in (u0, u2, q0, q1)] for r in range(4)])
-    x = mpmath.lu_solve(a, mpmath.matrix([mpmath.mpf(float(q2[r])) for r in range(4)]))
-    aa, b, c, d = x
-    return np.array([float(d / (1 - c)), float(2 * aa / c), float(2 * b), float(-c)])
+    native = _native.construct(*inputs)
+    return xla, {name: getattr(native, name) for name in xla}, (inputs[1], inputs[3])
 
 
 @pytest.mark.skipif(not _native.available(), reason="kernel not built")
@@ -92,7 +80,7 @@ def test_kernel_matches_the_stages_on_every_kind_of_pair(dtype, data):
     differ = np.argwhere(np.asarray(native["status"]) != status)
     assert len(differ) <= 1, differ
     for b, k in differ:
-        exact = _exact_pair(*(np.asarray(x, np.float64)[b, i] for x, i in
+        exact = exact_pair(*(np.asarray(x, np.float64)[b, i] for x, i in
                               ((quat, 2 * k), (quat, 2 * k + 1), (quat, 2 * k + 2), (u_even, k), (u_even, k + 1))))
         assert np.min(np.abs(exact)) < 1e-10, (b, k, exact)
         assert {int(native["status"][b, k]), int(status[b, k])} <= {

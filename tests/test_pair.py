@@ -1,9 +1,8 @@
 import jax
 import jax.numpy as jnp
-import mpmath
 import numpy as np
 import pytest
-from helpers import SmoothMotion, paper_qr_pair, qexp, qmul
+from helpers import SmoothMotion, exact_pair, paper_qr_pair, qexp, qmul
 
 from jaxmotion import PairStatus
 from jaxmotion._pair import cross4, det4, solve_pairs
@@ -33,22 +32,13 @@ def _smooth_pairs(h, count=200, seed=1):
     return [np.stack(c) for c in zip(*rows)]
 
 
-def _exact_pair(q0, q1, q2, u0, u2):
-    """50-digit solution of Q2 = a u0 + b u2 + c Q0 + d Q1 -> (ρ1, σ0, σ2, λ1)."""
-    mpmath.mp.dps = 50
-    a = mpmath.matrix([[u0[r], u2[r], q0[r], q1[r]] for r in range(4)])
-    x = mpmath.lu_solve(a, mpmath.matrix([q2[r] for r in range(4)]))
-    aa, b, c, d = x
-    return [float(d / (1 - c)), float(2 * aa / c), float(2 * b), float(-c)]
-
-
 @pytest.mark.parametrize("h", [0.3, 0.1, 0.03])
 def test_closed_form_agrees_with_paper_qr_route(h):
     q0, q1, q2, u0, u2 = _smooth_pairs(h, count=60)
     params, control, status = solve_pairs(*map(jnp.asarray, (q0, q1, q2, u0, u2)))
     assert np.all(np.asarray(status) == PairStatus.OK)
     ref = np.array([paper_qr_pair(*row) for row in zip(q0, q1, q2, u0, u2)])
-    exact = np.array([_exact_pair(*row) for row in zip(q0, q1, q2, u0, u2)])
+    exact = np.array([exact_pair(*row) for row in zip(q0, q1, q2, u0, u2)])
     for k, name in enumerate(["rho1", "sigma0", "sigma2", "lam1"]):
         ours = np.asarray(params[name])
         if h >= 0.1:

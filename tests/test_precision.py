@@ -7,10 +7,9 @@ the pair parameters is about 65 eps h_q^-2.4, h_q = |Q_{j+1} - Q_j|. These tests
 import warnings
 
 import jax.numpy as jnp
-import mpmath
 import numpy as np
 import pytest
-from helpers import SmoothMotion, qexp, qmul
+from helpers import SmoothMotion, exact_pair, qexp, qmul
 
 import jaxmotion as jm
 from jaxmotion._quaternion import align_quaternions
@@ -60,7 +59,6 @@ def test_float32_error_follows_the_documented_law(h):
 
 
 def test_float64_error_follows_the_documented_law():
-    mpmath.mp.dps = 50
     for h in (0.1, 0.01):
         p, q = _data(h, motions=5)
         m64 = jm.interpolate(p.astype(np.float64), q.astype(np.float64))
@@ -69,10 +67,7 @@ def test_float64_error_follows_the_documented_law():
         errs = []
         for i in range(qa.shape[0]):
             for k in range(0, qa.shape[1] - 2, 2):
-                cols = [u[i, k], u[i, k + 2], qa[i, k], qa[i, k + 1]]
-                a = mpmath.matrix([[mpmath.mpf(float(c[r])) for c in cols] for r in range(4)])
-                aa, bb, cc, dd = mpmath.lu_solve(a, mpmath.matrix([mpmath.mpf(float(x)) for x in qa[i, k + 2]]))
-                exact = np.array([float(dd / (1 - cc)), float(2 * aa / cc), float(2 * bb), float(-cc)])
+                exact = exact_pair(qa[i, k], qa[i, k + 1], qa[i, k + 2], u[i, k], u[i, k + 2])
                 errs.append((np.abs(_params(m64)[i, k // 2] - exact) / np.abs(exact)).max())
         predicted = float(jm.precision_estimate(_step(q), np.float64))
         median = float(np.median(errs))
