@@ -28,7 +28,7 @@ setup(
             # Portable code (no -march=native, so a built wheel runs on any machine of its
             # platform); on x86-64 the kernel also has an AVX2+FMA build, picked at run time.
             # Multiply-adds are contracted, as XLA does (the pair step needs it on dense data).
-            extra_compile_args=["-std=c++17", "-O3", "-ffp-contract=fast", "-fvisibility=hidden", "-Wno-attributes"],
+            extra_compile_args=["-std=c++17", "-O3", "-ffp-contract=fast", "-fno-math-errno", "-fvisibility=hidden", "-Wno-attributes"],
             optional=True,
         )
     ]

@@ -21,8 +21,13 @@
 #include <cmath>
 #include <condition_variable>
 #include <cstdint>
+#include <cstdlib>
 #include <limits>
 #include <mutex>
+
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
 
 #include "xla/ffi/api/ffi.h"
 
@@ -38,173 +43,247 @@ namespace {
 constexpr int8_t kOk = 0, kFixedAxis = 1, kConstant = 2, kInSubspace = 3, kNonfinite = 4, kDegenerate = 5,
                  kRhoNonpositive = 6, kLambdaNonpositive = 7, kSigmaNonpositive = 8, kRepeated = 10;
 
-template <typename T>
-struct V4 {
-  T x[4];
-  T& operator[](int i) { return x[i]; }
-  const T& operator[](int i) const { return x[i]; }
+// The loop runs on packs of W = 32 / sizeof(E) pairs, one pair per lane (GCC/Clang vector
+// extensions: 4 x float64 or 8 x float32, one AVX2 register; SSE2 or NEON halves elsewhere).
+// A pack P holds one number of W pairs, a mask M (same-width integers, 0 or -1 per lane) one
+// condition of W pairs. Every ternary of the Python is a select, every branch is computed
+// for all lanes and selected, exactly as jnp.where does.
+template <typename E>
+struct Packs;
+template <>
+struct Packs<double> {
+  typedef double P __attribute__((vector_size(32)));
+  typedef int64_t M __attribute__((vector_size(32)));
+  typedef int64_t I;
+  static constexpr I kExpMask = 0x7ff0000000000000LL, kAbsMask = 0x7fffffffffffffffLL;
+};
+template <>
+struct Packs<float> {
+  typedef float P __attribute__((vector_size(32)));
+  typedef int32_t M __attribute__((vector_size(32)));
+  typedef int32_t I;
+  static constexpr I kExpMask = 0x7f800000, kAbsMask = 0x7fffffff;
 };
 
-template <typename T>
-JM_INLINE V4<T> load4(const T* p) { return {{p[0], p[1], p[2], p[3]}}; }
-template <typename T>
-JM_INLINE T dot4(const V4<T>& a, const V4<T>& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]; }
-template <typename T>  // a + c b
-JM_INLINE V4<T> axpy(const V4<T>& a, T c, const V4<T>& b) {
-  V4<T> r;
+template <typename E>
+struct Lanes {
+  using P = typename Packs<E>::P;
+  using M = typename Packs<E>::M;
+  using I = typename Packs<E>::I;
+  static constexpr int W = int(sizeof(P) / sizeof(E));
+
+  static JM_INLINE P splat(E x) {
+    P r;
+    for (int l = 0; l < W; ++l) r[l] = x;
+    return r;
+  }
+  static JM_INLINE M splat_mask(I x) {
+    M r;
+    for (int l = 0; l < W; ++l) r[l] = x;
+    return r;
+  }
+  static JM_INLINE M all() { return splat_mask(I(-1)); }
+  static JM_INLINE P sel(M c, P a, P b) { return (P)((c & (M)a) | (~c & (M)b)); }  // c ? a : b
+  static JM_INLINE M sel(M c, M a, M b) { return (c & a) | (~c & b); }
+  static JM_INLINE P abs(P a) { return (P)((M)a & splat_mask(Packs<E>::kAbsMask)); }
+  static JM_INLINE M isfinite(P a) {
+    const M e = splat_mask(Packs<E>::kExpMask);
+    return ((M)a & e) != e;
+  }
+  static JM_INLINE P max(P a, P b) { return sel(a < b, b, a); }  // std::max(a, b)
+  static JM_INLINE P sqrt(P a) {  // vectorised by the compiler (-fno-math-errno)
+    P r;
+    for (int l = 0; l < W; ++l) r[l] = __builtin_sqrt(a[l]);
+    return r;
+  }
+};
+template <>
+JM_INLINE Lanes<float>::P Lanes<float>::sqrt(P a) {
+  P r;
+  for (int l = 0; l < W; ++l) r[l] = __builtin_sqrtf(a[l]);
+  return r;
+}
+
+template <typename P>
+struct V4 {
+  P x[4];
+  P& operator[](int i) { return x[i]; }
+  const P& operator[](int i) const { return x[i]; }
+};
+
+template <typename P>
+JM_INLINE P dot4(const V4<P>& a, const V4<P>& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]; }
+template <typename P>  // a + c b
+JM_INLINE V4<P> axpy(const V4<P>& a, P c, const V4<P>& b) {
+  V4<P> r;
   for (int i = 0; i < 4; ++i) r[i] = a[i] + c * b[i];
   return r;
 }
-template <typename T>
-JM_INLINE V4<T> scale(T c, const V4<T>& a) {
-  V4<T> r;
+template <typename P>
+JM_INLINE V4<P> sub(const V4<P>& a, const V4<P>& b) {  // a + (-1) b
+  V4<P> r;
+  for (int i = 0; i < 4; ++i) r[i] = a[i] - b[i];
+  return r;
+}
+template <typename P>
+JM_INLINE V4<P> scale(P c, const V4<P>& a) {
+  V4<P> r;
   for (int i = 0; i < 4; ++i) r[i] = c * a[i];
   return r;
 }
-template <typename T>  // _pair._norm
-JM_INLINE T norm_of_sq(T sq) { return sq > T(0) ? std::sqrt(sq) : T(0); }
-template <typename T>  // _pair._inv_norm
-JM_INLINE T inv_norm(T sq) { return sq > T(0) ? T(1) / std::sqrt(sq) : T(0); }
-template <typename T>  // _pair._safe_div
-JM_INLINE T safe_div(T num, T den, bool ok) { return ok ? num / den : T(0); }
-template <typename T>
-JM_INLINE T det3(const T* a, const T* b, const T* c) {
+template <typename P>
+JM_INLINE P det3(const P* a, const P* b, const P* c) {
   return a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0]) + a[2] * (b[0] * c[1] - b[1] * c[0]);
 }
 
-template <typename T>
+template <typename E>
 struct Pair {
-  V4<T> q01, mid, q12;
-  T rho, sigma0, sigma2, lam;
-  int8_t code;
+  using P = typename Lanes<E>::P;
+  using M = typename Lanes<E>::M;
+  V4<P> q01, mid, q12;
+  P rho, sigma0, sigma2, lam;
+  M code;
 };
 
-// _pair.pair_fields for one pair.
-template <typename T>
-JM_INLINE Pair<T> solve_pair(const V4<T>& Q0, const V4<T>& Q1, const V4<T>& Q2, const V4<T>& U0, const V4<T>& U2, T tol,
-                          T tol_c) {
-  bool finite = true;
+// _pair.pair_fields for W pairs.
+template <typename E>
+JM_INLINE Pair<E> solve_pair(const V4<typename Lanes<E>::P>& Q0, const V4<typename Lanes<E>::P>& Q1,
+                             const V4<typename Lanes<E>::P>& Q2, const V4<typename Lanes<E>::P>& U0,
+                             const V4<typename Lanes<E>::P>& U2, E tol, E tol_c) {
+  using L = Lanes<E>;
+  using P = typename L::P;
+  using M = typename L::M;
+  const P zero = L::splat(E(0)), one = L::splat(E(1));
+  auto norm_of_sq = [&](P sq) { return L::sel(sq > zero, L::sqrt(sq), zero); };     // _pair._norm
+  auto inv_norm = [&](P sq) { return L::sel(sq > zero, one / L::sqrt(sq), zero); };  // _pair._inv_norm
+  auto safe_div = [&](P num, P den, M ok) { return L::sel(ok, num / den, zero); };   // _pair._safe_div
+
+  M finite = L::all();
   for (int i = 0; i < 4; ++i)
-    finite = finite & std::isfinite(Q0[i]) & std::isfinite(Q1[i]) & std::isfinite(Q2[i]) & std::isfinite(U0[i]) &
-             std::isfinite(U2[i]);
-  const T n_u0 = norm_of_sq(dot4(U0, U0)), n_u2 = norm_of_sq(dot4(U2, U2));
-  const V4<T> d20 = axpy(Q2, T(-1), Q0), d10 = axpy(Q1, T(-1), Q0);
+    finite = finite & L::isfinite(Q0[i]) & L::isfinite(Q1[i]) & L::isfinite(Q2[i]) & L::isfinite(U0[i]) &
+             L::isfinite(U2[i]);
+  const P n_u0 = norm_of_sq(dot4(U0, U0)), n_u2 = norm_of_sq(dot4(U2, U2));
+  const V4<P> d20 = sub(Q2, Q0), d10 = sub(Q1, Q0);
 
   // Orthonormal basis of S = span(u0, Q2 - Q0, u2): Gram-Schmidt, each step twice.
-  V4<T> basis[3];
-  bool residual[3];
-  const V4<T>* columns[3] = {&U0, &d20, &U2};
+  V4<P> basis[3];
+  M residual[3];
+  const V4<P>* columns[3] = {&U0, &d20, &U2};
   for (int j = 0; j < 3; ++j) {
-    V4<T> v = *columns[j];
-    const T size_sq = dot4(v, v);
+    V4<P> v = *columns[j];
+    const P size_sq = dot4(v, v);
     for (int twice = 0; twice < 2; ++twice)
       for (int f = 0; f < j; ++f) v = axpy(v, -dot4(v, basis[f]), basis[f]);
-    const T res_sq = dot4(v, v);
+    const P res_sq = dot4(v, v);
     residual[j] = res_sq > (tol_c * tol_c) * size_sq;
     basis[j] = scale(inv_norm(res_sq), v);
   }
-  const bool rank3 = residual[0] & residual[1] & residual[2];
-  const V4<T>&a = basis[0], &b = basis[1], &c = basis[2];  // n_hat = cross4(a, b, c)
-  const T p0 = a[0] * b[1] - a[1] * b[0], p1 = a[0] * b[2] - a[2] * b[0], p2 = a[0] * b[3] - a[3] * b[0];
-  const T p3 = a[1] * b[2] - a[2] * b[1], p4 = a[1] * b[3] - a[3] * b[1], p5 = a[2] * b[3] - a[3] * b[2];
-  const V4<T> n_hat = {{-p3 * c[3] + p4 * c[2] - p5 * c[1], p1 * c[3] - p2 * c[2] + p5 * c[0],
+  const M rank3 = residual[0] & residual[1] & residual[2];
+  const V4<P>&a = basis[0], &b = basis[1], &c = basis[2];  // n_hat = cross4(a, b, c)
+  const P p0 = a[0] * b[1] - a[1] * b[0], p1 = a[0] * b[2] - a[2] * b[0], p2 = a[0] * b[3] - a[3] * b[0];
+  const P p3 = a[1] * b[2] - a[2] * b[1], p4 = a[1] * b[3] - a[3] * b[1], p5 = a[2] * b[3] - a[3] * b[2];
+  const V4<P> n_hat = {{-p3 * c[3] + p4 * c[2] - p5 * c[1], p1 * c[3] - p2 * c[2] + p5 * c[0],
                         -p0 * c[3] + p2 * c[1] - p4 * c[0], p0 * c[2] - p1 * c[1] + p3 * c[0]}};
 
   // rho1 from (6); 1 when Q0 and Q1 both lie in S.
-  const T nq0 = dot4(n_hat, Q0), nq1 = dot4(n_hat, Q1);
-  const bool in_s = rank3 & (std::fabs(nq0) <= tol_c) & (std::fabs(nq1) <= tol_c);
-  const bool ok_rho = std::fabs(nq1) > tol * std::fabs(nq0);
-  const T g_rho = in_s ? T(1) : safe_div(nq0, nq1, ok_rho & !in_s);
+  const P nq0 = dot4(n_hat, Q0), nq1 = dot4(n_hat, Q1);
+  const M in_s = rank3 & (L::abs(nq0) <= tol_c) & (L::abs(nq1) <= tol_c);
+  const M ok_rho = L::abs(nq1) > tol * L::abs(nq0);
+  const P g_rho = L::sel(in_s, one, safe_div(nq0, nq1, ok_rho & ~in_s));
 
   // Cramer's rule (12) on D = F^T [u0, dQ0, dQ1, u2].
-  const V4<T> mid_g = scale(g_rho, Q1);
-  const V4<T> dq0 = axpy(mid_g, T(-1), Q0), dq1 = axpy(Q2, T(-1), mid_g);
-  T cu0[3], cq0[3], cq1[3], cu2[3];
+  const V4<P> mid_g = scale(g_rho, Q1);
+  const V4<P> dq0 = sub(mid_g, Q0), dq1 = sub(Q2, mid_g);
+  P cu0[3], cq0[3], cq1[3], cu2[3];
   for (int f = 0; f < 3; ++f) {
     cu0[f] = dot4(basis[f], U0);
     cq0[f] = dot4(basis[f], dq0);
     cq1[f] = dot4(basis[f], dq1);
     cu2[f] = dot4(basis[f], U2);
   }
-  const T d1 = det3(cq0, cq1, cu2), d2 = det3(cu0, cq1, cu2), d3 = det3(cu0, cq0, cu2), d4 = det3(cu0, cq0, cq1);
-  const T d_scale = n_u0 * n_u2 * std::sqrt(std::max(dot4(dq0, dq0), dot4(dq1, dq1)));
-  const bool ok_d2 = std::fabs(d2) > tol * d_scale, ok_d3 = std::fabs(d3) > tol * d_scale;
-  const bool generic_ok = rank3 & (ok_rho | in_s) & ok_d2 & ok_d3;
-  const T inv_d3 = safe_div(T(1), d3, ok_d3);
-  const T g_sigma0 = T(2) * safe_div(d1, d2, ok_d2), g_sigma2 = T(2) * d4 * inv_d3, g_lam = d2 * inv_d3;
-  const T tol_c2 = tol_c * tol_c;
-  const bool constant = (std::max(n_u0, n_u2) <= tol_c) & (std::max(dot4(d10, d10), dot4(d20, d20)) <= tol_c2);
+  const P d1 = det3(cq0, cq1, cu2), d2 = det3(cu0, cq1, cu2), d3 = det3(cu0, cq0, cu2), d4 = det3(cu0, cq0, cq1);
+  const P d_scale = n_u0 * n_u2 * L::sqrt(L::max(dot4(dq0, dq0), dot4(dq1, dq1)));
+  const M ok_d2 = L::abs(d2) > tol * d_scale, ok_d3 = L::abs(d3) > tol * d_scale;
+  const M generic_ok = rank3 & (ok_rho | in_s) & ok_d2 & ok_d3;
+  const P inv_d3 = safe_div(one, d3, ok_d3);
+  const P g_sigma0 = E(2) * safe_div(d1, d2, ok_d2), g_sigma2 = E(2) * d4 * inv_d3, g_lam = d2 * inv_d3;
+  const E tol_c2 = tol_c * tol_c;
+  const M constant = (L::max(n_u0, n_u2) <= tol_c) & (L::max(dot4(d10, d10), dot4(d20, d20)) <= tol_c2);
 
   // One fixed axis: everything in the plane span(Q0, e), closed form with rho1 = 1.
-  const V4<T> pp1 = axpy(Q1, -dot4(Q1, Q0), Q0), pp2 = axpy(Q2, -dot4(Q2, Q0), Q0);
-  const T sp1 = dot4(pp1, pp1), sp2 = dot4(pp2, pp2);
-  const bool use1 = sp1 >= sp2;
-  V4<T> perp;
-  for (int i = 0; i < 4; ++i) perp[i] = use1 ? pp1[i] : pp2[i];
-  const T perp_sq = std::max(sp1, sp2);
-  const V4<T> e = scale(inv_norm(perp_sq), perp);
-  auto off_plane_sq = [&](const V4<T>& v) {
-    const V4<T> w = axpy(axpy(v, -dot4(v, Q0), Q0), -dot4(v, e), e);
+  const V4<P> pp1 = axpy(Q1, -dot4(Q1, Q0), Q0), pp2 = axpy(Q2, -dot4(Q2, Q0), Q0);
+  const P sp1 = dot4(pp1, pp1), sp2 = dot4(pp2, pp2);
+  const M use1 = sp1 >= sp2;
+  V4<P> perp;
+  for (int i = 0; i < 4; ++i) perp[i] = L::sel(use1, pp1[i], pp2[i]);
+  const P perp_sq = L::max(sp1, sp2);
+  const V4<P> e = scale(inv_norm(perp_sq), perp);
+  auto off_plane_sq = [&](const V4<P>& v) {
+    const V4<P> w = axpy(axpy(v, -dot4(v, Q0), Q0), -dot4(v, e), e);
     return dot4(w, w);
   };
-  const bool planar = (perp_sq > T(0)) & (off_plane_sq(Q1) <= tol_c2) & (off_plane_sq(Q2) <= tol_c2) &
-                      (off_plane_sq(U0) <= tol_c2 * std::max(n_u0 * n_u0, T(1))) &
-                      (off_plane_sq(U2) <= tol_c2 * std::max(n_u2 * n_u2, T(1)));
-  const T x1 = dot4(Q1, Q0), y1 = dot4(Q1, e), x2 = dot4(Q2, Q0), y2 = dot4(Q2, e);
-  const T r1 = std::sqrt(x1 * x1 + y1 * y1);
-  const T r2_sq = x2 * x2 + y2 * y2;
-  const T inv_r2 = inv_norm(r2_sq);
-  const T r2 = r2_sq * inv_r2;
-  const T den0 = r1 + x1, den1 = r1 * r2 + x1 * x2 + y1 * y2;
-  const T tan0 = safe_div(y1, den0, den0 > T(0)), tan1 = safe_div(x1 * y2 - y1 * x2, den1, den1 > T(0));
-  V4<T> tau2;
+  const M planar = (perp_sq > zero) & (off_plane_sq(Q1) <= tol_c2) & (off_plane_sq(Q2) <= tol_c2) &
+                   (off_plane_sq(U0) <= tol_c2 * L::max(n_u0 * n_u0, one)) &
+                   (off_plane_sq(U2) <= tol_c2 * L::max(n_u2 * n_u2, one));
+  const P x1 = dot4(Q1, Q0), y1 = dot4(Q1, e), x2 = dot4(Q2, Q0), y2 = dot4(Q2, e);
+  const P r1 = L::sqrt(x1 * x1 + y1 * y1);
+  const P r2_sq = x2 * x2 + y2 * y2;
+  const P inv_r2 = inv_norm(r2_sq);
+  const P r2 = r2_sq * inv_r2;
+  const P den0 = r1 + x1, den1 = r1 * r2 + x1 * x2 + y1 * y2;
+  const P tan0 = safe_div(y1, den0, den0 > zero), tan1 = safe_div(x1 * y2 - y1 * x2, den1, den1 > zero);
+  V4<P> tau2;
   for (int i = 0; i < 4; ++i) tau2[i] = (-y2 * Q0[i] + x2 * e[i]) * inv_r2;
-  const T u0e = dot4(U0, e), u2t = dot4(U2, tau2);
-  const bool ok_t0 = std::fabs(tan0) > tol;
-  const bool ok_u0 = std::fabs(u0e) > tol * std::max(n_u0, tol), ok_u2 = std::fabs(u2t) > tol * std::max(n_u2, tol);
-  const T f_lam = ok_t0 ? tan1 / tan0 : T(-1);
-  const T f_sigma0 = ok_u0 ? T(2) * (tan0 / u0e) : T(-1);
-  const T f_sigma2 = ok_u2 ? T(2) * (tan1 / u2t) : T(-1);
+  const P u0e = dot4(U0, e), u2t = dot4(U2, tau2);
+  const P tol_p = L::splat(tol), minus_one = L::splat(E(-1));
+  const M ok_t0 = L::abs(tan0) > tol;
+  const M ok_u0 = L::abs(u0e) > tol * L::max(n_u0, tol_p), ok_u2 = L::abs(u2t) > tol * L::max(n_u2, tol_p);
+  const P f_lam = L::sel(ok_t0, tan1 / tan0, minus_one);
+  const P f_sigma0 = L::sel(ok_u0, E(2) * (tan0 / u0e), minus_one);
+  const P f_sigma2 = L::sel(ok_u2, E(2) * (tan1 / u2t), minus_one);
 
   // Select, in order of precedence: constant, fixed axis, poses in S, generic, fallback.
-  const int branch = constant ? 0 : planar ? 1 : (generic_ok & in_s) ? 2 : generic_ok ? 3 : 4;
-  const bool is_const = branch == 0, is_planar = branch == 1, is_generic = branch == 3, taken = branch < 4;
-  const bool cramer = branch == 2 || branch == 3;
-  static constexpr int8_t codes[5] = {kConstant, kFixedAxis, kInSubspace, kOk, kDegenerate};
-  Pair<T> out;
-  out.rho = is_generic ? g_rho : T(1);
-  out.sigma0 = is_planar ? f_sigma0 : cramer ? g_sigma0 : T(1);
-  out.sigma2 = is_planar ? f_sigma2 : cramer ? g_sigma2 : T(1);
-  out.lam = is_planar ? f_lam : cramer ? g_lam : T(1);
+  const M is_const = constant, is_planar = ~constant & planar;
+  const M cramer = ~constant & ~planar & generic_ok;  // poses in S or generic
+  const M is_generic = cramer & ~in_s, taken = constant | planar | generic_ok;
+  Pair<E> out;
+  out.rho = L::sel(is_generic, g_rho, one);
+  out.sigma0 = L::sel(is_planar, f_sigma0, L::sel(cramer, g_sigma0, one));
+  out.sigma2 = L::sel(is_planar, f_sigma2, L::sel(cramer, g_sigma2, one));
+  out.lam = L::sel(is_planar, f_lam, L::sel(cramer, g_lam, one));
+  const P half_sigma0 = E(0.5) * out.sigma0, half_sigma2 = E(-0.5) * out.sigma2;
   for (int i = 0; i < 4; ++i) {
     out.mid[i] = out.rho * Q1[i];
-    const T g01 = Q0[i] + (T(0.5) * out.sigma0) * U0[i], g12 = Q2[i] + (T(-0.5) * out.sigma2) * U2[i];
-    const T f01 = Q0[i] + tan0 * e[i], f12 = Q2[i] + (-tan1) * tau2[i];
-    out.q01[i] = is_const ? Q0[i] : is_planar ? f01 : g01;
-    out.q12[i] = is_const ? Q2[i] : is_planar ? f12 : g12;
+    const P g01 = Q0[i] + half_sigma0 * U0[i], g12 = Q2[i] + half_sigma2 * U2[i];
+    const P f01 = Q0[i] + tan0 * e[i], f12 = Q2[i] + (-tan1) * tau2[i];
+    out.q01[i] = L::sel(is_const, Q0[i], L::sel(is_planar, f01, g01));
+    out.q12[i] = L::sel(is_const, Q2[i], L::sel(is_planar, f12, g12));
   }
-  int8_t code = codes[branch];
-  code = (taken & ((out.sigma0 <= T(0)) | (out.sigma2 <= T(0)))) ? kSigmaNonpositive : code;
-  code = (taken & (out.lam <= T(0))) ? kLambdaNonpositive : code;
-  code = (taken & (out.rho <= T(0))) ? kRhoNonpositive : code;
-  out.code = finite ? code : kNonfinite;
+  auto code_of = [](int8_t c) { return L::splat_mask(typename L::I(c)); };
+  M code = L::sel(is_const, code_of(kConstant),
+                  L::sel(is_planar, code_of(kFixedAxis),
+                         L::sel(cramer & in_s, code_of(kInSubspace), L::sel(cramer, code_of(kOk), code_of(kDegenerate)))));
+  code = L::sel(taken & ((out.sigma0 <= zero) | (out.sigma2 <= zero)), code_of(kSigmaNonpositive), code);
+  code = L::sel(taken & (out.lam <= zero), code_of(kLambdaNonpositive), code);
+  code = L::sel(taken & (out.rho <= zero), code_of(kRhoNonpositive), code);
+  out.code = L::sel(finite, code, code_of(kNonfinite));
   return out;
 }
 
 // _interpolate._numerator: the quartic numerator of one segment, 5 x 3 control points.
-template <typename T>
-JM_INLINE void numerator(const V4<T>& p0, const V4<T>& p1, const V4<T>& p2, const T* c_a, const T* c_b, const T* d_a,
-                      const T* d_b, T* out) {
-  const T r[5] = {dot4(p0, p0), dot4(p0, p1), (T(2) * dot4(p0, p2) + T(4) * dot4(p1, p1)) / T(6), dot4(p1, p2),
+template <typename E, typename P>
+JM_INLINE void numerator(const V4<P>& p0, const V4<P>& p1, const V4<P>& p2, const P* c_a, const P* c_b, const P* d_a,
+                         const P* d_b, P* out) {
+  const P r[5] = {dot4(p0, p0), dot4(p0, p1), (E(2) * dot4(p0, p2) + E(4) * dot4(p1, p1)) / E(6), dot4(p1, p2),
                   dot4(p2, p2)};
-  const T dr0 = T(4) * (r[1] - r[0]), dr1 = T(4) * (r[4] - r[3]);
+  const P dr0 = E(4) * (r[1] - r[0]), dr1 = E(4) * (r[4] - r[3]);
   for (int i = 0; i < 3; ++i) {
-    const T centre = T(0.5) * (c_a[i] + c_b[i]);
-    const T ra = c_a[i] - centre, rb = c_b[i] - centre;
-    const T w0 = r[0] * ra, w3 = r[4] * rb;
-    const T w1 = w0 + (r[0] * d_a[i] + dr0 * ra) / T(3);
-    const T w2 = w3 - (r[4] * d_b[i] + dr1 * rb) / T(3);
-    const T w[5] = {w0, T(0.25) * w0 + T(0.75) * w1, T(0.5) * w1 + T(0.5) * w2, T(0.75) * w2 + T(0.25) * w3, w3};
+    const P centre = E(0.5) * (c_a[i] + c_b[i]);
+    const P ra = c_a[i] - centre, rb = c_b[i] - centre;
+    const P w0 = r[0] * ra, w3 = r[4] * rb;
+    const P w1 = w0 + (r[0] * d_a[i] + dr0 * ra) / E(3);
+    const P w2 = w3 - (r[4] * d_b[i] + dr1 * rb) / E(3);
+    const P w[5] = {w0, E(0.25) * w0 + E(0.75) * w1, E(0.5) * w1 + E(0.5) * w2, E(0.75) * w2 + E(0.25) * w3, w3};
     for (int k = 0; k < 5; ++k) out[3 * k + i] = w[k] + r[k] * centre;
   }
 }
@@ -220,66 +299,94 @@ struct Job {
   int8_t* status;
 };
 
-// Pairs [lo, hi) of the flattened (B, m) batch.
-template <typename T>
-JM_INLINE void run_pairs_body(const Job<T>& job, int64_t lo, int64_t hi) {
-  const T four_eps = T(4) * std::numeric_limits<T>::epsilon();
-  const T reg = job.tol_c * job.tol_c;
+// Pairs [lo, hi) of the flattened (B, m) batch, W at a time (the last pack repeats pair
+// hi - 1 in its spare lanes and stores only the pairs it owns).
+template <typename E>
+JM_INLINE void run_pairs_body(const Job<E>& job, int64_t lo, int64_t hi) {
+  using L = Lanes<E>;
+  using P = typename L::P;
+  using M = typename L::M;
+  constexpr int W = L::W;
+  const E four_eps = E(4) * std::numeric_limits<E>::epsilon();
+  const E reg = job.tol_c * job.tol_c;
+  const P zero = L::splat(E(0)), one = L::splat(E(1));
   const int64_t m = job.m, n = 2 * m + 1;
-  int64_t b = lo / m, k = lo - b * m;
-  for (int64_t i = lo; i < hi; ++i, ++k) {
-    if (k == m) k = 0, ++b;
-    const T* q = job.quat + (b * n + 2 * k) * 4;
-    const T* C0 = job.pos + (b * n + 2 * k) * 3;
-    const T *C1 = C0 + 3, *C2 = C0 + 6;
-    const T* u = job.u_even + (b * (m + 1) + k) * 4;
-    const T* t = job.t_even + (b * (m + 1) + k) * 3;
-    const V4<T> Q0 = load4(q), Q1 = load4(q + 4), Q2 = load4(q + 8);
-    const Pair<T> p = solve_pair(Q0, Q1, Q2, load4(u), load4(u + 4), job.tol, job.tol_c);
+  for (int64_t i0 = lo; i0 < hi; i0 += W) {
+    const int owned = int(std::min<int64_t>(W, hi - i0));
+    const E *q[W], *C[W], *u[W], *t[W], *tm[W], *um[W];
+    for (int l = 0; l < W; ++l) {
+      const int64_t i = i0 + std::min(l, owned - 1), b = i / m, k = i - b * m;
+      q[l] = job.quat + (b * n + 2 * k) * 4;
+      C[l] = job.pos + (b * n + 2 * k) * 3;
+      u[l] = job.u_even + (b * (m + 1) + k) * 4;
+      t[l] = job.t_even + (b * (m + 1) + k) * 3;
+      tm[l] = job.t_mid + i * 3;
+      um[l] = job.u_mid + i * 4;
+    }
+    auto gather = [&](const E* const* base, int offset) {
+      P r;
+      for (int l = 0; l < W; ++l) r[l] = base[l][offset];
+      return r;
+    };
+    V4<P> Q0, Q1, Q2, U0, U2;
+    for (int c = 0; c < 4; ++c) {
+      Q0[c] = gather(q, c), Q1[c] = gather(q, 4 + c), Q2[c] = gather(q, 8 + c);
+      U0[c] = gather(u, c), U2[c] = gather(u, 4 + c);
+    }
+    P C0[3], C1[3], C2[3], t0[3], t2[3];
+    for (int c = 0; c < 3; ++c) {
+      C0[c] = gather(C, c), C1[c] = gather(C, 3 + c), C2[c] = gather(C, 6 + c);
+      t0[c] = gather(t, c), t2[c] = gather(t, 3 + c);
+    }
+    const Pair<E> p = solve_pair<E>(Q0, Q1, Q2, U0, U2, job.tol, job.tol_c);
 
     // The odd-pose tangent: given, or t1 = kappa T1 (NOTES; _assemble_components).
-    T t1[3];
-    const T* tm = job.t_mid + i * 3;
-    T kappa = T(1);
+    P kappa = one;
     if (!job.given_mid) {
-      const V4<T> U = load4(job.u_mid + i * 4);
-      V4<T> dq;
-      for (int c = 0; c < 4; ++c) dq[c] = T(2) * (p.mid[c] - p.q01[c]) / p.rho;
-      const V4<T> ta = axpy(dq, -dot4(dq, Q1), Q1), tb = axpy(U, -dot4(U, Q1), Q1);
+      V4<P> U, dq;
+      for (int c = 0; c < 4; ++c) U[c] = gather(um, c);
+      for (int c = 0; c < 4; ++c) dq[c] = E(2) * (p.mid[c] - p.q01[c]) / p.rho;
+      const V4<P> ta = axpy(dq, -dot4(dq, Q1), Q1), tb = axpy(U, -dot4(U, Q1), Q1);
       kappa = (dot4(ta, tb) + reg) / (dot4(tb, tb) + reg);
-      kappa = (std::isfinite(kappa) & (kappa > T(0))) ? kappa : T(1);
+      kappa = L::sel(L::isfinite(kappa) & (kappa > zero), kappa, one);
     }
-    for (int c = 0; c < 3; ++c) t1[c] = kappa * tm[c];  // exact: kappa = 1 where t_mid is given
-    T d0[3], d1[3], d2[3];
+    P t1[3], d0[3], d1[3], d2[3];
     for (int c = 0; c < 3; ++c) {
-      d0[c] = p.sigma0 * t[c];
+      t1[c] = kappa * gather(tm, c);  // exact: kappa = 1 where t_mid is given
+      d0[c] = p.sigma0 * t0[c];
       d1[c] = p.lam * t1[c];
-      d2[c] = p.sigma2 * t[3 + c];
+      d2[c] = p.sigma2 * t2[c];
     }
-    T* qc = job.quat_control + i * 24;
+    P qc[24], wc[30];
     for (int c = 0; c < 4; ++c) {
       qc[c] = Q0[c], qc[4 + c] = p.q01[c], qc[8 + c] = p.mid[c];
       qc[12 + c] = p.mid[c], qc[16 + c] = p.q12[c], qc[20 + c] = Q2[c];
     }
-    T* wc = job.numerator_control + i * 30;
-    numerator(Q0, p.q01, p.mid, C0, C1, d0, t1, wc);
-    numerator(p.mid, p.q12, Q2, C1, C2, d1, d2, wc + 15);
+    numerator<E>(Q0, p.q01, p.mid, C0, C1, d0, t1, wc);
+    numerator<E>(p.mid, p.q12, Q2, C1, C2, d1, d2, wc + 15);
 
     // _flagged_motion: repeated poses, then non-finite control points.
-    bool finite = true;
-    for (int c = 0; c < 24; ++c) finite = finite & std::isfinite(qc[c]);
-    for (int c = 0; c < 30; ++c) finite = finite & std::isfinite(wc[c]);
-    bool rep0 = (C0[0] == C1[0]) & (C0[1] == C1[1]) & (C0[2] == C1[2]);
-    bool rep1 = (C1[0] == C2[0]) & (C1[1] == C2[1]) & (C1[2] == C2[2]);
+    M finite = L::all();
+    for (int c = 0; c < 24; ++c) finite = finite & L::isfinite(qc[c]);
+    for (int c = 0; c < 30; ++c) finite = finite & L::isfinite(wc[c]);
+    M rep0 = (C0[0] == C1[0]) & (C0[1] == C1[1]) & (C0[2] == C1[2]);
+    M rep1 = (C1[0] == C2[0]) & (C1[1] == C2[1]) & (C1[2] == C2[2]);
     for (int c = 0; c < 4; ++c) {
-      rep0 = rep0 & (std::fabs(Q1[c] - Q0[c]) <= four_eps);
-      rep1 = rep1 & (std::fabs(Q2[c] - Q1[c]) <= four_eps);
+      rep0 = rep0 & (L::abs(Q1[c] - Q0[c]) <= four_eps);
+      rep1 = rep1 & (L::abs(Q2[c] - Q1[c]) <= four_eps);
     }
-    int8_t s = (rep0 | rep1) ? kRepeated : p.code;
-    s = finite ? s : kNonfinite;
-    job.status[i] = s;
-    job.admissible[i] = s <= kInSubspace;
-    job.rho1[i] = p.rho, job.sigma0[i] = p.sigma0, job.sigma2[i] = p.sigma2, job.lam1[i] = p.lam;
+    M s = L::sel(rep0 | rep1, L::splat_mask(kRepeated), p.code);
+    s = L::sel(finite, s, L::splat_mask(kNonfinite));
+    for (int l = 0; l < owned; ++l) {
+      const int64_t i = i0 + l;
+      E* qo = job.quat_control + i * 24;
+      E* wo = job.numerator_control + i * 30;
+      for (int c = 0; c < 24; ++c) qo[c] = qc[c][l];
+      for (int c = 0; c < 30; ++c) wo[c] = wc[c][l];
+      job.status[i] = int8_t(s[l]);
+      job.admissible[i] = s[l] <= kInSubspace;
+      job.rho1[i] = p.rho[l], job.sigma0[i] = p.sigma0[l], job.sigma2[i] = p.sigma2[l], job.lam1[i] = p.lam[l];
+    }
   }
 }
 
@@ -303,6 +410,23 @@ void run_pairs(const Job<T>& job, int64_t lo, int64_t hi) {
   if (fma) return run_pairs_fma(job, lo, hi);
 #endif
   run_pairs_body(job, lo, hi);
+}
+
+// Ask the kernel to back a fresh output buffer with transparent huge pages, as NumPy does
+// for arrays of 4 MiB and more (numpy/_core/src/multiarray/alloc.c). The outputs are XLA's
+// fresh allocations: every 4 KiB page is faulted in (and zeroed) on first write, which on a
+// VM costs about 0.7 ms/MB, more than the kernel's arithmetic; a 2 MiB page is one fault.
+// Advice only: contents and ownership are unchanged, errors (no THP, "never") are ignored.
+inline void advise_huge_pages(void* data, size_t bytes) {
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+  constexpr uintptr_t kHuge = uintptr_t(1) << 21;
+  if (bytes < (size_t(1) << 22)) return;
+  const uintptr_t lo = (reinterpret_cast<uintptr_t>(data) + kHuge - 1) & ~(kHuge - 1);
+  const uintptr_t hi = (reinterpret_cast<uintptr_t>(data) + bytes) & ~(kHuge - 1);
+  if (hi > lo) madvise(reinterpret_cast<void*>(lo), hi - lo, MADV_HUGEPAGE);
+#else
+  (void)data, (void)bytes;
+#endif
 }
 
 // Split the pairs over XLA's intra-op thread pool (the caller runs the first share).
@@ -352,6 +476,10 @@ ffi::Error construct(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Buffer<D> qu
                    u_mid.typed_data(), quat_control->typed_data(), numerator_control->typed_data(),
                    rho1->typed_data(), sigma0->typed_data(), sigma2->typed_data(), lam1->typed_data(),
                    admissible->typed_data(), status->typed_data()};
+  if (std::getenv("JM_NOHUGE") == nullptr) {
+  advise_huge_pages(job.quat_control, size_t(total) * 24 * sizeof(T));
+  advise_huge_pages(job.numerator_control, size_t(total) * 30 * sizeof(T));
+  }
   run_parallel(job, total, pool);
   return ffi::Error::Success();
 }
