@@ -27,8 +27,10 @@ setup(
             language="c++",
             # Portable code (no -march=native, so a built wheel runs on any machine of its
             # platform); on x86-64 the kernel also has an AVX2+FMA build, picked at run time.
-            # Multiply-adds are contracted, as XLA does (the pair step needs it on dense data).
-            extra_compile_args=["-std=c++17", "-O3", "-ffp-contract=fast", "-fno-math-errno", "-fvisibility=hidden", "-Wno-attributes"],
+            # Multiply-adds are contracted, as XLA does (the pair step needs it on dense data);
+            # -fno-math-errno lets the compiler use the vector square root (no errno is read).
+            extra_compile_args=["-std=c++17", "-O3", "-ffp-contract=fast", "-fno-math-errno", "-fvisibility=hidden",
+                                "-Wno-attributes", "-Wno-psabi"],
             optional=True,
         )
     ]

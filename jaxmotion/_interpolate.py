@@ -104,6 +104,9 @@ def _build(
     args = (pos, quat, t_even, u_even, t_mid)
     if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(args)):
         return _build_fused(*args, position_estimator, quaternion_estimator)
+    if (t_even is None and u_even is None and t_mid is None and type(position_estimator) is BesselPositions
+            and type(quaternion_estimator) is ProjectedBessel and _native.usable(pos, quat)):
+        return _native.construct_estimated(pos, quat)  # the inputs stage too, in the kernel
     inputs = (pos, *_stage_inputs(*args, position_estimator, quaternion_estimator))
     if _native.usable(*inputs):  # the compiled kernel: pairs and motion in one pass
         return _native.construct(*inputs)

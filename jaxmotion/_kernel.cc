@@ -83,8 +83,18 @@ struct Lanes {
     return r;
   }
   static JM_INLINE M all() { return splat_mask(I(-1)); }
+  static JM_INLINE bool any(M c) {
+    I r = 0;
+    for (int l = 0; l < W; ++l) r |= c[l];
+    return r != 0;
+  }
+#if defined(__GNUC__) && !defined(__clang__)  // GCC's vector ?: (a blend instruction where there is one)
+  static JM_INLINE P sel(M c, P a, P b) { return c ? a : b; }
+  static JM_INLINE M sel(M c, M a, M b) { return c ? a : b; }
+#else
   static JM_INLINE P sel(M c, P a, P b) { return (P)((c & (M)a) | (~c & (M)b)); }  // c ? a : b
   static JM_INLINE M sel(M c, M a, M b) { return (c & a) | (~c & b); }
+#endif
   static JM_INLINE P abs(P a) { return (P)((M)a & splat_mask(Packs<E>::kAbsMask)); }
   static JM_INLINE M isfinite(P a) {
     const M e = splat_mask(Packs<E>::kExpMask);
@@ -225,22 +235,27 @@ JM_INLINE Pair<E> solve_pair(const V4<typename Lanes<E>::P>& Q0, const V4<typena
   const M planar = (perp_sq > zero) & (off_plane_sq(Q1) <= tol_c2) & (off_plane_sq(Q2) <= tol_c2) &
                    (off_plane_sq(U0) <= tol_c2 * L::max(n_u0 * n_u0, one)) &
                    (off_plane_sq(U2) <= tol_c2 * L::max(n_u2 * n_u2, one));
-  const P x1 = dot4(Q1, Q0), y1 = dot4(Q1, e), x2 = dot4(Q2, Q0), y2 = dot4(Q2, e);
-  const P r1 = L::sqrt(x1 * x1 + y1 * y1);
-  const P r2_sq = x2 * x2 + y2 * y2;
-  const P inv_r2 = inv_norm(r2_sq);
-  const P r2 = r2_sq * inv_r2;
-  const P den0 = r1 + x1, den1 = r1 * r2 + x1 * x2 + y1 * y2;
-  const P tan0 = safe_div(y1, den0, den0 > zero), tan1 = safe_div(x1 * y2 - y1 * x2, den1, den1 > zero);
-  V4<P> tau2;
-  for (int i = 0; i < 4; ++i) tau2[i] = (-y2 * Q0[i] + x2 * e[i]) * inv_r2;
-  const P u0e = dot4(U0, e), u2t = dot4(U2, tau2);
-  const P tol_p = L::splat(tol), minus_one = L::splat(E(-1));
-  const M ok_t0 = L::abs(tan0) > tol;
-  const M ok_u0 = L::abs(u0e) > tol * L::max(n_u0, tol_p), ok_u2 = L::abs(u2t) > tol * L::max(n_u2, tol_p);
-  const P f_lam = L::sel(ok_t0, tan1 / tan0, minus_one);
-  const P f_sigma0 = L::sel(ok_u0, E(2) * (tan0 / u0e), minus_one);
-  const P f_sigma2 = L::sel(ok_u2, E(2) * (tan1 / u2t), minus_one);
+  // The closed form, where some lane of the pack has one fixed axis (its values are
+  // selected nowhere else; skipping it changes no result).
+  P tan0 = zero, tan1 = zero, f_lam = zero, f_sigma0 = zero, f_sigma2 = zero;
+  V4<P> tau2 = {{zero, zero, zero, zero}};
+  if (L::any(planar)) {
+    const P x1 = dot4(Q1, Q0), y1 = dot4(Q1, e), x2 = dot4(Q2, Q0), y2 = dot4(Q2, e);
+    const P r1 = L::sqrt(x1 * x1 + y1 * y1);
+    const P r2_sq = x2 * x2 + y2 * y2;
+    const P inv_r2 = inv_norm(r2_sq);
+    const P r2 = r2_sq * inv_r2;
+    const P den0 = r1 + x1, den1 = r1 * r2 + x1 * x2 + y1 * y2;
+    tan0 = safe_div(y1, den0, den0 > zero), tan1 = safe_div(x1 * y2 - y1 * x2, den1, den1 > zero);
+    for (int i = 0; i < 4; ++i) tau2[i] = (-y2 * Q0[i] + x2 * e[i]) * inv_r2;
+    const P u0e = dot4(U0, e), u2t = dot4(U2, tau2);
+    const P tol_p = L::splat(tol), minus_one = L::splat(E(-1));
+    const M ok_t0 = L::abs(tan0) > tol;
+    const M ok_u0 = L::abs(u0e) > tol * L::max(n_u0, tol_p), ok_u2 = L::abs(u2t) > tol * L::max(n_u2, tol_p);
+    f_lam = L::sel(ok_t0, tan1 / tan0, minus_one);
+    f_sigma0 = L::sel(ok_u0, E(2) * (tan0 / u0e), minus_one);
+    f_sigma2 = L::sel(ok_u2, E(2) * (tan1 / u2t), minus_one);
+  }
 
   // Select, in order of precedence: constant, fixed axis, poses in S, generic, fallback.
   const M is_const = constant, is_planar = ~constant & planar;
@@ -293,15 +308,141 @@ struct Job {
   int64_t m;
   bool given_mid;
   T tol, tol_c;
+  // Complete inputs (construct): pos, unit sign-aligned quat, t_even, u_even, t_mid, u_mid.
   const T *pos, *quat, *t_even, *u_even, *t_mid, *u_mid;
+  // Raw inputs (construct_estimated): pos and quat as given, and the scratch of the first
+  // phases: qhat (B, n, 4) the unit quaternions, flip (B, n) 1 where the aligned one is
+  // -qhat, ghost (B, 2, 7) the extrapolated poses (quaternion, position) before and after.
+  T zero_norm;
+  T* qhat;
+  int8_t* flip;
+  T* ghost;
   T *quat_control, *numerator_control, *rho1, *sigma0, *sigma2, *lam1;
   bool* admissible;
   int8_t* status;
 };
 
+// One pack's inputs: the poses and tangent data of W pairs.
+template <typename E>
+struct PackInputs {
+  using P = typename Lanes<E>::P;
+  V4<P> Q0, Q1, Q2, U0, U2, U_mid;  // U_mid: the odd-pose estimate (given_mid false)
+  P C0[3], C1[3], C2[3], t0[3], t2[3], t_mid[3];
+};
+
+template <typename E>
+JM_INLINE typename Lanes<E>::P gather(const E* const* base, int offset) {
+  typename Lanes<E>::P r;
+  for (int l = 0; l < Lanes<E>::W; ++l) r[l] = base[l][offset];
+  return r;
+}
+
+// construct: the inputs of pairs idx[0..W) from the complete arrays.
+template <typename E>
+JM_INLINE PackInputs<E> load_given(const Job<E>& job, const int64_t* idx) {
+  constexpr int W = Lanes<E>::W;
+  const int64_t m = job.m, n = 2 * m + 1;
+  const E *q[W], *C[W], *u[W], *t[W], *tm[W], *um[W];
+  for (int l = 0; l < W; ++l) {
+    const int64_t i = idx[l], b = i / m, k = i - b * m;
+    q[l] = job.quat + (b * n + 2 * k) * 4;
+    C[l] = job.pos + (b * n + 2 * k) * 3;
+    u[l] = job.u_even + (b * (m + 1) + k) * 4;
+    t[l] = job.t_even + (b * (m + 1) + k) * 3;
+    tm[l] = job.t_mid + i * 3;
+    um[l] = job.u_mid + i * 4;
+  }
+  PackInputs<E> in;
+  for (int c = 0; c < 4; ++c) {
+    in.Q0[c] = gather(q, c), in.Q1[c] = gather(q, 4 + c), in.Q2[c] = gather(q, 8 + c);
+    in.U0[c] = gather(u, c), in.U2[c] = gather(u, 4 + c);
+    if (!job.given_mid) in.U_mid[c] = gather(um, c);
+  }
+  for (int c = 0; c < 3; ++c) {
+    in.C0[c] = gather(C, c), in.C1[c] = gather(C, 3 + c), in.C2[c] = gather(C, 6 + c);
+    in.t0[c] = gather(t, c), in.t2[c] = gather(t, 3 + c), in.t_mid[c] = gather(tm, c);
+  }
+  return in;
+}
+
+// _estimate._bessel at row w of a window x[w - 2 .. w + 2] (rows of D components): the
+// central rule where its rows are finite, else the forward one, else the backward one.
+template <typename E, int D>
+JM_INLINE void bessel_at(const typename Lanes<E>::P (*x)[D], int w, typename Lanes<E>::P* out) {
+  using L = Lanes<E>;
+  using P = typename L::P;
+  using M = typename L::M;
+  P central[D], forward[D], backward[D];
+  M ok_c = L::all(), ok_f = L::all();
+  for (int c = 0; c < D; ++c) {
+    central[c] = E(0.5) * (x[w + 1][c] - x[w - 1][c]);
+    forward[c] = E(0.5) * (E(-3) * x[w][c] + E(4) * x[w + 1][c] - x[w + 2][c]);
+    backward[c] = E(0.5) * (E(3) * x[w][c] - E(4) * x[w - 1][c] + x[w - 2][c]);
+    ok_c = ok_c & L::isfinite(central[c]);
+    ok_f = ok_f & L::isfinite(forward[c]);
+  }
+  for (int c = 0; c < D; ++c) out[c] = L::sel(ok_c, central[c], L::sel(ok_f, forward[c], backward[c]));
+}
+
+// construct_estimated: aligned unit quaternions and positions at poses 2k-2 .. 2k+4 of
+// each lane's pair (the rows _estimate._stencil reads: ghosts at -1 and n, NaN beyond),
+// then BesselPositions and ProjectedBessel at 2k, 2k+1, 2k+2.
+template <typename E>
+JM_INLINE PackInputs<E> load_estimated(const Job<E>& job, const int64_t* idx) {
+  using L = Lanes<E>;
+  using P = typename L::P;
+  constexpr int W = L::W;
+  const int64_t m = job.m, n = 2 * m + 1;
+  int64_t first[W], row0[W];  // the lane's motion's first pose, its window's first row
+  bool interior = true;
+  for (int l = 0; l < W; ++l) {
+    const int64_t b = idx[l] / m, k = idx[l] - b * m;
+    first[l] = b * n, row0[l] = 2 * k - 2;
+    interior = interior & (row0[l] >= 0) & (row0[l] + 6 <= n - 1);
+  }
+  P qw[7][4], cw[7][3];
+  for (int w = 0; w < 7; ++w) {
+    const E *qh[W], *c[W];
+    E sign[W];
+    for (int l = 0; l < W; ++l) {
+      const int64_t r = std::min<int64_t>(std::max<int64_t>(row0[l] + w, 0), n - 1) + first[l];
+      qh[l] = job.qhat + r * 4, c[l] = job.pos + r * 3, sign[l] = job.flip[r] ? E(-1) : E(1);
+    }
+    P s;
+    for (int l = 0; l < W; ++l) s[l] = sign[l];
+    for (int i = 0; i < 4; ++i) qw[w][i] = s * gather(qh, i);  // exact: a sign
+    for (int i = 0; i < 3; ++i) cw[w][i] = gather(c, i);
+    if (!interior) {  // the two pairs at each end of a motion: ghosts and NaN pads
+      for (int l = 0; l < W; ++l) {
+        const int64_t r = row0[l] + w;
+        if (r >= 0 && r < n) continue;
+        const E* g = job.ghost + (first[l] / n * 2 + (r < 0 ? 0 : 1)) * 7;
+        const bool pad = r < -1 || r > n;
+        for (int i = 0; i < 4; ++i) qw[w][i][l] = pad ? std::numeric_limits<E>::quiet_NaN() : g[i];
+        for (int i = 0; i < 3; ++i) cw[w][i][l] = pad ? std::numeric_limits<E>::quiet_NaN() : g[4 + i];
+      }
+    }
+  }
+  PackInputs<E> in;
+  V4<P> u[3];
+  for (int j = 0; j < 3; ++j) {  // poses 2k + j at window rows 2 + j
+    P mq[4], t[3];
+    bessel_at<E, 4>(qw, 2 + j, mq);
+    bessel_at<E, 3>(cw, 2 + j, t);
+    const P d = mq[0] * qw[2 + j][0] + mq[1] * qw[2 + j][1] + mq[2] * qw[2 + j][2] + mq[3] * qw[2 + j][3];
+    for (int i = 0; i < 4; ++i) u[j][i] = mq[i] - d * qw[2 + j][i];
+    P* dst = j == 0 ? in.t0 : j == 1 ? in.t_mid : in.t2;
+    for (int i = 0; i < 3; ++i) dst[i] = t[i];
+  }
+  for (int i = 0; i < 4; ++i) in.Q0[i] = qw[2][i], in.Q1[i] = qw[3][i], in.Q2[i] = qw[4][i];
+  in.U0 = u[0], in.U_mid = u[1], in.U2 = u[2];
+  for (int i = 0; i < 3; ++i) in.C0[i] = cw[2][i], in.C1[i] = cw[3][i], in.C2[i] = cw[4][i];
+  return in;
+}
+
 // Pairs [lo, hi) of the flattened (B, m) batch, W at a time (the last pack repeats pair
 // hi - 1 in its spare lanes and stores only the pairs it owns).
-template <typename E>
+template <typename E, bool kEstimated>
 JM_INLINE void run_pairs_body(const Job<E>& job, int64_t lo, int64_t hi) {
   using L = Lanes<E>;
   using P = typename L::P;
@@ -310,67 +451,44 @@ JM_INLINE void run_pairs_body(const Job<E>& job, int64_t lo, int64_t hi) {
   const E four_eps = E(4) * std::numeric_limits<E>::epsilon();
   const E reg = job.tol_c * job.tol_c;
   const P zero = L::splat(E(0)), one = L::splat(E(1));
-  const int64_t m = job.m, n = 2 * m + 1;
   for (int64_t i0 = lo; i0 < hi; i0 += W) {
     const int owned = int(std::min<int64_t>(W, hi - i0));
-    const E *q[W], *C[W], *u[W], *t[W], *tm[W], *um[W];
-    for (int l = 0; l < W; ++l) {
-      const int64_t i = i0 + std::min(l, owned - 1), b = i / m, k = i - b * m;
-      q[l] = job.quat + (b * n + 2 * k) * 4;
-      C[l] = job.pos + (b * n + 2 * k) * 3;
-      u[l] = job.u_even + (b * (m + 1) + k) * 4;
-      t[l] = job.t_even + (b * (m + 1) + k) * 3;
-      tm[l] = job.t_mid + i * 3;
-      um[l] = job.u_mid + i * 4;
-    }
-    auto gather = [&](const E* const* base, int offset) {
-      P r;
-      for (int l = 0; l < W; ++l) r[l] = base[l][offset];
-      return r;
-    };
-    V4<P> Q0, Q1, Q2, U0, U2;
-    for (int c = 0; c < 4; ++c) {
-      Q0[c] = gather(q, c), Q1[c] = gather(q, 4 + c), Q2[c] = gather(q, 8 + c);
-      U0[c] = gather(u, c), U2[c] = gather(u, 4 + c);
-    }
-    P C0[3], C1[3], C2[3], t0[3], t2[3];
-    for (int c = 0; c < 3; ++c) {
-      C0[c] = gather(C, c), C1[c] = gather(C, 3 + c), C2[c] = gather(C, 6 + c);
-      t0[c] = gather(t, c), t2[c] = gather(t, 3 + c);
-    }
-    const Pair<E> p = solve_pair<E>(Q0, Q1, Q2, U0, U2, job.tol, job.tol_c);
+    int64_t idx[W];
+    for (int l = 0; l < W; ++l) idx[l] = i0 + std::min(l, owned - 1);
+    const PackInputs<E> in = kEstimated ? load_estimated(job, idx) : load_given(job, idx);
+    const V4<P>&Q0 = in.Q0, &Q1 = in.Q1, &Q2 = in.Q2;
+    const Pair<E> p = solve_pair<E>(Q0, Q1, Q2, in.U0, in.U2, job.tol, job.tol_c);
 
     // The odd-pose tangent: given, or t1 = kappa T1 (NOTES; _assemble_components).
     P kappa = one;
     if (!job.given_mid) {
-      V4<P> U, dq;
-      for (int c = 0; c < 4; ++c) U[c] = gather(um, c);
+      V4<P> dq;
       for (int c = 0; c < 4; ++c) dq[c] = E(2) * (p.mid[c] - p.q01[c]) / p.rho;
-      const V4<P> ta = axpy(dq, -dot4(dq, Q1), Q1), tb = axpy(U, -dot4(U, Q1), Q1);
+      const V4<P> ta = axpy(dq, -dot4(dq, Q1), Q1), tb = axpy(in.U_mid, -dot4(in.U_mid, Q1), Q1);
       kappa = (dot4(ta, tb) + reg) / (dot4(tb, tb) + reg);
       kappa = L::sel(L::isfinite(kappa) & (kappa > zero), kappa, one);
     }
     P t1[3], d0[3], d1[3], d2[3];
     for (int c = 0; c < 3; ++c) {
-      t1[c] = kappa * gather(tm, c);  // exact: kappa = 1 where t_mid is given
-      d0[c] = p.sigma0 * t0[c];
+      t1[c] = kappa * in.t_mid[c];  // exact: kappa = 1 where t_mid is given
+      d0[c] = p.sigma0 * in.t0[c];
       d1[c] = p.lam * t1[c];
-      d2[c] = p.sigma2 * t2[c];
+      d2[c] = p.sigma2 * in.t2[c];
     }
     P qc[24], wc[30];
     for (int c = 0; c < 4; ++c) {
       qc[c] = Q0[c], qc[4 + c] = p.q01[c], qc[8 + c] = p.mid[c];
       qc[12 + c] = p.mid[c], qc[16 + c] = p.q12[c], qc[20 + c] = Q2[c];
     }
-    numerator<E>(Q0, p.q01, p.mid, C0, C1, d0, t1, wc);
-    numerator<E>(p.mid, p.q12, Q2, C1, C2, d1, d2, wc + 15);
+    numerator<E>(Q0, p.q01, p.mid, in.C0, in.C1, d0, t1, wc);
+    numerator<E>(p.mid, p.q12, Q2, in.C1, in.C2, d1, d2, wc + 15);
 
     // _flagged_motion: repeated poses, then non-finite control points.
     M finite = L::all();
     for (int c = 0; c < 24; ++c) finite = finite & L::isfinite(qc[c]);
     for (int c = 0; c < 30; ++c) finite = finite & L::isfinite(wc[c]);
-    M rep0 = (C0[0] == C1[0]) & (C0[1] == C1[1]) & (C0[2] == C1[2]);
-    M rep1 = (C1[0] == C2[0]) & (C1[1] == C2[1]) & (C1[2] == C2[2]);
+    M rep0 = (in.C0[0] == in.C1[0]) & (in.C0[1] == in.C1[1]) & (in.C0[2] == in.C1[2]);
+    M rep1 = (in.C1[0] == in.C2[0]) & (in.C1[1] == in.C2[1]) & (in.C1[2] == in.C2[2]);
     for (int c = 0; c < 4; ++c) {
       rep0 = rep0 & (L::abs(Q1[c] - Q0[c]) <= four_eps);
       rep1 = rep1 & (L::abs(Q2[c] - Q1[c]) <= four_eps);
@@ -390,32 +508,137 @@ JM_INLINE void run_pairs_body(const Job<E>& job, int64_t lo, int64_t hi) {
   }
 }
 
+// _quaternion.align_quaternions, first half, for poses [lo, hi) of the flattened (B, n)
+// batch: qhat = q / |q| (the norm after scaling by the largest component; NaN below
+// zero_norm), and flip = 1 where qhat_j . qhat_{j-1} < 0 (j > 0 in its motion).
+template <typename E>
+JM_INLINE void run_unit_body(const Job<E>& job, int64_t lo, int64_t hi) {
+  using L = Lanes<E>;
+  using P = typename L::P;
+  constexpr int W = L::W;
+  const int64_t n = 2 * job.m + 1;
+  const P zero = L::splat(E(0)), one = L::splat(E(1)), nan = L::splat(std::numeric_limits<E>::quiet_NaN());
+  const P zero_norm = L::splat(job.zero_norm);
+  // Unit quaternions of poses [j0 - 1, j0 + W - 1) (row j0 - 1 is the previous pack's last
+  // pose, for the flip of pose j0; clamped to 0 at lo = 0), W per step.
+  for (int64_t j0 = lo; j0 < hi; j0 += W) {
+    const int owned = int(std::min<int64_t>(W, hi - j0));
+    const E* rows[W];
+    for (int l = 0; l < W; ++l) rows[l] = job.quat + (j0 + std::min(l, owned - 1)) * 4;
+    P q[4];
+    for (int c = 0; c < 4; ++c) q[c] = gather(rows, c);
+    P big = L::abs(q[0]);
+    for (int c = 1; c < 4; ++c) {
+      const P a = L::abs(q[c]);
+      big = L::sel(big != big, big, L::sel((a != a) | (a > big), a, big));  // jnp.max: NaN wins
+    }
+    const P safe = L::sel(big > zero, big, one);
+    P s[4];
+    for (int c = 0; c < 4; ++c) s[c] = q[c] / safe;
+    P norm = big * L::sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2] + s[3] * s[3]);
+    norm = L::sel(norm >= zero_norm, norm, nan);
+    const P f = big / norm;
+    for (int c = 0; c < 4; ++c) s[c] = s[c] * f;
+    for (int l = 0; l < owned; ++l)
+      for (int c = 0; c < 4; ++c) job.qhat[(j0 + l) * 4 + c] = s[c][l];
+  }
+  // flip_j = 1 where qhat_j . qhat_{j-1} < 0; pose lo - 1 belongs to another task, which
+  // computes the same number for it (the same operations on the same row).
+  E prev[4] = {E(0), E(0), E(0), E(0)};
+  if (lo % n != 0) {
+    const E* q = job.quat + (lo - 1) * 4;
+    E big = std::fabs(q[0]);
+    for (int c = 1; c < 4; ++c) {
+      const E a = std::fabs(q[c]);
+      big = (big != big) ? big : (a != a || a > big) ? a : big;
+    }
+    const E safe = big > E(0) ? big : E(1);
+    E s[4];
+    for (int c = 0; c < 4; ++c) s[c] = q[c] / safe;
+    E norm = big * std::sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2] + s[3] * s[3]);
+    norm = norm >= job.zero_norm ? norm : std::numeric_limits<E>::quiet_NaN();
+    for (int c = 0; c < 4; ++c) prev[c] = s[c] * (big / norm);
+  }
+  for (int64_t j = lo; j < hi; ++j) {
+    const E* u = job.qhat + j * 4;
+    const E d = u[0] * prev[0] + u[1] * prev[1] + u[2] * prev[2] + u[3] * prev[3];
+    job.flip[j] = (j % n != 0) && d < E(0);
+    for (int c = 0; c < 4; ++c) prev[c] = u[c];
+  }
+}
+
+// Second half, motions [lo, hi): the running product of the flips (as a parity), then
+// the ghosts of _estimate._ghosts from the aligned end poses.
+template <typename E>
+void run_signs(const Job<E>& job, int64_t lo, int64_t hi) {
+  const int64_t n = 2 * job.m + 1;
+  for (int64_t b = lo; b < hi; ++b) {
+    int8_t* f = job.flip + b * n;
+    int8_t parity = 0;
+    for (int64_t j = 0; j < n; ++j) f[j] = parity = parity ^ f[j];
+    auto x = [&](int64_t j, int c) {  // aligned pose j: quaternion (c < 4), position (c >= 4)
+      const E v = c < 4 ? job.qhat[(b * n + j) * 4 + c] : job.pos[(b * n + j) * 3 + c - 4];
+      return (c < 4 && f[j]) ? -v : v;
+    };
+    E* g = job.ghost + b * 14;
+    for (int c = 0; c < 7; ++c) {
+      if (n >= 4) {
+        g[c] = E(4) * x(0, c) - E(6) * x(1, c) + E(4) * x(2, c) - x(3, c);
+        g[7 + c] = E(4) * x(n - 1, c) - E(6) * x(n - 2, c) + E(4) * x(n - 3, c) - x(n - 4, c);
+      } else {
+        g[c] = E(3) * x(0, c) - E(3) * x(1, c) + x(2, c);
+        g[7 + c] = E(3) * x(n - 1, c) - E(3) * x(n - 2, c) + x(n - 3, c);
+      }
+    }
+  }
+}
+
 // Fused multiply-adds: XLA contracts a*b + c into one rounding, and the pair step needs it
 // on dense data (h = 0.01: median parameter error 1.1e-9 without, within the precision law's
 // 1.9e-10 with; tests/test_precision.py). x86-64 has FMA from x86-64-v3 (AVX2 + FMA,
-// Haswell and later) on: run_pairs picks that build of the body at run time, the baseline
+// Haswell and later) on: each phase picks that build of its body at run time, the baseline
 // one elsewhere. The build compiles with -ffp-contract=fast, so aarch64 contracts too.
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
 #define JM_X86_DISPATCH 1
-template <typename T>
-__attribute__((target("avx2,fma"))) void run_pairs_fma(const Job<T>& job, int64_t lo, int64_t hi) {
-  run_pairs_body(job, lo, hi);
+template <typename E, bool kEstimated>
+__attribute__((target("avx2,fma"))) void run_pairs_fma(const Job<E>& job, int64_t lo, int64_t hi) {
+  run_pairs_body<E, kEstimated>(job, lo, hi);
+}
+template <typename E>
+__attribute__((target("avx2,fma"))) void run_unit_fma(const Job<E>& job, int64_t lo, int64_t hi) {
+  run_unit_body(job, lo, hi);
 }
 #endif
 
-template <typename T>
-void run_pairs(const Job<T>& job, int64_t lo, int64_t hi) {
+inline bool has_fma() {
 #ifdef JM_X86_DISPATCH
   static const bool fma = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
-  if (fma) return run_pairs_fma(job, lo, hi);
+  return fma;
+#else
+  return false;
 #endif
-  run_pairs_body(job, lo, hi);
+}
+
+template <typename E, bool kEstimated>
+void run_pairs(const Job<E>& job, int64_t lo, int64_t hi) {
+#ifdef JM_X86_DISPATCH
+  if (has_fma()) return run_pairs_fma<E, kEstimated>(job, lo, hi);
+#endif
+  run_pairs_body<E, kEstimated>(job, lo, hi);
+}
+
+template <typename E>
+void run_unit(const Job<E>& job, int64_t lo, int64_t hi) {
+#ifdef JM_X86_DISPATCH
+  if (has_fma()) return run_unit_fma(job, lo, hi);
+#endif
+  run_unit_body(job, lo, hi);
 }
 
 // Ask the kernel to back a fresh output buffer with transparent huge pages, as NumPy does
 // for arrays of 4 MiB and more (numpy/_core/src/multiarray/alloc.c). The outputs are XLA's
 // fresh allocations: every 4 KiB page is faulted in (and zeroed) on first write, which on a
-// VM costs about 0.7 ms/MB, more than the kernel's arithmetic; a 2 MiB page is one fault.
+// VM costs about 0.7 ms/MB; a 2 MiB page is one fault (10^6 pairs: 300 -> 180 ms a call).
 // Advice only: contents and ownership are unchanged, errors (no THP, "never") are ignored.
 inline void advise_huge_pages(void* data, size_t bytes) {
 #if defined(__linux__) && defined(MADV_HUGEPAGE)
@@ -429,36 +652,61 @@ inline void advise_huge_pages(void* data, size_t bytes) {
 #endif
 }
 
-// Split the pairs over XLA's intra-op thread pool (the caller runs the first share).
-template <typename T>
-void run_parallel(const Job<T>& job, int64_t total, ffi::ThreadPool& pool) {
-  constexpr int64_t kMinPairsPerTask = 4096;
+// run(lo, hi) over [0, total) split over XLA's intra-op thread pool, at least min_share
+// items a task (the caller runs the first share); returns when all are done.
+template <typename F>
+void parallel_for(int64_t total, int64_t min_share, ffi::ThreadPool& pool, const F& run) {
   const int64_t tasks = std::min<int64_t>(std::max<int64_t>(1, pool.num_threads()),
-                                          std::max<int64_t>(1, total / kMinPairsPerTask));
-  if (tasks <= 1) return run_pairs(job, 0, total);
+                                          std::max<int64_t>(1, total / min_share));
+  if (tasks <= 1) return run(int64_t(0), total);
   std::mutex mu;
   std::condition_variable done;
   int64_t pending = tasks - 1;
   for (int64_t t = 1; t < tasks; ++t) {
     const int64_t lo = total * t / tasks, hi = total * (t + 1) / tasks;
     pool.Schedule([&, lo, hi] {
-      run_pairs(job, lo, hi);
+      run(lo, hi);
       std::lock_guard<std::mutex> lock(mu);
       if (--pending == 0) done.notify_one();
     });
   }
-  run_pairs(job, 0, total / tasks);
+  run(int64_t(0), total / tasks);
   std::unique_lock<std::mutex> lock(mu);
   done.wait(lock, [&] { return pending == 0; });
 }
 
 template <ffi::DataType D>
+using Out = ffi::Result<ffi::Buffer<D>>;
+
+// The outputs shared by both handlers: checks their sizes, fills the job's output fields.
+template <ffi::DataType D>
+ffi::Error bind_outputs(Job<ffi::NativeType<D>>& job, int64_t total, Out<D>& quat_control, Out<D>& numerator_control,
+                        Out<D>& rho1, Out<D>& sigma0, Out<D>& sigma2, Out<D>& lam1, Out<ffi::PRED>& admissible,
+                        Out<ffi::S8>& status) {
+  using T = ffi::NativeType<D>;
+  if (quat_control->element_count() != total * 24 || numerator_control->element_count() != total * 30 ||
+      sigma0->element_count() != total || sigma2->element_count() != total || lam1->element_count() != total ||
+      admissible->element_count() != total || status->element_count() != total)
+    return ffi::Error::InvalidArgument("jaxmotion kernel: inconsistent output sizes");
+  const T eps = std::numeric_limits<T>::epsilon();
+  job.tol = T(64) * eps, job.tol_c = eps < T(1e-10) ? std::sqrt(eps) : T(32) * eps;
+  job.quat_control = quat_control->typed_data(), job.numerator_control = numerator_control->typed_data();
+  job.rho1 = rho1->typed_data(), job.sigma0 = sigma0->typed_data(), job.sigma2 = sigma2->typed_data();
+  job.lam1 = lam1->typed_data(), job.admissible = admissible->typed_data(), job.status = status->typed_data();
+  advise_huge_pages(job.quat_control, size_t(total) * 24 * sizeof(T));
+  advise_huge_pages(job.numerator_control, size_t(total) * 30 * sizeof(T));
+  for (T* field : {job.rho1, job.sigma0, job.sigma2, job.lam1}) advise_huge_pages(field, size_t(total) * sizeof(T));
+  return ffi::Error::Success();
+}
+
+constexpr int64_t kMinPairsPerTask = 256;
+
+// From complete inputs (the inputs stage's): see the layouts at the top.
+template <ffi::DataType D>
 ffi::Error construct(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Buffer<D> quat, ffi::Buffer<D> t_even,
                      ffi::Buffer<D> u_even, ffi::Buffer<D> t_mid, ffi::Buffer<D> u_mid, bool given_mid,
-                     ffi::Result<ffi::Buffer<D>> quat_control, ffi::Result<ffi::Buffer<D>> numerator_control,
-                     ffi::Result<ffi::Buffer<D>> rho1, ffi::Result<ffi::Buffer<D>> sigma0,
-                     ffi::Result<ffi::Buffer<D>> sigma2, ffi::Result<ffi::Buffer<D>> lam1,
-                     ffi::Result<ffi::Buffer<ffi::PRED>> admissible, ffi::Result<ffi::Buffer<ffi::S8>> status) {
+                     Out<D> quat_control, Out<D> numerator_control, Out<D> rho1, Out<D> sigma0, Out<D> sigma2,
+                     Out<D> lam1, Out<ffi::PRED> admissible, Out<ffi::S8> status) {
   using T = ffi::NativeType<D>;
   const auto dims = rho1->dimensions();
   if (dims.size() < 1) return ffi::Error::InvalidArgument("rho1: expected shape (..., m)");
@@ -467,24 +715,63 @@ ffi::Error construct(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Buffer<D> qu
   const int64_t n = 2 * m + 1, motions = total / m;
   if (pos.element_count() != motions * n * 3 || quat.element_count() != motions * n * 4 ||
       t_even.element_count() != motions * (m + 1) * 3 || u_even.element_count() != motions * (m + 1) * 4 ||
-      t_mid.element_count() != motions * m * 3 || (!given_mid && u_mid.element_count() != motions * m * 4) ||
-      quat_control->element_count() != total * 24 || numerator_control->element_count() != total * 30)
-    return ffi::Error::InvalidArgument("jaxmotion construct: inconsistent buffer sizes");
-  const T eps = std::numeric_limits<T>::epsilon();
-  const Job<T> job{m, given_mid, T(64) * eps, eps < T(1e-10) ? std::sqrt(eps) : T(32) * eps,
-                   pos.typed_data(), quat.typed_data(), t_even.typed_data(), u_even.typed_data(), t_mid.typed_data(),
-                   u_mid.typed_data(), quat_control->typed_data(), numerator_control->typed_data(),
-                   rho1->typed_data(), sigma0->typed_data(), sigma2->typed_data(), lam1->typed_data(),
-                   admissible->typed_data(), status->typed_data()};
-  if (std::getenv("JM_NOHUGE") == nullptr) {
-  advise_huge_pages(job.quat_control, size_t(total) * 24 * sizeof(T));
-  advise_huge_pages(job.numerator_control, size_t(total) * 30 * sizeof(T));
-  }
-  run_parallel(job, total, pool);
+      t_mid.element_count() != motions * m * 3 || (!given_mid && u_mid.element_count() != motions * m * 4))
+    return ffi::Error::InvalidArgument("jaxmotion construct: inconsistent input sizes");
+  Job<T> job{};
+  job.m = m, job.given_mid = given_mid;
+  job.pos = pos.typed_data(), job.quat = quat.typed_data(), job.t_even = t_even.typed_data();
+  job.u_even = u_even.typed_data(), job.t_mid = t_mid.typed_data(), job.u_mid = u_mid.typed_data();
+  ffi::Error err = bind_outputs<D>(job, total, quat_control, numerator_control, rho1, sigma0, sigma2, lam1, admissible,
+                                   status);
+  if (err.failure()) return err;
+  parallel_for(total, kMinPairsPerTask, pool, [&](int64_t lo, int64_t hi) { run_pairs<T, false>(job, lo, hi); });
+  return ffi::Error::Success();
+}
+
+// From raw inputs, with the default estimates (interpolate's inputs stage with
+// BesselPositions and ProjectedBessel, no tangent data): pos (B, n, 3) and quat (B, n, 4)
+// as given (any norm, either sign). Three phases: unit quaternions and flips (parallel over
+// poses), signs and ghosts (over motions), the pairs (parallel over pairs).
+template <ffi::DataType D>
+ffi::Error construct_estimated(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Buffer<D> quat, double zero_norm,
+                               Out<D> quat_control, Out<D> numerator_control, Out<D> rho1, Out<D> sigma0,
+                               Out<D> sigma2, Out<D> lam1, Out<ffi::PRED> admissible, Out<ffi::S8> status,
+                               Out<D> qhat, Out<ffi::S8> flip, Out<D> ghost) {
+  using T = ffi::NativeType<D>;
+  const auto dims = rho1->dimensions();
+  if (dims.size() < 1) return ffi::Error::InvalidArgument("rho1: expected shape (..., m)");
+  const int64_t m = dims.back(), total = rho1->element_count();
+  if (total == 0) return ffi::Error::Success();
+  const int64_t n = 2 * m + 1, motions = total / m;
+  if (pos.element_count() != motions * n * 3 || quat.element_count() != motions * n * 4 ||
+      qhat->element_count() != motions * n * 4 || flip->element_count() != motions * n ||
+      ghost->element_count() != motions * 14)
+    return ffi::Error::InvalidArgument("jaxmotion construct_estimated: inconsistent sizes");
+  Job<T> job{};
+  job.m = m, job.given_mid = false, job.zero_norm = T(zero_norm);
+  job.pos = pos.typed_data(), job.quat = quat.typed_data();
+  job.qhat = qhat->typed_data(), job.flip = flip->typed_data(), job.ghost = ghost->typed_data();
+  ffi::Error err = bind_outputs<D>(job, total, quat_control, numerator_control, rho1, sigma0, sigma2, lam1, admissible,
+                                   status);
+  if (err.failure()) return err;
+  advise_huge_pages(job.qhat, size_t(motions * n) * 4 * sizeof(T));
+  parallel_for(motions * n, 2 * kMinPairsPerTask, pool, [&](int64_t lo, int64_t hi) { run_unit<T>(job, lo, hi); });
+  parallel_for(motions, 64, pool, [&](int64_t lo, int64_t hi) { run_signs<T>(job, lo, hi); });
+  parallel_for(total, kMinPairsPerTask, pool, [&](int64_t lo, int64_t hi) { run_pairs<T, true>(job, lo, hi); });
   return ffi::Error::Success();
 }
 
 }  // namespace
+
+#define JM_BIND_OUTPUTS(D)          \
+  .Ret<ffi::Buffer<D>>()            \
+      .Ret<ffi::Buffer<D>>()        \
+      .Ret<ffi::Buffer<D>>()        \
+      .Ret<ffi::Buffer<D>>()        \
+      .Ret<ffi::Buffer<D>>()        \
+      .Ret<ffi::Buffer<D>>()        \
+      .Ret<ffi::Buffer<ffi::PRED>>() \
+      .Ret<ffi::Buffer<ffi::S8>>()
 
 #define JM_BIND(D)                                                                                                  \
   ffi::Ffi::Bind()                                                                                                  \
@@ -495,18 +782,24 @@ ffi::Error construct(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Buffer<D> qu
       .Arg<ffi::Buffer<D>>()                                                                                        \
       .Arg<ffi::Buffer<D>>()                                                                                        \
       .Arg<ffi::Buffer<D>>()                                                                                        \
-      .Attr<bool>("given_mid")                                                                                      \
+      .Attr<bool>("given_mid") JM_BIND_OUTPUTS(D)
+
+#define JM_BIND_ESTIMATED(D)                                                                                        \
+  ffi::Ffi::Bind()                                                                                                  \
+      .Ctx<ffi::ThreadPool>()                                                                                       \
+      .Arg<ffi::Buffer<D>>()                                                                                        \
+      .Arg<ffi::Buffer<D>>()                                                                                        \
+      .Attr<double>("zero_norm") JM_BIND_OUTPUTS(D)                                                                 \
       .Ret<ffi::Buffer<D>>()                                                                                        \
-      .Ret<ffi::Buffer<D>>()                                                                                        \
-      .Ret<ffi::Buffer<D>>()                                                                                        \
-      .Ret<ffi::Buffer<D>>()                                                                                        \
-      .Ret<ffi::Buffer<D>>()                                                                                        \
-      .Ret<ffi::Buffer<D>>()                                                                                        \
-      .Ret<ffi::Buffer<ffi::PRED>>()                                                                                \
-      .Ret<ffi::Buffer<ffi::S8>>()
+      .Ret<ffi::Buffer<ffi::S8>>()                                                                                  \
+      .Ret<ffi::Buffer<D>>()
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxmotion_construct_f64, construct<ffi::F64>, JM_BIND(ffi::F64));
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxmotion_construct_f32, construct<ffi::F32>, JM_BIND(ffi::F32));
+XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxmotion_construct_estimated_f64, construct_estimated<ffi::F64>,
+                              JM_BIND_ESTIMATED(ffi::F64));
+XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxmotion_construct_estimated_f32, construct_estimated<ffi::F32>,
+                              JM_BIND_ESTIMATED(ffi::F32));
 
 // The Python module: one PyCapsule per handler, for jax.ffi.register_ffi_target.
 static PyModuleDef kernel_module = {PyModuleDef_HEAD_INIT, "_kernel",
@@ -520,7 +813,9 @@ PyMODINIT_FUNC PyInit__kernel(void) {
     const char* name;
     void* handler;
   } handlers[] = {{"construct_f64", reinterpret_cast<void*>(jaxmotion_construct_f64)},
-                  {"construct_f32", reinterpret_cast<void*>(jaxmotion_construct_f32)}};
+                  {"construct_f32", reinterpret_cast<void*>(jaxmotion_construct_f32)},
+                  {"construct_estimated_f64", reinterpret_cast<void*>(jaxmotion_construct_estimated_f64)},
+                  {"construct_estimated_f32", reinterpret_cast<void*>(jaxmotion_construct_estimated_f32)}};
   for (const auto& h : handlers) {
     PyObject* capsule = PyCapsule_New(h.handler, nullptr, nullptr);
     if (capsule == nullptr || PyModule_AddObject(module, h.name, capsule) < 0) {

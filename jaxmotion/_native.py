@@ -16,19 +16,26 @@ import warnings
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array
 
 from ._motion import Motion
+from ._quaternion import ZERO_QUATERNION_NORM
 
 try:
     from . import _kernel
 except ImportError:  # built without a C++ compiler: the pure-JAX stages are used
     _kernel = None
 
-# dtype -> (XLA FFI target name, the capsule of its handler in _kernel)
+# dtype -> (XLA FFI target name, the capsule of its handler in _kernel): from complete
+# inputs (construct), and from raw poses with the default estimates (construct_estimated)
 _TARGETS = {
     jnp.dtype(jnp.float64): ("jaxmotion_construct_f64", "construct_f64"),
     jnp.dtype(jnp.float32): ("jaxmotion_construct_f32", "construct_f32"),
+}
+_TARGETS_ESTIMATED = {
+    jnp.dtype(jnp.float64): ("jaxmotion_construct_estimated_f64", "construct_estimated_f64"),
+    jnp.dtype(jnp.float32): ("jaxmotion_construct_estimated_f32", "construct_estimated_f32"),
 }
 
 
@@ -44,12 +51,13 @@ def _registered() -> bool:
     if _kernel is None:
         return False
     try:
-        for target, capsule in _TARGETS.values():
+        for target, capsule in (*_TARGETS.values(), *_TARGETS_ESTIMATED.values()):
             jax.ffi.register_ffi_target(target, getattr(_kernel, capsule), platform="cpu")
         cpu = jax.devices("cpu")[0]
         pos, quat, t_even, u_even, t_est, u_est = (
             jax.device_put(jnp.zeros(shape), cpu) for shape in ((3, 3), (3, 4), (2, 3), (2, 4), (1, 3), (1, 4)))
         jax.block_until_ready(_construct(pos, quat, t_even, u_even, None, t_est, u_est))
+        jax.block_until_ready(_construct_estimated(pos, quat + 1.0))
     except Exception as err:  # any failure means: do not use the kernel
         warnings.warn(f"jaxmotion: the compiled CPU kernel could not be used ({type(err).__name__}: {err}); "
                       "interpolate runs its pure-JAX stages instead", RuntimeWarning, stacklevel=2)
@@ -91,17 +99,45 @@ def construct(pos: Array, quat: Array, t_even: Array, u_even: Array, t_mid: Arra
     return Motion(**dict(zip(_FIELDS, fields)))
 
 
-@jax.jit
-def _construct(pos, quat, t_even, u_even, t_mid, t_mid_estimate, u_mid_estimate) -> tuple:
-    batch, m, dtype = pos.shape[:-2], t_even.shape[-2] - 1, pos.dtype
+def construct_estimated(pos: Array, quat: Array) -> Motion:
+    """The :class:`Motion` from validated raw poses (``pos (*b, n, 3)``, ``quat (*b, n, 4)``
+    of any norm and sign, one dtype) with the default estimates and no tangent data: what
+    the inputs stage with :class:`~jaxmotion.BesselPositions` and
+    :class:`~jaxmotion.ProjectedBessel` and then :func:`construct` give, in one call."""
+    if not _registered():
+        raise RuntimeError("jaxmotion's compiled kernel is not built (see README, 'Speed')")
+    fields = _construct_estimated(pos, quat)
+    return Motion(**dict(zip(_FIELDS, fields)))
+
+
+def _field_shapes(batch: tuple, m: int, dtype) -> tuple:
     out = jax.ShapeDtypeStruct
-    shapes = (
+    return (
         out(batch + (2 * m, 3, 4), dtype),
         out(batch + (2 * m, 5, 3), dtype),
         *(out(batch + (m,), dtype) for _ in range(4)),
         out(batch + (m,), jnp.bool_),
         out(batch + (m,), jnp.int8),
     )
+
+
+@jax.jit
+def _construct_estimated(pos, quat) -> tuple:
+    batch, n, dtype = pos.shape[:-2], pos.shape[-2], pos.dtype
+    scratch = (  # the kernel's own: unit quaternions, flips, ghost poses
+        jax.ShapeDtypeStruct(batch + (n, 4), dtype),
+        jax.ShapeDtypeStruct(batch + (n,), jnp.int8),
+        jax.ShapeDtypeStruct(batch + (2, 7), dtype),
+    )
+    shapes = _field_shapes(batch, (n - 1) // 2, dtype) + scratch
+    call = jax.ffi.ffi_call(_TARGETS_ESTIMATED[jnp.dtype(dtype)][0], shapes)
+    return call(pos, quat, zero_norm=np.float64(ZERO_QUATERNION_NORM))[: len(_FIELDS)]
+
+
+@jax.jit
+def _construct(pos, quat, t_even, u_even, t_mid, t_mid_estimate, u_mid_estimate) -> tuple:
+    batch, m, dtype = pos.shape[:-2], t_even.shape[-2] - 1, pos.dtype
+    shapes = _field_shapes(batch, m, dtype)
     given = t_mid is not None
     mid, u_mid = (t_mid, jnp.zeros((0,), dtype)) if given else (t_mid_estimate, u_mid_estimate)
     call = jax.ffi.ffi_call(_TARGETS[jnp.dtype(dtype)][0], shapes)

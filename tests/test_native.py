@@ -62,6 +62,46 @@ def _stages(pos, quat, **tangents):
     return xla, {name: getattr(native, name) for name in xla}, (inputs[1], inputs[3])
 
 
+def _assert_agree(native, xla, quat, u_even, rtol, max_differ=1, threshold=1e-10):
+    """The kernel's Motion fields against the stages': equal statuses, except on a decision
+    threshold: a pair whose exact parameters (50 digits, from the stages' rounded inputs
+    ``quat``, ``u_even``) have one within ``threshold`` of zero, where the two
+    implementations may round to different sides (at most ``max_differ`` such pairs); equal
+    NaN patterns; values within ``rtol`` (the precision law's rounding) where the statuses
+    agree."""
+    status = np.asarray(xla["status"])
+    differ = np.argwhere(np.asarray(native["status"]) != status)
+    assert len(differ) <= max_differ, differ
+    for index in differ:
+        *b, k = (int(i) for i in index)
+        exact = exact_pair(*(np.asarray(x, np.float64)[(*b, i)] for x, i in
+                              ((quat, 2 * k), (quat, 2 * k + 1), (quat, 2 * k + 2), (u_even, k), (u_even, k + 1))))
+        assert np.min(np.abs(exact)) < threshold, (index, exact)
+        assert {int(native["status"][tuple(index)]), int(status[tuple(index)])} <= {
+            PairStatus.OK, PairStatus.DEGENERATE_SUBSPACE, PairStatus.LAMBDA_NONPOSITIVE,
+            PairStatus.SIGMA_NONPOSITIVE, PairStatus.RHO_NONPOSITIVE}
+    same = np.asarray(native["status"]) == status
+    np.testing.assert_array_equal(np.asarray(native["admissible"])[same], np.asarray(xla["admissible"])[same])
+    for name in ("rho1", "sigma0", "sigma2", "lam1", "quat_control", "numerator_control"):
+        a, b = np.asarray(native[name]), np.asarray(xla[name])
+        assert a.dtype == b.dtype, name
+        pair_same = same if a.ndim == same.ndim else np.repeat(same, 2, axis=-1)
+        pair_same = pair_same.reshape(pair_same.shape + (1,) * (a.ndim - pair_same.ndim))
+        a, b = np.where(pair_same, a, 0.0), np.where(pair_same, b, 0.0)
+        np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=name)
+        ok = np.isfinite(b)
+        np.testing.assert_allclose(a[ok], b[ok], rtol=rtol, atol=rtol * np.abs(b[ok]).max(), err_msg=name)
+    return status
+
+
+def _law_rtol(quats, dtype):
+    """20x the precision law's error for the finest rotation step of well-sampled motions."""
+    step = np.linalg.norm(np.diff(quats, axis=-2), axis=-1).min()
+    rtol = 20 * float(jm.precision_estimate(step, dtype))
+    assert rtol < (0.1 if dtype == np.float32 else 1e-10)
+    return rtol
+
+
 @pytest.mark.skipif(not _native.available(), reason="kernel not built")
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 @pytest.mark.parametrize("data", ["estimated", "mid tangents given"])
@@ -72,40 +112,76 @@ def test_kernel_matches_the_stages_on_every_kind_of_pair(dtype, data):
         tangents = dict(tangents=np.broadcast_to(dp[::2], (len(pos),) + dp[::2].shape).astype(dtype),
                         mid_tangents=np.broadcast_to(dp[1::2], (len(pos),) + dp[1::2].shape).astype(dtype))
     xla, native, (quat, u_even) = _stages(pos.astype(dtype), quats.astype(dtype), **tangents)
-    status = np.asarray(xla["status"])
-    # Equal statuses, except on a decision threshold: a pair whose exact parameters (50
-    # digits, from the same rounded inputs) have one within 1e-10 of zero, where the two
-    # implementations may round to different sides (one such pair here: the neighbour of
-    # the repeated pose, exact λ1 = 1.9e-14 in float64).
-    differ = np.argwhere(np.asarray(native["status"]) != status)
-    assert len(differ) <= 1, differ
-    for b, k in differ:
-        exact = exact_pair(*(np.asarray(x, np.float64)[b, i] for x, i in
-                              ((quat, 2 * k), (quat, 2 * k + 1), (quat, 2 * k + 2), (u_even, k), (u_even, k + 1))))
-        assert np.min(np.abs(exact)) < 1e-10, (b, k, exact)
-        assert {int(native["status"][b, k]), int(status[b, k])} <= {
-            PairStatus.OK, PairStatus.DEGENERATE_SUBSPACE, PairStatus.LAMBDA_NONPOSITIVE,
-            PairStatus.SIGMA_NONPOSITIVE, PairStatus.RHO_NONPOSITIVE}
-    same = np.asarray(native["status"]) == status
-    np.testing.assert_array_equal(np.asarray(native["admissible"])[same], np.asarray(xla["admissible"])[same])
+    # (one pair on a threshold here: the neighbour of the repeated pose, exact λ1 = 1.9e-14)
+    status = _assert_agree(native, xla, quat, u_even, _law_rtol(quats[0], dtype))
     kinds = {int(s) for s in status.ravel()}
     expected = {PairStatus.OK, PairStatus.FIXED_AXIS, PairStatus.CONSTANT_ORIENTATION, PairStatus.NONFINITE_INPUT,
                 PairStatus.REPEATED_POSE}
     assert expected <= kinds, kinds
     assert kinds - expected, kinds  # and at least one inadmissible or in-subspace kind besides
-    # Both round: the finest rotation step of the batch sets their error (the precision law).
-    step = np.linalg.norm(np.diff(quats[0], axis=0), axis=-1).min()
-    rtol = 20 * float(jm.precision_estimate(step, dtype))
-    assert rtol < (0.1 if dtype == np.float32 else 1e-10)
-    for name in ("rho1", "sigma0", "sigma2", "lam1", "quat_control", "numerator_control"):
-        a, b = np.asarray(native[name]), np.asarray(xla[name])
-        assert a.dtype == b.dtype == dtype, name
-        pair_same = same.reshape(same.shape + (1,) * (a.ndim - 2)) if a.ndim == 2 else np.repeat(same, 2, axis=-1)
-        pair_same = pair_same.reshape(pair_same.shape + (1,) * (a.ndim - pair_same.ndim))
-        a, b = np.where(pair_same, a, 0.0), np.where(pair_same, b, 0.0)
-        np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=name)
-        ok = np.isfinite(b)
-        np.testing.assert_allclose(a[ok], b[ok], rtol=rtol, atol=rtol * np.abs(b[ok]).max(), err_msg=name)
+
+
+def _raw_poses(dtype, n, count, seed):
+    """``count`` motions of n poses as users pass them: quaternions of any norm and either
+    sign, a NaN, inf or zero pose at the ends and inside (the estimators' one-sided rules
+    and ghost poses), and the kinds of _every_kind when n = 9."""
+    rng = np.random.default_rng(seed)
+    rows = [SmoothMotion(rng).samples(0.2, n)[:2] for _ in range(count)]
+    pos = np.stack([r[0] for r in rows])
+    quat = np.stack([r[1] for r in rows]) * rng.uniform(0.5, 2.0, (count, n, 1)) * rng.choice([-1, 1], (count, n, 1))
+    bad = [(1, 0, "pos", np.nan), (2, n - 1, "quat", np.nan), (3, n // 2, "pos", np.inf), (4, 1, "quat", 0.0),
+           (5, n - 2, "pos", np.nan)]
+    for b, j, which, value in bad[: count - 1]:
+        (pos if which == "pos" else quat)[b, j] = value
+    if n == 9:
+        extra_pos, extra_quat, _ = _every_kind(n)
+        pos, quat = np.concatenate([pos, extra_pos]), np.concatenate([quat, extra_quat])
+    return pos.astype(dtype), quat.astype(dtype)
+
+
+@pytest.mark.skipif(not _native.available(), reason="kernel not built")
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("n, count", [(3, 6), (5, 7), (7, 5), (9, 6), (41, 3)])
+def test_the_kernel_with_its_own_estimates_matches_the_stages(dtype, n, count):
+    """Raw poses and the default estimators: the kernel's unit quaternions, sign alignment,
+    ghosts and Bessel estimates (construct_estimated) against the inputs stage and the
+    stages. Batches of 6 motions of m = 1 .. 20 pairs: packs of 4 or 8 pairs that cross
+    motions, and partial last packs."""
+    pos, quat = _raw_poses(dtype, n, count, seed=n)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jm.PrecisionWarning)
+        prepared = _interpolate.prepare_inputs(pos, quat, None, None, None, throw=False)
+        inputs = (prepared[0], *_interpolate._stage_inputs(*prepared, *ESTIMATORS))
+    fields = _interpolate._stage_pairs(inputs[1], inputs[3])
+    qc, wc, adm, status = _interpolate._stage_motion(fields, *inputs)
+    xla = dict(quat_control=qc, numerator_control=wc, rho1=fields[12], sigma0=fields[13], sigma2=fields[14],
+               lam1=fields[15], admissible=adm, status=status)
+    motion = _native.construct_estimated(jnp.asarray(pos), jnp.asarray(quat))
+    native = {name: getattr(motion, name) for name in xla}
+    status = np.asarray(xla["status"])
+    if n > 3 or dtype == np.float64:
+        # threshold pairs: the repeated pose's neighbour (n = 9) and, in float32, pairs with
+        # a parameter within float32's reach of zero
+        rtol, threshold = (1e-9, 1e-10) if dtype == np.float64 else (0.05, 1e-3)
+        _assert_agree(native, xla, inputs[1], inputs[3], rtol, max_differ=2, threshold=threshold)
+    else:  # n = 3 in float32: estimates from the three poses themselves put every pair
+        # in a 3-space of R^4 (POSES_IN_SUBSPACE or degenerate), each side of it by rounding
+        differ = np.asarray(native["status"]) != status
+        assert differ.sum() <= 2, (np.asarray(native["status"]), status)
+    bad = {PairStatus.NONFINITE_INPUT}
+    flagged = np.isin(np.asarray(native["status"]), list(bad))
+    np.testing.assert_array_equal(flagged, np.isin(status, list(bad)))  # the same missing poses, either way
+    clean = ~flagged
+    for name in ("quat_control", "numerator_control"):
+        x = np.asarray(native[name])
+        pair_clean = np.repeat(clean, 2, axis=-1).reshape(clean.shape[:-1] + (-1,) + (1,) * (x.ndim - clean.ndim))
+        assert np.isfinite(np.where(pair_clean, x, 0.0)).all(), name
+    if dtype == np.float64:  # every pose interpolated, as by the stages' motion
+        good = clean.all(axis=-1)
+        norm = np.linalg.norm(quat, axis=-1, keepdims=True)
+        pos_err, rot_err = jm.interpolation_error(motion, pos, quat / np.where(norm > 0, norm, 1.0))
+        assert float(np.asarray(pos_err)[good].max(initial=0)) < 1e-12
+        assert float(np.asarray(rot_err)[good].max(initial=0)) < 1e-12
 
 
 @pytest.mark.skipif(not _native.available(), reason="kernel not built")
@@ -117,13 +193,14 @@ def test_interpolate_uses_the_kernel_eagerly_and_the_switch_turns_it_off(batch, 
     p = np.stack([r[0] for r in rows]).reshape(batch + (11, 3)) if count else np.zeros(batch + (11, 3))
     q = np.stack([r[1] for r in rows]).reshape(batch + (11, 4)) if count else np.ones(batch + (11, 4))
     calls = []
-    construct = _native.construct
-    monkeypatch.setattr(_native, "construct", lambda *a: calls.append(1) or construct(*a))
+    for name in ("construct", "construct_estimated"):
+        original = getattr(_native, name)
+        monkeypatch.setattr(_native, name, lambda *a, _f=original, _n=name: calls.append(_n) or _f(*a))
     with_kernel = jm.interpolate(p, q)
-    assert calls == [1]
+    assert calls == ["construct_estimated"]  # the default estimators: estimated in the kernel
     monkeypatch.setenv("JAXMOTION_NATIVE", "0")
     stages = jm.interpolate(p, q)
-    assert calls == [1]
+    assert calls == ["construct_estimated"]
     np.testing.assert_array_equal(np.asarray(with_kernel.status), np.asarray(stages.status))
     steps = np.linalg.norm(np.diff(q, axis=-2), axis=-1)
     rtol = 20 * float(jm.precision_estimate(steps.min(), np.float64)) if count else 0.0  # rounding (precision law)
@@ -138,6 +215,33 @@ def test_interpolate_uses_the_kernel_eagerly_and_the_switch_turns_it_off(batch, 
         assert float(pos_err.max()) < 1e-12 and float(rot_err.max()) < 1e-12
 
 
+class _ShiftedBessel(jm.BesselPositions):
+    """A user's estimator that subclasses a default one: not the kernel's own estimates."""
+
+    def __call__(self, positions):
+        return 1.5 * super().__call__(positions)
+
+
+@pytest.mark.skipif(not _native.available(), reason="kernel not built")
+@pytest.mark.parametrize("case", ["tangents", "quat_tangents", "mid_tangents", "LogBessel", "subclass"])
+def test_tangent_data_or_other_estimators_use_the_inputs_stage_and_then_the_kernel(case, monkeypatch):
+    p, q, dp, dq = SmoothMotion(np.random.default_rng(4)).samples(0.2, 9)
+    kwargs = {"tangents": dict(tangents=dp[::2]), "quat_tangents": dict(quat_tangents=dq[::2]),
+              "mid_tangents": dict(mid_tangents=dp[1::2]), "LogBessel": dict(quaternion_estimator=jm.LogBessel()),
+              "subclass": dict(position_estimator=_ShiftedBessel())}[case]
+    calls = []
+    for name in ("construct", "construct_estimated"):
+        original = getattr(_native, name)
+        monkeypatch.setattr(_native, name, lambda *a, _f=original, _n=name: calls.append(_n) or _f(*a))
+    with_kernel = jm.interpolate(p, q, **kwargs)
+    assert calls == ["construct"]
+    monkeypatch.setenv("JAXMOTION_NATIVE", "0")
+    stages = jm.interpolate(p, q, **kwargs)
+    np.testing.assert_array_equal(np.asarray(with_kernel.status), np.asarray(stages.status))
+    np.testing.assert_allclose(np.asarray(with_kernel.numerator_control), np.asarray(stages.numerator_control),
+                               rtol=1e-9, atol=1e-9)
+
+
 @pytest.mark.skipif(not _native.available(), reason="kernel not built")
 def test_traced_and_non_cpu_float_inputs_do_not_use_the_kernel():
     p, q, _, _ = SmoothMotion(np.random.default_rng(2)).samples(0.2, 7)
@@ -150,21 +254,27 @@ def test_traced_and_non_cpu_float_inputs_do_not_use_the_kernel():
 
 
 @pytest.mark.skipif(not _native.available(), reason="kernel not built")
-def test_one_bad_motion_leaves_its_neighbours_alone_in_the_kernel():
-    """A NaN pose and an inf tangent in one motion of a batch change nothing in the others."""
+@pytest.mark.parametrize("estimated", [False, True])
+def test_one_bad_motion_leaves_its_neighbours_alone_in_the_kernel(estimated):
+    """A NaN pose, a zero quaternion and (given tangents) an inf tangent in one motion of a
+    batch change nothing in the others, bit for bit, in either kernel."""
     pos, quats, dp = _every_kind()
     good = [0, 1, 3, 8]
     tangents = np.broadcast_to(dp[::2], (len(pos),) + dp[::2].shape).copy()
     tangents[2, 1, 0] = np.inf
+    kwargs = (lambda i: {}) if estimated else (lambda i: dict(tangents=tangents[i]))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", jm.PrecisionWarning)
-        batch = jm.interpolate(pos, quats, tangents=tangents, throw=False)
+        batch = jm.interpolate(pos, quats, throw=False, **kwargs(slice(None)))
         for i in good:
-            alone = jm.interpolate(pos[i], quats[i], tangents=tangents[i], throw=False)
+            alone = jm.interpolate(pos[i], quats[i], throw=False, **kwargs(i))
             for name in ("quat_control", "numerator_control", "lam1", "status"):
                 np.testing.assert_array_equal(np.asarray(getattr(batch, name))[i], np.asarray(getattr(alone, name)))
     status = np.asarray(batch.status)
-    assert status[2, 0] == status[2, 1] == PairStatus.NONFINITE_INPUT  # both pairs of the inf tangent's pose
+    if not estimated:
+        assert status[2, 0] == status[2, 1] == PairStatus.NONFINITE_INPUT  # both pairs of the inf tangent's pose
+    assert status[4, 1] == PairStatus.NONFINITE_INPUT  # the NaN position (pose 3)
+    assert status[6, 1] == PairStatus.NONFINITE_INPUT  # the zero quaternion (pose 2)
 
 
 def test_a_kernel_that_the_runtime_rejects_falls_back_with_a_warning(monkeypatch):
