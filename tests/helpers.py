@@ -61,11 +61,35 @@ class SmoothMotion:
 
 def exact_pair(q0, q1, q2, u0, u2) -> np.ndarray:
     """50-digit solution of Q2 = a u0 + b u2 + c Q0 + d Q1 (NOTES) -> (ρ1, σ0, σ2, λ1) =
-    (d / (1 - c), 2a / c, 2b, -c), from the float inputs as given."""
+    (d / (1 - c), 2a / c, 2b, -c), from the inputs as given (floats, or mpmath numbers)."""
     mpmath.mp.dps = 50
-    a = mpmath.matrix([[mpmath.mpf(float(v[r])) for v in (u0, u2, q0, q1)] for r in range(4)])
-    aa, b, c, d = mpmath.lu_solve(a, mpmath.matrix([mpmath.mpf(float(q2[r])) for r in range(4)]))
+    mp = [[x if isinstance(x, mpmath.mpf) else mpmath.mpf(float(x)) for x in v] for v in (u0, u2, q0, q1, q2)]
+    a = mpmath.matrix([[v[r] for v in mp[:4]] for r in range(4)])
+    aa, b, c, d = mpmath.lu_solve(a, mpmath.matrix(mp[4]))
     return np.array([float(d / (1 - c)), float(2 * aa / c), float(2 * b), float(-c)])
+
+
+def exact_default_inputs(quaternions) -> tuple[list, list]:
+    """The default inputs of the rotation step in 50 digits, from float quaternions
+    ``(n, 4)`` (n >= 5, all finite) as given: unit, sign-aligned Q_j and the ProjectedBessel
+    tangents u_j (central rule, ghost poses from the cubic through the four end poses),
+    as lists of n rows of 4 mpmath numbers; the reference for the estimates' rounding."""
+    mpmath.mp.dps = 50
+    q = [[mpmath.mpf(float(x)) for x in row] for row in quaternions]
+    q = [[x / mpmath.sqrt(sum(y * y for y in row)) for x in row] for row in q]
+    for j in range(1, len(q)):
+        if sum(a * b for a, b in zip(q[j], q[j - 1])) < 0:
+            q[j] = [-x for x in q[j]]
+    n = len(q)
+    before = [4 * q[0][c] - 6 * q[1][c] + 4 * q[2][c] - q[3][c] for c in range(4)]
+    after = [4 * q[n - 1][c] - 6 * q[n - 2][c] + 4 * q[n - 3][c] - q[n - 4][c] for c in range(4)]
+    ext = [before, *q, after]
+    u = []
+    for j in range(n):
+        m = [(ext[j + 2][c] - ext[j][c]) / 2 for c in range(4)]
+        d = sum(a * b for a, b in zip(m, q[j]))
+        u.append([m[c] - d * q[j][c] for c in range(4)])
+    return q, u
 
 
 def paper_qr_pair(Q0, Q1, Q2, u0, u2):

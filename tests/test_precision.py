@@ -9,9 +9,10 @@ import warnings
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import SmoothMotion, exact_pair, qexp, qmul
+from helpers import SmoothMotion, exact_default_inputs, exact_pair, qexp, qmul
 
 import jaxmotion as jm
+from jaxmotion import _interpolate, _native
 from jaxmotion._quaternion import align_quaternions
 
 NAMES = ("rho1", "sigma0", "sigma2", "lam1")
@@ -59,19 +60,49 @@ def test_float32_error_follows_the_documented_law(h):
 
 
 def test_float64_error_follows_the_documented_law():
+    """The law is the rotation step's error on its system as given: the reference solves
+    the very numbers the step is given (the inputs stage's), so that no rounding of the
+    inputs enters. Both implementations of the step: the compiled kernel and the stages."""
     for h in (0.1, 0.01):
         p, q = _data(h, motions=5)
-        m64 = jm.interpolate(p.astype(np.float64), q.astype(np.float64))
-        qa = np.asarray(align_quaternions(jnp.asarray(q, jnp.float64))[0])
-        u = np.asarray(jm.ProjectedBessel()(jnp.asarray(qa)))
-        errs = []
-        for i in range(qa.shape[0]):
-            for k in range(0, qa.shape[1] - 2, 2):
-                exact = exact_pair(qa[i, k], qa[i, k + 1], qa[i, k + 2], u[i, k], u[i, k + 2])
-                errs.append((np.abs(_params(m64)[i, k // 2] - exact) / np.abs(exact)).max())
+        prepared = _interpolate.prepare_inputs(p.astype(np.float64), q.astype(np.float64), None, None, None,
+                                               throw=False)
+        inputs = (prepared[0], *_interpolate._stage_inputs(*prepared, jm.BesselPositions(), jm.ProjectedBessel()))
+        qa, u_even = np.asarray(inputs[1]), np.asarray(inputs[3])
+        fields = _interpolate._stage_pairs(inputs[1], inputs[3])
+        paths = {"stages": np.stack([np.asarray(fields[12 + i]) for i in range(4)], -1)}
+        if _native.available():
+            paths["kernel"] = _params(_native.construct(*inputs))
+        exact = np.array([[exact_pair(qa[i, k], qa[i, k + 1], qa[i, k + 2], u_even[i, k // 2], u_even[i, k // 2 + 1])
+                           for k in range(0, qa.shape[1] - 2, 2)] for i in range(qa.shape[0])])
         predicted = float(jm.precision_estimate(_step(q), np.float64))
-        median = float(np.median(errs))
-        assert median <= 5 * predicted and median >= predicted / 20, (h, median, predicted)
+        for name, params in paths.items():
+            median = float(np.median((np.abs(params - exact) / np.abs(exact)).max(-1)))
+            assert median <= 5 * predicted and median >= predicted / 20, (name, h, median, predicted)
+
+
+@pytest.mark.parametrize("h", [0.1, 0.01])
+def test_float64_from_the_data_the_kernels_estimates_are_as_accurate_as_the_stages(h):
+    """End to end, from the data: the parameters against the 50-digit solution of the
+    50-digit default inputs. The estimates' rounding enters a system of condition ~h^-3, so
+    this error exceeds the law (the step alone) on dense data, alike for the compiled
+    kernel's own estimates and the inputs stage's (README, "Precision")."""
+    p, q = _data(h, motions=5)
+    p, q = p.astype(np.float64), q.astype(np.float64)
+    exact = []
+    for i in range(q.shape[0]):
+        qe, ue = exact_default_inputs(q[i])
+        exact.append([exact_pair(qe[k], qe[k + 1], qe[k + 2], ue[k], ue[k + 2]) for k in range(0, len(qe) - 2, 2)])
+    exact = np.array(exact)
+    errors = {}
+    for native in ("1", "0"):
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setenv("JAXMOTION_NATIVE", native)
+            motion = jm.interpolate(p, q)
+        errors[native] = float(np.median((np.abs(_params(motion) - exact) / np.abs(exact)).max(-1)))
+    predicted = float(jm.precision_estimate(_step(q), np.float64))
+    assert errors["1"] <= 2 * errors["0"] and errors["0"] <= 2 * errors["1"], errors
+    assert predicted / 5 <= errors["0"] <= 20 * predicted, (errors, predicted)
 
 
 def test_float32_warns_where_it_cannot_deliver_and_only_there():
