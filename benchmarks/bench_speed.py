@@ -7,11 +7,14 @@ Every figure is measured in this one run, side by side (the calls of one row int
 medians; compile time reported apart, never included):
 
 - construction: ``jm.interpolate(positions, quaternions, throw=False)`` called eagerly on
-  one motion of 2N+1 poses (default estimates; on CPU the inputs stage and the compiled
-  kernel), vs a jitted memory copy of as many bytes as its inputs and outputs (the
-  physical limit). Also the same call with the eager input checks (``throw=True``, the
-  default), with the pure-JAX stages instead of the kernel (``JAXMOTION_NATIVE=0``), and
-  ``jax.jit(jm.interpolate)``, the construction as one program (as inside a user's jit);
+  one motion of 2N+1 poses (default estimates; on CPU the compiled kernel, which makes its
+  own estimates), vs a jitted memory copy of as many bytes as its inputs and outputs into a
+  fresh buffer (the baseline the performance issue names; on this VM it mostly costs page
+  faults) and into a warm, donated one (the memory bandwidth alone). Also the same call
+  with the eager input checks (``throw=True``, the default), with tangent data given (the
+  inputs stage, then the kernel), with the pure-JAX stages instead of the kernel
+  (``JAXMOTION_NATIVE=0``), and ``jax.jit(jm.interpolate)``, the construction as one
+  program (as inside a user's jit);
 - vs the paper's QR route for the pair step written straightforwardly in NumPy (batched
   ``np.linalg.qr`` / ``det``; rotation parameters only, so it does less work than ours);
 - vs scipy ``RotationSpline`` built on the same 2N+1 key rotations (rotations only; ours
@@ -135,6 +138,7 @@ def run(sizes, dtypes, results):
 
     build = jax.jit(jm.interpolate)
     copy = jax.jit(lambda x: x * 1)
+    copy_warm = jax.jit(lambda x, into: x * 1, donate_argnums=1)  # writes into the donated buffer
 
     def evaluate(motion, t):
         return motion.position(t), motion.quaternion(t)
@@ -142,8 +146,9 @@ def run(sizes, dtypes, results):
     evaluate = jax.jit(evaluate)
     for dtype in dtypes:
         print(f"\n{np.dtype(dtype).name}")
-        print(f"{'pairs N':>9} {'compile s':>9} {'build ms':>9} {'copy ms':>8} {'/copy':>6} {'Mpairs/s':>8} "
-              f"{'checked':>7} {'stages':>7} {'1-prog':>7} {'numpyQR ms':>10} {'x':>6} {'scipy ms':>9} {'x/key':>6} "
+        print(f"{'pairs N':>9} {'compile s':>9} {'build ms':>9} {'copy ms':>8} {'/copy':>6} {'warm ms':>8} "
+              f"{'/warm':>6} {'Mpairs/s':>8} {'checked':>7} {'tangents':>8} {'stages':>7} {'1-prog':>7} "
+              f"{'numpyQR ms':>10} {'x':>6} {'scipy ms':>9} {'x/key':>6} "
               f"{'eval Ms/s':>9} {'scipy Ms/s':>10} {'x':>6} {'temp MB':>8} {'1-prog MB':>9}")
         for n in sizes:
             pos_np, quat_np = poses(n, dtype)
@@ -157,10 +162,21 @@ def run(sizes, dtypes, results):
             out_bytes = sum(x.nbytes for x in jax.tree_util.tree_leaves(motion))
             nbytes = pos.nbytes + quat.nbytes + out_bytes
             buf = jnp.zeros(nbytes // np.dtype(dtype).itemsize, dtype)
+            warm = [jnp.zeros_like(buf)]
+
+            def copy_into_warm():
+                warm[0] = copy_warm(buf, warm[0])
+                return warm[0]
+
+            # tangent data at the even poses, as a user with measured derivatives passes them
+            t_even = jnp.asarray(np.gradient(pos_np, axis=0)[::2])
+            u_even = jnp.asarray(np.gradient(quat_np, axis=0)[::2])
             times = side_by_side({
                 "build": lambda: jm.interpolate(pos, quat, throw=False),
                 "copy": lambda: copy(buf),
+                "warm": copy_into_warm,
                 "checked": lambda: jm.interpolate(pos, quat),
+                "tangents": lambda: jm.interpolate(pos, quat, tangents=t_even, quat_tangents=u_even, throw=False),
                 "stages": lambda: stages_only(pos, quat),
                 "program": lambda: compiled(pos, quat),
             })
@@ -186,7 +202,9 @@ def run(sizes, dtypes, results):
             row = {
                 "dtype": np.dtype(dtype).name, "pairs": n, "compile_s": compile_s, "build_s": t_build,
                 "copy_s": t_copy, "bytes": int(nbytes), "ratio_copy": t_build / t_copy,
-                "checked_s": times["checked"], "stages_s": times["stages"],
+                "copy_warm_s": times["warm"], "ratio_copy_warm": t_build / times["warm"],
+                "checked_s": times["checked"], "tangents_s": times["tangents"],
+                "ratio_copy_tangents": times["tangents"] / t_copy, "stages_s": times["stages"],
                 "ratio_copy_stages": times["stages"] / t_copy, "one_program_s": times["program"],
                 "ratio_copy_one_program": times["program"] / t_copy,
                 "numpy_qr_s": t_np, "ratio_numpy_qr": t_np / t_build,
@@ -196,8 +214,10 @@ def run(sizes, dtypes, results):
                 "one_program_memory_bytes": mem,
             }
             results.append(row)
-            print(f"{n:>9} {compile_s:>9.2f} {1e3 * t_build:>9.2f} {1e3 * t_copy:>8.2f} {t_build / t_copy:>6.1f} "
-                  f"{n / t_build / 1e6:>8.2f} {times['checked'] / t_copy:>7.1f} {times['stages'] / t_copy:>7.1f} "
+            print(f"{n:>9} {compile_s:>9.2f} {1e3 * t_build:>9.2f} {1e3 * t_copy:>8.2f} {t_build / t_copy:>6.2f} "
+                  f"{1e3 * times['warm']:>8.2f} {t_build / times['warm']:>6.1f} "
+                  f"{n / t_build / 1e6:>8.2f} {times['checked'] / t_copy:>7.1f} {times['tangents'] / t_copy:>8.1f} "
+                  f"{times['stages'] / t_copy:>7.1f} "
                   f"{times['program'] / t_copy:>7.1f} "
                   f"{1e3 * t_np:>10.1f} {t_np / t_build:>6.1f} {1e3 * t_sp:>9.1f} "
                   f"{t_sp / t_build:>6.1f} {ts.size / t_eval / 1e6:>9.2f} {ts.size / t_sp_eval / 1e6:>10.3f} "
