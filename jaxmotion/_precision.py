@@ -10,9 +10,16 @@ and float64 alike, the 95th percentile 10-20x that (README, "Precision").
 
 from __future__ import annotations
 
+import math
 import warnings
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array
+
+from ._quaternion import ZERO_QUATERNION_NORM
+from ._small import dot
 
 ERROR_CONSTANT = 65.0
 ERROR_EXPONENT = 2.4
@@ -38,23 +45,53 @@ def precision_estimate(step, dtype) -> np.ndarray:
     return ERROR_CONSTANT * eps / np.maximum(step, 1e-100) ** ERROR_EXPONENT
 
 
-def warn_float32(unit: np.ndarray, stacklevel: int = 3) -> None:
+_FLOAT32_WARN_STEP = (ERROR_CONSTANT * float(np.finfo(np.float32).eps) / FLOAT32_WARN_ERROR) ** (1 / ERROR_EXPONENT)
+"""The quaternion step below which a float32 pair's predicted error passes FLOAT32_WARN_ERROR (0.13)."""
+
+
+@jax.jit
+def _float32_steps(quat: Array) -> tuple[Array, Array, Array]:
+    """(pairs that warn, the smallest rotating pair step, its flat index) of ``quat (..., n,
+    4)`` once normalised and sign-aligned; a pair's step is the mean of its two chords, and
+    it rotates where one chord passes 64 eps (pairs with a NaN row are left out). One fused
+    reduction, so that only three numbers are written: in NumPy on the aligned quaternions
+    it took 11 of the 19 ms of a 10^5-pair float32 construction."""
+    # unit quaternions as align_quaternions makes them (the max unrolled, NaN wins as in jnp.max)
+    a = jnp.abs(quat)
+    big = jnp.maximum(jnp.maximum(a[..., :1], a[..., 1:2]), jnp.maximum(a[..., 2:3], a[..., 3:]))
+    scaled = quat / jnp.where(big > 0, big, 1.0)
+    norm = big * jnp.sqrt(dot(scaled, scaled, keepdims=True))
+    unit = scaled * (big / jnp.where(norm >= ZERO_QUATERNION_NORM, norm, jnp.nan))
+    # aligned chords without the running sign: |s_{j+1} q_{j+1} - s_j q_j| = |q_{j+1} - f q_j|,
+    # f = s_j s_{j+1} the flip of align_quaternions (-1 where q_{j+1} . q_j < 0)
+    after, before = unit[..., 1:, :], unit[..., :-1, :]
+    d = after - jnp.where(dot(after, before, keepdims=True) < 0, -1.0, 1.0).astype(quat.dtype) * before
+    chord = jnp.sqrt(dot(d, d))
+    a, b = chord[..., 0::2], chord[..., 1::2]
+    step = 0.5 * (a + b)
+    rotating = jnp.maximum(a, b) > 64 * float(np.finfo(np.float32).eps)
+    step = jnp.where(rotating & ~jnp.isnan(step), step, jnp.inf).reshape(-1)
+    worst = jnp.argmin(step)
+    return jnp.sum(step < _FLOAT32_WARN_STEP), step[worst], worst
+
+
+def warn_float32(quat: Array, stacklevel: int = 3) -> None:
     """PrecisionWarning when float32 data have a pair whose rotation step is too small for
-    float32. ``unit (..., n, 4)``: the unit, sign-aligned quaternions (n odd; rows of NaN,
-    from missing data, are not counted). Pairs that do not rotate (both chords below
-    64 eps: the constant-orientation closed form) are not counted either."""
-    q = np.asarray(unit, np.float64)
-    chord = np.linalg.norm(q[..., 1:, :] - q[..., :-1, :], axis=-1)
-    pair_step = 0.5 * (chord[..., 0::2] + chord[..., 1::2])  # (..., m)
-    rotating = np.maximum(chord[..., 0::2], chord[..., 1::2]) > 64 * float(np.finfo(np.float32).eps)
-    predicted = np.where(rotating, precision_estimate(pair_step, np.float32), 0.0)
-    bad = predicted > FLOAT32_WARN_ERROR
-    if bad.any():
-        worst = np.unravel_index(np.argmax(predicted), predicted.shape)
+    float32 (predicted error above FLOAT32_WARN_ERROR). ``quat (..., n, 4)``: the
+    quaternions as given (n odd; they are normalised and sign-aligned here; rows of NaN,
+    from missing data, are not counted). Pairs that do not rotate (both chords below 64
+    eps: the constant-orientation closed form) are not counted either."""
+    pairs = quat.shape[:-2] + ((quat.shape[-2] - 1) // 2,)
+    if math.prod(pairs) == 0:
+        return
+    count, step, worst = (np.asarray(x) for x in _float32_steps(quat))
+    if count:
+        worst = np.unravel_index(int(worst), pairs)
+        predicted = float(precision_estimate(step, np.float32))
         warnings.warn(
-            f"float32: {int(bad.sum())} of {bad.size} pairs rotate too little per pose for float32 (worst: pair "
-            f"{tuple(int(i) for i in worst)}, quaternion step {pair_step[worst]:.2g}, predicted relative error of "
-            f"its parameters {predicted[worst]:.1g}; float32 delivers 1e-3 down to a step of 0.13). Use float64 "
+            f"float32: {int(count)} of {math.prod(pairs)} pairs rotate too little per pose for float32 (worst: pair "
+            f"{tuple(int(i) for i in worst)}, quaternion step {float(step):.2g}, predicted relative error of "
+            f"its parameters {predicted:.1g}; float32 delivers 1e-3 down to a step of 0.13). Use float64 "
             "(jax.config.update('jax_enable_x64', True) and float64 inputs); README, 'Precision'",
             PrecisionWarning,
             stacklevel=stacklevel,

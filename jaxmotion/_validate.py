@@ -121,7 +121,7 @@ def prepare_inputs(positions, quaternions, tangents, quat_tangents, mid_tangents
             unit = _aligned(quat)
             _check_repeats(np.asarray(_repeats(pos, unit)), lengths)
     if is_concrete(quat) and quat.dtype == jnp.float32:
-        warn_float32(np.asarray(_aligned(quat) if unit is None else unit), stacklevel=4)
+        warn_float32(quat, stacklevel=4)
     return pos, quat, optional["tangents"], optional["quat_tangents"], optional["mid_tangents"]
 
 
