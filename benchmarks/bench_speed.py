@@ -138,7 +138,8 @@ def run(sizes, dtypes, results):
 
     build = jax.jit(jm.interpolate)
     copy = jax.jit(lambda x: x * 1)
-    copy_warm = jax.jit(lambda x, into: x * 1, donate_argnums=1)  # writes into the donated buffer
+    # writes into the donated buffer (kept as an argument so that XLA can alias the output to it)
+    copy_warm = jax.jit(lambda x, into: x * 1, donate_argnums=1, keep_unused=True)
 
     def evaluate(motion, t):
         return motion.position(t), motion.quaternion(t)

@@ -2,7 +2,10 @@
 
 For smooth random motions sampled with step h (inputs rounded to float32 first, so that
 both precisions see the same numbers), compares the pair parameters (ρ1, σ0, σ2, λ1) of
-the float32 and float64 runs with a 50-digit solution of the same system (mpmath), and
+the float32 and float64 runs with a 50-digit solution of the same system (mpmath; for
+float64 the pair step on the inputs stage's own numbers, so that only the step's rounding
+is measured), and also, end to end, the float64 construction against the 50-digit solution
+of the 50-digit default estimates of the data ("e64 data": the estimates' rounding too), and
 reports what a user sees: admissibility decisions that differ from the exact ones, the G1
 defect, interpolation errors and the distance between the float32 and float64 motions.
 The step is measured on the data as the quaternion chord per knot, h_q = |Q_{j+1} - Q_j|
@@ -28,10 +31,11 @@ import mpmath  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxmotion as jm  # noqa: E402
+from jaxmotion import _interpolate  # noqa: E402
 from jaxmotion._quaternion import align_quaternions  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from helpers import SmoothMotion  # noqa: E402
+from helpers import SmoothMotion, exact_default_inputs, exact_pair  # noqa: E402
 
 N = 21  # poses per motion (10 pairs)
 
@@ -69,7 +73,15 @@ def study(h: float, motions: int, seed: int = 0) -> dict:
     exact = np.stack([exact_pairs(qa[i], u[i]) for i in range(motions)])
     rel = lambda a: np.abs(a - exact) / np.abs(exact)  # noqa: E731
     adm_exact = (exact > 0).all(-1)
-    err32, err64 = rel(par32).max(-1)[adm_exact], rel(par64).max(-1)[adm_exact]  # worst parameter per pair
+    step = _interpolate._stage_pairs(jnp.asarray(qa), jnp.asarray(u[:, ::2]))  # the step alone, on these numbers
+    par64_step = np.stack([np.asarray(step[12 + i]) for i in range(4)], -1)
+    err32, err64 = rel(par32).max(-1)[adm_exact], rel(par64_step).max(-1)[adm_exact]  # worst parameter per pair
+    from_data = []
+    for i in range(motions):
+        qe, ue = exact_default_inputs(q64[i])
+        from_data.append([exact_pair(qe[k], qe[k + 1], qe[k + 2], ue[k], ue[k + 2]) for k in range(0, N - 2, 2)])
+    from_data = np.array(from_data)
+    err64_data = (np.abs(par64 - from_data) / np.abs(from_data)).max(-1)[adm_exact]
     hq = np.median(np.linalg.norm(np.diff(qa, axis=1), axis=-1))
     g32 = np.asarray(jm.g1_check(m32).defect)
     g64 = np.asarray(jm.g1_check(m64).defect)
@@ -89,6 +101,7 @@ def study(h: float, motions: int, seed: int = 0) -> dict:
         "admissible_exact": float(adm_exact.mean()),
         "param_err_f64_median": float(np.median(err64)),
         "param_err_f64_p95": p95(err64),
+        "param_err_f64_data_median": float(np.median(err64_data)),
         "param_err_f32_median": float(np.median(err32)),
         "param_err_f32_p95": p95(err32),
         "admissible_differs_f32": float((np.asarray(m32.admissible) != (exact > 0).all(-1)).mean()),
@@ -111,11 +124,12 @@ def main() -> None:
     args = parser.parse_args()
     print(f"jax {jax.__version__} on {jax.devices()[0].device_kind}; {args.motions} motions x {N} poses per h")
     cols = ("h", "h_q", "admissible_exact", "param_err_f64_median", "param_err_f64_p95", "predicted_f64",
+            "param_err_f64_data_median",
             "param_err_f32_median", "param_err_f32_p95", "predicted_f32", "admissible_differs_f32",
             "admissible_differs_f64", "g1_defect_f32_median", "g1_defect_f64_median", "interp_pos_f32_max",
             "interp_rot_f32_max", "motion_f32_vs_f64_median", "motion_f32_vs_f64_p95")
-    short = ("h", "h_q", "adm", "e64 med", "e64 p95", "pred64", "e32 med", "e32 p95", "pred32", "flip32", "flip64",
-             "G1 f32", "G1 f64", "pos32", "rot32", "d32 med", "d32 p95")
+    short = ("h", "h_q", "adm", "e64 med", "e64 p95", "pred64", "e64 data", "e32 med", "e32 p95", "pred32", "flip32",
+             "flip64", "G1 f32", "G1 f64", "pos32", "rot32", "d32 med", "d32 p95")
     print(" ".join(f"{c:>9}" for c in short))
     results = []
     for h in (0.4, 0.2, 0.1, 0.05, 0.02, 0.01, 0.005, 0.002):

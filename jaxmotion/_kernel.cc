@@ -1,6 +1,9 @@
 // The construction's CPU kernel: the pair step (jaxmotion/_pair.py, pair_fields) and the
 // motion (jaxmotion/_interpolate.py, _assemble_components) in one pass over the pairs,
-// called from JAX through XLA FFI (jaxmotion/_native.py).
+// called from JAX through XLA FFI (jaxmotion/_native.py). Two handlers: construct, from the
+// inputs stage's complete inputs, and construct_estimated, from the poses as given, which
+// also does that stage for the default estimators (_quaternion.align_quaternions,
+// _estimate.BesselPositions and ProjectedBessel) before the pairs.
 //
 // Why: XLA CPU does not fuse the pair kernel's ~60 loops with each other or with the
 // motion's, so its intermediates go through memory (and through freshly faulted pages) once
@@ -15,6 +18,8 @@
 //        estimates at the odd poses (read only when the attribute given_mid is false)
 //   out: quat_control (B, 2m, 3, 4), numerator_control (B, 2m, 5, 3), rho1, sigma0,
 //        sigma2, lam1 (B, m), admissible (B, m) bool, status (B, m) int8 (PairStatus).
+//   construct_estimated: in pos (B, n, 3), quat (B, n, 4) of any norm and sign; out the
+//        same, then its scratch qhat (B, n, 4), flip (B, n) int8, ghost (B, 2, 7).
 #include <Python.h>
 
 #include <algorithm>

@@ -2,10 +2,12 @@
 one pass over the pairs, called through XLA FFI.
 
 :func:`jaxmotion.interpolate` called eagerly uses it for float32/float64 inputs that live on
-one CPU device; otherwise (traced code, GPU, inputs sharded over several devices, the
-extension not built, or ``JAXMOTION_NATIVE=0`` in the environment) it runs its pure-JAX
-stages. The kernel transcribes :func:`jaxmotion._pair.pair_fields` and the motion stage
-operation for operation; the two agree to rounding (tests/test_native.py).
+one CPU device: :func:`construct_estimated` for poses alone with the default estimators
+(the kernel makes the estimates), :func:`construct` after the inputs stage otherwise.
+Elsewhere (traced code, GPU, inputs sharded over several devices, the extension not built,
+or ``JAXMOTION_NATIVE=0`` in the environment) it runs its pure-JAX stages. The kernel
+transcribes :func:`jaxmotion._pair.pair_fields`, the motion stage and the default
+estimates operation for operation; they agree to rounding (tests/test_native.py).
 """
 
 from __future__ import annotations
