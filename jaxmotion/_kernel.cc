@@ -26,7 +26,6 @@
 #include <cmath>
 #include <condition_variable>
 #include <cstdint>
-#include <cstdlib>
 #include <limits>
 #include <mutex>
 
@@ -516,53 +515,50 @@ JM_INLINE void run_pairs_body(const Job<E>& job, int64_t lo, int64_t hi) {
 // _quaternion.align_quaternions, first half, for poses [lo, hi) of the flattened (B, n)
 // batch: qhat = q / |q| (the norm after scaling by the largest component; NaN below
 // zero_norm), and flip = 1 where qhat_j . qhat_{j-1} < 0 (j > 0 in its motion).
+// The unit quaternions of W rows, as align_quaternions makes them.
 template <typename E>
-JM_INLINE void run_unit_body(const Job<E>& job, int64_t lo, int64_t hi) {
+JM_INLINE void unit_pack(const E* const* rows, E zero_norm, typename Lanes<E>::P* out) {
   using L = Lanes<E>;
   using P = typename L::P;
-  constexpr int W = L::W;
-  const int64_t n = 2 * job.m + 1;
   const P zero = L::splat(E(0)), one = L::splat(E(1)), nan = L::splat(std::numeric_limits<E>::quiet_NaN());
-  const P zero_norm = L::splat(job.zero_norm);
-  // Unit quaternions of poses [j0 - 1, j0 + W - 1) (row j0 - 1 is the previous pack's last
-  // pose, for the flip of pose j0; clamped to 0 at lo = 0), W per step.
-  for (int64_t j0 = lo; j0 < hi; j0 += W) {
+  P q[4];
+  for (int c = 0; c < 4; ++c) q[c] = gather(rows, c);
+  P big = L::abs(q[0]);
+  for (int c = 1; c < 4; ++c) {
+    const P a = L::abs(q[c]);
+    big = L::sel(big != big, big, L::sel((a != a) | (a > big), a, big));  // jnp.max: NaN wins
+  }
+  const P safe = L::sel(big > zero, big, one);
+  for (int c = 0; c < 4; ++c) out[c] = q[c] / safe;
+  P norm = big * L::sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2] + out[3] * out[3]);
+  norm = L::sel(norm >= L::splat(zero_norm), norm, nan);
+  const P f = big / norm;
+  for (int c = 0; c < 4; ++c) out[c] = out[c] * f;
+}
+
+template <typename E>
+JM_INLINE void run_unit_body(const Job<E>& job, int64_t lo, int64_t hi) {
+  using P = typename Lanes<E>::P;
+  constexpr int W = Lanes<E>::W;
+  const int64_t n = 2 * job.m + 1;
+  for (int64_t j0 = lo; j0 < hi; j0 += W) {  // W poses a step
     const int owned = int(std::min<int64_t>(W, hi - j0));
     const E* rows[W];
     for (int l = 0; l < W; ++l) rows[l] = job.quat + (j0 + std::min(l, owned - 1)) * 4;
-    P q[4];
-    for (int c = 0; c < 4; ++c) q[c] = gather(rows, c);
-    P big = L::abs(q[0]);
-    for (int c = 1; c < 4; ++c) {
-      const P a = L::abs(q[c]);
-      big = L::sel(big != big, big, L::sel((a != a) | (a > big), a, big));  // jnp.max: NaN wins
-    }
-    const P safe = L::sel(big > zero, big, one);
-    P s[4];
-    for (int c = 0; c < 4; ++c) s[c] = q[c] / safe;
-    P norm = big * L::sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2] + s[3] * s[3]);
-    norm = L::sel(norm >= zero_norm, norm, nan);
-    const P f = big / norm;
-    for (int c = 0; c < 4; ++c) s[c] = s[c] * f;
+    P u[4];
+    unit_pack(rows, job.zero_norm, u);
     for (int l = 0; l < owned; ++l)
-      for (int c = 0; c < 4; ++c) job.qhat[(j0 + l) * 4 + c] = s[c][l];
+      for (int c = 0; c < 4; ++c) job.qhat[(j0 + l) * 4 + c] = u[c][l];
   }
-  // flip_j = 1 where qhat_j . qhat_{j-1} < 0; pose lo - 1 belongs to another task, which
-  // computes the same number for it (the same operations on the same row).
+  // flip_j = 1 where qhat_j . qhat_{j-1} < 0; pose lo - 1 belongs to another task, so it
+  // is computed again here by the same code (the same number).
   E prev[4] = {E(0), E(0), E(0), E(0)};
   if (lo % n != 0) {
-    const E* q = job.quat + (lo - 1) * 4;
-    E big = std::fabs(q[0]);
-    for (int c = 1; c < 4; ++c) {
-      const E a = std::fabs(q[c]);
-      big = (big != big) ? big : (a != a || a > big) ? a : big;
-    }
-    const E safe = big > E(0) ? big : E(1);
-    E s[4];
-    for (int c = 0; c < 4; ++c) s[c] = q[c] / safe;
-    E norm = big * std::sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2] + s[3] * s[3]);
-    norm = norm >= job.zero_norm ? norm : std::numeric_limits<E>::quiet_NaN();
-    for (int c = 0; c < 4; ++c) prev[c] = s[c] * (big / norm);
+    const E* rows[W];
+    for (int l = 0; l < W; ++l) rows[l] = job.quat + (lo - 1) * 4;
+    P u[4];
+    unit_pack(rows, job.zero_norm, u);
+    for (int c = 0; c < 4; ++c) prev[c] = u[c][0];
   }
   for (int64_t j = lo; j < hi; ++j) {
     const E* u = job.qhat + j * 4;
