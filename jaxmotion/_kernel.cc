@@ -679,12 +679,17 @@ void parallel_for(int64_t total, int64_t min_share, ffi::ThreadPool& pool, const
 template <ffi::DataType D>
 using Out = ffi::Result<ffi::Buffer<D>>;
 
-// The outputs shared by both handlers: checks their sizes, fills the job's output fields.
+// The outputs shared by both handlers: the batch of pairs from rho1's shape (..., m) (job.m,
+// and total pairs; nothing more is done for 0), their sizes checked, the job's output fields.
 template <ffi::DataType D>
-ffi::Error bind_outputs(Job<ffi::NativeType<D>>& job, int64_t total, Out<D>& quat_control, Out<D>& numerator_control,
-                        Out<D>& rho1, Out<D>& sigma0, Out<D>& sigma2, Out<D>& lam1, Out<ffi::PRED>& admissible,
-                        Out<ffi::S8>& status) {
+ffi::Error bind_outputs(Job<ffi::NativeType<D>>& job, int64_t& total, Out<D>& quat_control,
+                        Out<D>& numerator_control, Out<D>& rho1, Out<D>& sigma0, Out<D>& sigma2, Out<D>& lam1,
+                        Out<ffi::PRED>& admissible, Out<ffi::S8>& status) {
   using T = ffi::NativeType<D>;
+  const auto dims = rho1->dimensions();
+  if (dims.size() < 1) return ffi::Error::InvalidArgument("rho1: expected shape (..., m)");
+  job.m = dims.back(), total = rho1->element_count();
+  if (total == 0) return ffi::Error::Success();
   if (quat_control->element_count() != total * 24 || numerator_control->element_count() != total * 30 ||
       sigma0->element_count() != total || sigma2->element_count() != total || lam1->element_count() != total ||
       admissible->element_count() != total || status->element_count() != total)
@@ -709,22 +714,19 @@ ffi::Error construct(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Buffer<D> qu
                      Out<D> quat_control, Out<D> numerator_control, Out<D> rho1, Out<D> sigma0, Out<D> sigma2,
                      Out<D> lam1, Out<ffi::PRED> admissible, Out<ffi::S8> status) {
   using T = ffi::NativeType<D>;
-  const auto dims = rho1->dimensions();
-  if (dims.size() < 1) return ffi::Error::InvalidArgument("rho1: expected shape (..., m)");
-  const int64_t m = dims.back(), total = rho1->element_count();
-  if (total == 0) return ffi::Error::Success();
-  const int64_t n = 2 * m + 1, motions = total / m;
+  Job<T> job{};
+  int64_t total = 0;
+  ffi::Error err = bind_outputs<D>(job, total, quat_control, numerator_control, rho1, sigma0, sigma2, lam1, admissible,
+                                   status);
+  if (err.failure() || total == 0) return err;
+  const int64_t m = job.m, n = 2 * m + 1, motions = total / m;
   if (pos.element_count() != motions * n * 3 || quat.element_count() != motions * n * 4 ||
       t_even.element_count() != motions * (m + 1) * 3 || u_even.element_count() != motions * (m + 1) * 4 ||
       t_mid.element_count() != motions * m * 3 || (!given_mid && u_mid.element_count() != motions * m * 4))
     return ffi::Error::InvalidArgument("jaxmotion construct: inconsistent input sizes");
-  Job<T> job{};
-  job.m = m, job.given_mid = given_mid;
+  job.given_mid = given_mid;
   job.pos = pos.typed_data(), job.quat = quat.typed_data(), job.t_even = t_even.typed_data();
   job.u_even = u_even.typed_data(), job.t_mid = t_mid.typed_data(), job.u_mid = u_mid.typed_data();
-  ffi::Error err = bind_outputs<D>(job, total, quat_control, numerator_control, rho1, sigma0, sigma2, lam1, admissible,
-                                   status);
-  if (err.failure()) return err;
   parallel_for(total, kMinPairsPerTask, pool, [&](int64_t lo, int64_t hi) { run_pairs<T, false>(job, lo, hi); });
   return ffi::Error::Success();
 }
@@ -739,22 +741,19 @@ ffi::Error construct_estimated(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Bu
                                Out<D> sigma2, Out<D> lam1, Out<ffi::PRED> admissible, Out<ffi::S8> status,
                                Out<D> qhat, Out<ffi::S8> flip, Out<D> ghost) {
   using T = ffi::NativeType<D>;
-  const auto dims = rho1->dimensions();
-  if (dims.size() < 1) return ffi::Error::InvalidArgument("rho1: expected shape (..., m)");
-  const int64_t m = dims.back(), total = rho1->element_count();
-  if (total == 0) return ffi::Error::Success();
-  const int64_t n = 2 * m + 1, motions = total / m;
+  Job<T> job{};
+  int64_t total = 0;
+  ffi::Error err = bind_outputs<D>(job, total, quat_control, numerator_control, rho1, sigma0, sigma2, lam1, admissible,
+                                   status);
+  if (err.failure() || total == 0) return err;
+  const int64_t m = job.m, n = 2 * m + 1, motions = total / m;
   if (pos.element_count() != motions * n * 3 || quat.element_count() != motions * n * 4 ||
       qhat->element_count() != motions * n * 4 || flip->element_count() != motions * n ||
       ghost->element_count() != motions * 14)
     return ffi::Error::InvalidArgument("jaxmotion construct_estimated: inconsistent sizes");
-  Job<T> job{};
-  job.m = m, job.given_mid = false, job.zero_norm = T(zero_norm);
+  job.given_mid = false, job.zero_norm = T(zero_norm);
   job.pos = pos.typed_data(), job.quat = quat.typed_data();
   job.qhat = qhat->typed_data(), job.flip = flip->typed_data(), job.ghost = ghost->typed_data();
-  ffi::Error err = bind_outputs<D>(job, total, quat_control, numerator_control, rho1, sigma0, sigma2, lam1, admissible,
-                                   status);
-  if (err.failure()) return err;
   advise_huge_pages(job.qhat, size_t(motions * n) * 4 * sizeof(T));
   parallel_for(motions * n, 2 * kMinPairsPerTask, pool, [&](int64_t lo, int64_t hi) { run_unit<T>(job, lo, hi); });
   parallel_for(motions, 64, pool, [&](int64_t lo, int64_t hi) { run_signs<T>(job, lo, hi); });
