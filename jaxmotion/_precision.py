@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-from ._quaternion import ZERO_QUATERNION_NORM
+from ._quaternion import unit_quaternions
 from ._small import dot
 
 ERROR_CONSTANT = 65.0
@@ -56,16 +56,10 @@ def _float32_steps(quat: Array) -> tuple[Array, Array, Array]:
     it rotates where one chord passes 64 eps (pairs with a NaN row are left out). One fused
     reduction, so that only three numbers are written: in NumPy on the aligned quaternions
     it took 11 of the 19 ms of a 10^5-pair float32 construction."""
-    # unit quaternions as align_quaternions makes them (the max unrolled, NaN wins as in jnp.max)
-    a = jnp.abs(quat)
-    big = jnp.maximum(jnp.maximum(a[..., :1], a[..., 1:2]), jnp.maximum(a[..., 2:3], a[..., 3:]))
-    scaled = quat / jnp.where(big > 0, big, 1.0)
-    norm = big * jnp.sqrt(dot(scaled, scaled, keepdims=True))
-    unit = scaled * (big / jnp.where(norm >= ZERO_QUATERNION_NORM, norm, jnp.nan))
     # aligned chords without the running sign: |s_{j+1} q_{j+1} - s_j q_j| = |q_{j+1} - f q_j|,
-    # f = s_j s_{j+1} the flip of align_quaternions (-1 where q_{j+1} . q_j < 0)
-    after, before = unit[..., 1:, :], unit[..., :-1, :]
-    d = after - jnp.where(dot(after, before, keepdims=True) < 0, -1.0, 1.0).astype(quat.dtype) * before
+    # f = s_j s_{j+1} the flip between them
+    unit, _, flips = unit_quaternions(quat)
+    d = unit[..., 1:, :] - flips[..., None] * unit[..., :-1, :]
     chord = jnp.sqrt(dot(d, d))
     a, b = chord[..., 0::2], chord[..., 1::2]
     step = 0.5 * (a + b)

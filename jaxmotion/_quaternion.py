@@ -108,13 +108,21 @@ def align_quaternions(quat: Array) -> tuple[Array, Array, Array]:
     any finite quaternion); quaternions of norm below ``ZERO_QUATERNION_NORM`` become NaN,
     so that their pairs are flagged ``NONFINITE_INPUT`` as the eager check would reject them.
     """
-    big = jnp.max(jnp.abs(quat), axis=-1, keepdims=True)
+    quat, norm, flips = unit_quaternions(quat)
+    signs = jnp.concatenate([jnp.ones_like(flips[..., :1]), jnp.cumprod(flips, axis=-1)], axis=-1)
+    return quat * signs[..., None], signs, norm
+
+
+def unit_quaternions(quat: Array) -> tuple[Array, Array, Array]:
+    """The first half of :func:`align_quaternions`: (unit quaternions, not yet aligned;
+    norms (…, n, 1); flips (…, n-1), -1 where Q_{j+1}·Q_j < 0, else 1), so that the aligned
+    ones are the unit ones times the running product of the flips."""
+    a = jnp.abs(quat)  # the largest component, unrolled (XLA CPU's short-axis max is slow); NaN wins
+    big = jnp.maximum(jnp.maximum(a[..., :1], a[..., 1:2]), jnp.maximum(a[..., 2:3], a[..., 3:]))
     scaled = quat / jnp.where(big > 0, big, 1.0)
     norm = big * jnp.sqrt(dot(scaled, scaled, keepdims=True))
     norm = jnp.where(norm >= ZERO_QUATERNION_NORM, norm, jnp.nan)
-    quat = scaled * (big / norm)
-    dots = dot(quat[..., 1:, :], quat[..., :-1, :])
-    flips = jnp.where(dots < 0, -1.0, 1.0).astype(quat.dtype)
-    signs = jnp.concatenate([jnp.ones_like(flips[..., :1]), jnp.cumprod(flips, axis=-1)], axis=-1)
-    return quat * signs[..., None], signs, norm
+    unit = scaled * (big / norm)
+    dots = dot(unit[..., 1:, :], unit[..., :-1, :])
+    return unit, norm, jnp.where(dots < 0, -1.0, 1.0).astype(quat.dtype)
 
