@@ -69,6 +69,21 @@ def exact_pair(q0, q1, q2, u0, u2) -> np.ndarray:
     return np.array([float(d / (1 - c)), float(2 * aa / c), float(2 * b), float(-c)])
 
 
+def stage_inputs(pos, quat, tangents=None, mid_tangents=None) -> tuple:
+    """The pure-JAX inputs stage's complete inputs ``(pos, quat, t_even, u_even, t_mid,
+    t_mid_estimate, u_mid_estimate)`` of eager ``interpolate(..., throw=False)`` with the
+    default estimators (float32's PrecisionWarning silenced: known for slow motions)."""
+    import warnings
+
+    import jaxmotion as jm
+    from jaxmotion import _interpolate
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jm.PrecisionWarning)
+        prepared = _interpolate.prepare_inputs(pos, quat, tangents, None, mid_tangents, throw=False)
+        return (prepared[0], *_interpolate._stage_inputs(*prepared, jm.BesselPositions(), jm.ProjectedBessel()))
+
+
 def exact_default_inputs(quaternions) -> tuple[list, list]:
     """The default inputs of the rotation step in 50 digits, from float quaternions
     ``(n, 4)`` (n >= 5, all finite) as given: unit, sign-aligned Q_j and the ProjectedBessel

@@ -7,12 +7,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import SmoothMotion, exact_pair, qexp
+from helpers import SmoothMotion, exact_pair, qexp, stage_inputs
 
 import jaxmotion as jm
 from jaxmotion import PairStatus, _interpolate, _native
-
-ESTIMATORS = (jm.BesselPositions(), jm.ProjectedBessel())
 
 
 def test_the_kernel_is_built():
@@ -47,17 +45,18 @@ def _every_kind(n=9, seed=0):
     return pos, quats, dp
 
 
-def _stages(pos, quat, **tangents):
-    """The pure-JAX eager construction and the kernel's, on the same complete inputs."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", jm.PrecisionWarning)  # float32 on the slow motions: known
-        prepared = _interpolate.prepare_inputs(pos, quat, tangents.get("tangents"), None,
-                                               tangents.get("mid_tangents"), throw=False)
-    inputs = (prepared[0], *_interpolate._stage_inputs(*prepared, *ESTIMATORS))
+def _stage_motion(inputs) -> dict:
+    """The Motion's fields from the pure-JAX pair and motion stages on complete inputs."""
     fields = _interpolate._stage_pairs(inputs[1], inputs[3])
     qc, wc, adm, status = _interpolate._stage_motion(fields, *inputs)
-    xla = dict(quat_control=qc, numerator_control=wc, rho1=fields[12], sigma0=fields[13], sigma2=fields[14],
-               lam1=fields[15], admissible=adm, status=status)
+    return dict(quat_control=qc, numerator_control=wc, rho1=fields[12], sigma0=fields[13], sigma2=fields[14],
+                lam1=fields[15], admissible=adm, status=status)
+
+
+def _stages(pos, quat, **tangents):
+    """The pure-JAX eager construction and the kernel's, on the same complete inputs."""
+    inputs = stage_inputs(pos, quat, tangents.get("tangents"), tangents.get("mid_tangents"))
+    xla = _stage_motion(inputs)
     native = _native.construct(*inputs)
     return xla, {name: getattr(native, name) for name in xla}, (inputs[1], inputs[3])
 
@@ -148,14 +147,8 @@ def test_the_kernel_with_its_own_estimates_matches_the_stages(dtype, n, count):
     stages. Batches of 6 motions of m = 1 .. 20 pairs: packs of 4 or 8 pairs that cross
     motions, and partial last packs."""
     pos, quat = _raw_poses(dtype, n, count, seed=n)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", jm.PrecisionWarning)
-        prepared = _interpolate.prepare_inputs(pos, quat, None, None, None, throw=False)
-        inputs = (prepared[0], *_interpolate._stage_inputs(*prepared, *ESTIMATORS))
-    fields = _interpolate._stage_pairs(inputs[1], inputs[3])
-    qc, wc, adm, status = _interpolate._stage_motion(fields, *inputs)
-    xla = dict(quat_control=qc, numerator_control=wc, rho1=fields[12], sigma0=fields[13], sigma2=fields[14],
-               lam1=fields[15], admissible=adm, status=status)
+    inputs = stage_inputs(pos, quat)
+    xla = _stage_motion(inputs)
     motion = _native.construct_estimated(jnp.asarray(pos), jnp.asarray(quat))
     native = {name: getattr(motion, name) for name in xla}
     status = np.asarray(xla["status"])

@@ -9,7 +9,7 @@ import warnings
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import SmoothMotion, exact_default_inputs, exact_pair, qexp, qmul
+from helpers import SmoothMotion, exact_default_inputs, exact_pair, qexp, qmul, stage_inputs
 
 import jaxmotion as jm
 from jaxmotion import _interpolate, _native
@@ -65,9 +65,7 @@ def test_float64_error_follows_the_documented_law():
     inputs enters. Both implementations of the step: the compiled kernel and the stages."""
     for h in (0.1, 0.01):
         p, q = _data(h, motions=5)
-        prepared = _interpolate.prepare_inputs(p.astype(np.float64), q.astype(np.float64), None, None, None,
-                                               throw=False)
-        inputs = (prepared[0], *_interpolate._stage_inputs(*prepared, jm.BesselPositions(), jm.ProjectedBessel()))
+        inputs = stage_inputs(p.astype(np.float64), q.astype(np.float64))
         qa, u_even = np.asarray(inputs[1]), np.asarray(inputs[3])
         fields = _interpolate._stage_pairs(inputs[1], inputs[3])
         paths = {"stages": np.stack([np.asarray(fields[12 + i]) for i in range(4)], -1)}
