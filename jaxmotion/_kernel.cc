@@ -19,7 +19,7 @@
 //   out: quat_control (B, 2m, 3, 4), numerator_control (B, 2m, 5, 3), rho1, sigma0,
 //        sigma2, lam1 (B, m), admissible (B, m) bool, status (B, m) int8 (PairStatus).
 //   construct_estimated: in pos (B, n, 3), quat (B, n, 4) of any norm and sign; out the
-//        same, then its scratch qhat (B, n, 4), flip (B, n) int8, ghost (B, 2, 7).
+//        same, then its scratch qhat (B, n, 4), sign (B, n), ghost (B, 2, 7).
 #include <Python.h>
 
 #include <algorithm>
@@ -27,7 +27,9 @@
 #include <condition_variable>
 #include <cstdint>
 #include <limits>
+#include <cstring>
 #include <mutex>
+#include <utility>
 
 #if defined(__linux__)
 #include <sys/mman.h>
@@ -104,12 +106,105 @@ struct Lanes {
     const M e = splat_mask(Packs<E>::kExpMask);
     return ((M)a & e) != e;
   }
+  // Whether every one of K packs is finite, per lane: x * 0 is 0 for finite x and NaN for
+  // inf or NaN, so one multiply-add a number (two chains) and one compare at the end.
+  template <int K>
+  static JM_INLINE M all_finite(const P* v) {
+    const P zero = splat(E(0));
+    P a = zero, b = zero;
+    for (int i = 0; i + 1 < K; i += 2) a = a + v[i] * zero, b = b + v[i + 1] * zero;
+    if constexpr (K % 2 == 1) a = a + v[K - 1] * zero;
+    a = a + b;
+    return a == a;
+  }
   static JM_INLINE P max(P a, P b) { return sel(a < b, b, a); }  // std::max(a, b)
   static JM_INLINE P sqrt(P a) {  // vectorised by the compiler (-fno-math-errno)
     P r;
     for (int l = 0; l < W; ++l) r[l] = __builtin_sqrt(a[l]);
     return r;
   }
+
+  // a[c][l] <-> a[l][c]: W packs as a W x W block, transposed in place. log2(W) stages; the
+  // stage of distance d swaps bit d of the row and column indices (one interleave or lane
+  // permute each on AVX2). This is how the loop turns rows of memory into packs and back.
+  static JM_INLINE void transpose(P* a) {
+#if defined(__GNUC__) && !defined(__clang__)
+    stage<1>(a);
+    stage<2>(a);
+    if constexpr (W > 4) stage<4>(a);
+#else
+    P t[W];
+    for (int c = 0; c < W; ++c)
+      for (int l = 0; l < W; ++l) t[l][c] = a[c][l];
+    for (int l = 0; l < W; ++l) a[l] = t[l];
+#endif
+  }
+  // Lane l's D consecutive numbers at rows[l], for each l, as D packs (out[c][l] = rows[l][c]),
+  // W numbers of each row at a time (block b; unrolled at compile time).
+  template <int D, int b = 0>
+  static JM_INLINE void load_rows(const E* const* rows, P* out) {
+    if constexpr (b < D) {
+      constexpr int k = std::min(W, D - b);
+      P t[W];
+      for (int l = 0; l < W; ++l) {
+        if constexpr (k == W) {
+          t[l] = load(rows[l] + b);
+        } else {
+          t[l] = splat(E(0));
+          for (int c = 0; c < k; ++c) t[l][c] = rows[l][b + c];
+        }
+      }
+      transpose(t);
+      for (int c = 0; c < k; ++c) out[b + c] = t[c];
+      load_rows<D, b + W>(rows, out);
+    }
+  }
+  // The inverse: packs in[0..D) to lane l's D consecutive numbers at rows[l].
+  template <int D, int b = 0>
+  static JM_INLINE void store_rows(const P* in, E* const* rows) {
+    if constexpr (b < D) {
+      constexpr int k = std::min(W, D - b);
+      P t[W];
+      for (int c = 0; c < W; ++c) t[c] = c < k ? in[b + c] : splat(E(0));
+      transpose(t);
+      for (int l = 0; l < W; ++l) {
+        if constexpr (k == W) {
+          store(rows[l] + b, t[l]);
+        } else {
+          for (int c = 0; c < k; ++c) rows[l][b + c] = t[l][c];
+        }
+      }
+      store_rows<D, b + W>(in, rows);
+    }
+  }
+  // {x, a[0], ..., a[W-2]}: each lane's neighbour before it, x before lane 0.
+  static JM_INLINE P shift_in(P a, E x) {
+    P r;
+    r[0] = x;
+    for (int l = 1; l < W; ++l) r[l] = a[l - 1];
+    return r;
+  }
+  // W consecutive numbers at any (element-aligned) address.
+  typedef E Unaligned __attribute__((vector_size(sizeof(P)), aligned(alignof(E)), may_alias));
+  static JM_INLINE P load(const E* src) { return P(*reinterpret_cast<const Unaligned*>(src)); }
+  static JM_INLINE void store(E* dst, P v) { *reinterpret_cast<Unaligned*>(dst) = Unaligned(v); }
+
+ private:
+#if defined(__GNUC__) && !defined(__clang__)
+  template <int d, int... j>
+  static JM_INLINE void stage(P* a, std::integer_sequence<int, j...>) {
+    const M lo = {I((j & d) ? W + j - d : j)...}, hi = {I((j & d) ? W + j : j + d)...};
+    for (int i = 0; i < W; ++i) {
+      if (i & d) continue;
+      const P x = __builtin_shuffle(a[i], a[i + d], lo), y = __builtin_shuffle(a[i], a[i + d], hi);
+      a[i] = x, a[i + d] = y;
+    }
+  }
+  template <int d>
+  static JM_INLINE void stage(P* a) {
+    stage<d>(a, std::make_integer_sequence<int, W>());
+  }
+#endif
 };
 template <>
 JM_INLINE Lanes<float>::P Lanes<float>::sqrt(P a) {
@@ -172,10 +267,9 @@ JM_INLINE Pair<E> solve_pair(const V4<typename Lanes<E>::P>& Q0, const V4<typena
   auto inv_norm = [&](P sq) { return L::sel(sq > zero, one / L::sqrt(sq), zero); };  // _pair._inv_norm
   auto safe_div = [&](P num, P den, M ok) { return L::sel(ok, num / den, zero); };   // _pair._safe_div
 
-  M finite = L::all();
-  for (int i = 0; i < 4; ++i)
-    finite = finite & L::isfinite(Q0[i]) & L::isfinite(Q1[i]) & L::isfinite(Q2[i]) & L::isfinite(U0[i]) &
-             L::isfinite(U2[i]);
+  const P inputs[20] = {Q0[0], Q0[1], Q0[2], Q0[3], Q1[0], Q1[1], Q1[2], Q1[3], Q2[0], Q2[1],
+                        Q2[2], Q2[3], U0[0], U0[1], U0[2], U0[3], U2[0], U2[1], U2[2], U2[3]};
+  const M finite = L::template all_finite<20>(inputs);
   const P n_u0 = norm_of_sq(dot4(U0, U0)), n_u2 = norm_of_sq(dot4(U2, U2));
   const V4<P> d20 = sub(Q2, Q0), d10 = sub(Q1, Q0);
 
@@ -315,11 +409,12 @@ struct Job {
   // Complete inputs (construct): pos, unit sign-aligned quat, t_even, u_even, t_mid, u_mid.
   const T *pos, *quat, *t_even, *u_even, *t_mid, *u_mid;
   // Raw inputs (construct_estimated): pos and quat as given, and the scratch of the first
-  // phases: qhat (B, n, 4) the unit quaternions, flip (B, n) 1 where the aligned one is
-  // -qhat, ghost (B, 2, 7) the extrapolated poses (quaternion, position) before and after.
+  // phases: qhat (B, n, 4) the unit quaternions, sign (B, n) -1 where the aligned one is
+  // -qhat, else 1, ghost (B, 2, 7) the extrapolated poses (quaternion, position) before
+  // and after.
   T zero_norm;
   T* qhat;
-  int8_t* flip;
+  T* sign;
   T* ghost;
   T *quat_control, *numerator_control, *rho1, *sigma0, *sigma2, *lam1;
   bool* admissible;
@@ -334,21 +429,17 @@ struct PackInputs {
   P C0[3], C1[3], C2[3], t0[3], t2[3], t_mid[3];
 };
 
-template <typename E>
-JM_INLINE typename Lanes<E>::P gather(const E* const* base, int offset) {
-  typename Lanes<E>::P r;
-  for (int l = 0; l < Lanes<E>::W; ++l) r[l] = base[l][offset];
-  return r;
-}
-
 // construct: the inputs of pairs idx[0..W) from the complete arrays.
 template <typename E>
-JM_INLINE PackInputs<E> load_given(const Job<E>& job, const int64_t* idx) {
-  constexpr int W = Lanes<E>::W;
+JM_INLINE PackInputs<E> load_given(const Job<E>& job, const int64_t* idx, const int64_t* motion,
+                                   const int64_t* within) {
+  using L = Lanes<E>;
+  using P = typename L::P;
+  constexpr int W = L::W;
   const int64_t m = job.m, n = 2 * m + 1;
   const E *q[W], *C[W], *u[W], *t[W], *tm[W], *um[W];
   for (int l = 0; l < W; ++l) {
-    const int64_t i = idx[l], b = i / m, k = i - b * m;
+    const int64_t i = idx[l], b = motion[l], k = within[l];
     q[l] = job.quat + (b * n + 2 * k) * 4;
     C[l] = job.pos + (b * n + 2 * k) * 3;
     u[l] = job.u_even + (b * (m + 1) + k) * 4;
@@ -357,14 +448,20 @@ JM_INLINE PackInputs<E> load_given(const Job<E>& job, const int64_t* idx) {
     um[l] = job.u_mid + i * 4;
   }
   PackInputs<E> in;
+  P qs[12], Cs[9], us[8], ts[6];  // poses 2k .. 2k+2, and the tangent data at 2k, 2k+2
+  L::template load_rows<12>(q, qs);
+  L::template load_rows<9>(C, Cs);
+  L::template load_rows<8>(u, us);
+  L::template load_rows<6>(t, ts);
+  L::template load_rows<3>(tm, in.t_mid);
+  if (!job.given_mid) L::template load_rows<4>(um, in.U_mid.x);
   for (int c = 0; c < 4; ++c) {
-    in.Q0[c] = gather(q, c), in.Q1[c] = gather(q, 4 + c), in.Q2[c] = gather(q, 8 + c);
-    in.U0[c] = gather(u, c), in.U2[c] = gather(u, 4 + c);
-    if (!job.given_mid) in.U_mid[c] = gather(um, c);
+    in.Q0[c] = qs[c], in.Q1[c] = qs[4 + c], in.Q2[c] = qs[8 + c];
+    in.U0[c] = us[c], in.U2[c] = us[4 + c];
   }
   for (int c = 0; c < 3; ++c) {
-    in.C0[c] = gather(C, c), in.C1[c] = gather(C, 3 + c), in.C2[c] = gather(C, 6 + c);
-    in.t0[c] = gather(t, c), in.t2[c] = gather(t, 3 + c), in.t_mid[c] = gather(tm, c);
+    in.C0[c] = Cs[c], in.C1[c] = Cs[3 + c], in.C2[c] = Cs[6 + c];
+    in.t0[c] = ts[c], in.t2[c] = ts[3 + c];
   }
   return in;
 }
@@ -377,14 +474,12 @@ JM_INLINE void bessel_at(const typename Lanes<E>::P (*x)[D], int w, typename Lan
   using P = typename L::P;
   using M = typename L::M;
   P central[D], forward[D], backward[D];
-  M ok_c = L::all(), ok_f = L::all();
   for (int c = 0; c < D; ++c) {
     central[c] = E(0.5) * (x[w + 1][c] - x[w - 1][c]);
     forward[c] = E(0.5) * (E(-3) * x[w][c] + E(4) * x[w + 1][c] - x[w + 2][c]);
     backward[c] = E(0.5) * (E(3) * x[w][c] - E(4) * x[w - 1][c] + x[w - 2][c]);
-    ok_c = ok_c & L::isfinite(central[c]);
-    ok_f = ok_f & L::isfinite(forward[c]);
   }
+  const M ok_c = L::template all_finite<D>(central), ok_f = L::template all_finite<D>(forward);
   for (int c = 0; c < D; ++c) out[c] = L::sel(ok_c, central[c], L::sel(ok_f, forward[c], backward[c]));
 }
 
@@ -392,7 +487,7 @@ JM_INLINE void bessel_at(const typename Lanes<E>::P (*x)[D], int w, typename Lan
 // each lane's pair (the rows _estimate._stencil reads: ghosts at -1 and n, NaN beyond),
 // then BesselPositions and ProjectedBessel at 2k, 2k+1, 2k+2.
 template <typename E>
-JM_INLINE PackInputs<E> load_estimated(const Job<E>& job, const int64_t* idx) {
+JM_INLINE PackInputs<E> load_estimated(const Job<E>& job, const int64_t* motion, const int64_t* within) {
   using L = Lanes<E>;
   using P = typename L::P;
   constexpr int W = L::W;
@@ -400,23 +495,35 @@ JM_INLINE PackInputs<E> load_estimated(const Job<E>& job, const int64_t* idx) {
   int64_t first[W], row0[W];  // the lane's motion's first pose, its window's first row
   bool interior = true;
   for (int l = 0; l < W; ++l) {
-    const int64_t b = idx[l] / m, k = idx[l] - b * m;
+    const int64_t b = motion[l], k = within[l];
     first[l] = b * n, row0[l] = 2 * k - 2;
     interior = interior & (row0[l] >= 0) & (row0[l] + 6 <= n - 1);
   }
   P qw[7][4], cw[7][3];
-  for (int w = 0; w < 7; ++w) {
-    const E *qh[W], *c[W];
-    E sign[W];
+  if (interior) {  // each lane's 7 rows are consecutive poses of its motion
+    const E *qh[W], *c[W], *sg[W];
     for (int l = 0; l < W; ++l) {
-      const int64_t r = std::min<int64_t>(std::max<int64_t>(row0[l] + w, 0), n - 1) + first[l];
-      qh[l] = job.qhat + r * 4, c[l] = job.pos + r * 3, sign[l] = job.flip[r] ? E(-1) : E(1);
+      const int64_t r = first[l] + row0[l];
+      qh[l] = job.qhat + r * 4, c[l] = job.pos + r * 3, sg[l] = job.sign + r;
     }
-    P s;
-    for (int l = 0; l < W; ++l) s[l] = sign[l];
-    for (int i = 0; i < 4; ++i) qw[w][i] = s * gather(qh, i);  // exact: a sign
-    for (int i = 0; i < 3; ++i) cw[w][i] = gather(c, i);
-    if (!interior) {  // the two pairs at each end of a motion: ghosts and NaN pads
+    P s[7];
+    L::template load_rows<28>(qh, &qw[0][0]);
+    L::template load_rows<21>(c, &cw[0][0]);
+    L::template load_rows<7>(sg, s);
+    for (int w = 0; w < 7; ++w)
+      for (int i = 0; i < 4; ++i) qw[w][i] = s[w] * qw[w][i];  // exact: a sign
+  } else {  // the two pairs at each end of a motion: rows clamped, then ghosts and NaN pads
+    for (int w = 0; w < 7; ++w) {
+      const E *qh[W], *c[W], *sg[W];
+      for (int l = 0; l < W; ++l) {
+        const int64_t r = std::min<int64_t>(std::max<int64_t>(row0[l] + w, 0), n - 1) + first[l];
+        qh[l] = job.qhat + r * 4, c[l] = job.pos + r * 3, sg[l] = job.sign + r;
+      }
+      P s;
+      L::template load_rows<4>(qh, qw[w]);
+      L::template load_rows<3>(c, cw[w]);
+      L::template load_rows<1>(sg, &s);
+      for (int i = 0; i < 4; ++i) qw[w][i] = s * qw[w][i];
       for (int l = 0; l < W; ++l) {
         const int64_t r = row0[l] + w;
         if (r >= 0 && r < n) continue;
@@ -455,11 +562,19 @@ JM_INLINE void run_pairs_body(const Job<E>& job, int64_t lo, int64_t hi) {
   const E four_eps = E(4) * std::numeric_limits<E>::epsilon();
   const E reg = job.tol_c * job.tol_c;
   const P zero = L::splat(E(0)), one = L::splat(E(1));
+  const int64_t m = job.m;
+  int64_t b0 = lo / m, k0 = lo - b0 * m;  // pair i0's motion and its index there
   for (int64_t i0 = lo; i0 < hi; i0 += W) {
     const int owned = int(std::min<int64_t>(W, hi - i0));
-    int64_t idx[W];
-    for (int l = 0; l < W; ++l) idx[l] = i0 + std::min(l, owned - 1);
-    const PackInputs<E> in = kEstimated ? load_estimated(job, idx) : load_given(job, idx);
+    int64_t idx[W], motion[W], within[W];  // each lane's pair: flat, its motion, its index there
+    for (int l = 0; l < W; ++l) {
+      const int d = std::min(l, owned - 1);
+      int64_t b = b0, k = k0 + d;
+      while (k >= m) k -= m, ++b;
+      idx[l] = i0 + d, motion[l] = b, within[l] = k;
+    }
+    for (k0 += W; k0 >= m;) k0 -= m, ++b0;
+    const PackInputs<E> in = kEstimated ? load_estimated(job, motion, within) : load_given(job, idx, motion, within);
     const V4<P>&Q0 = in.Q0, &Q1 = in.Q1, &Q2 = in.Q2;
     const Pair<E> p = solve_pair<E>(Q0, Q1, Q2, in.U0, in.U2, job.tol, job.tol_c);
 
@@ -488,9 +603,7 @@ JM_INLINE void run_pairs_body(const Job<E>& job, int64_t lo, int64_t hi) {
     numerator<E>(p.mid, p.q12, Q2, in.C1, in.C2, d1, d2, wc + 15);
 
     // _flagged_motion: repeated poses, then non-finite control points.
-    M finite = L::all();
-    for (int c = 0; c < 24; ++c) finite = finite & L::isfinite(qc[c]);
-    for (int c = 0; c < 30; ++c) finite = finite & L::isfinite(wc[c]);
+    const M finite = L::template all_finite<24>(qc) & L::template all_finite<30>(wc);
     M rep0 = (in.C0[0] == in.C1[0]) & (in.C0[1] == in.C1[1]) & (in.C0[2] == in.C1[2]);
     M rep1 = (in.C1[0] == in.C2[0]) & (in.C1[1] == in.C2[1]) & (in.C1[2] == in.C2[2]);
     for (int c = 0; c < 4; ++c) {
@@ -499,6 +612,17 @@ JM_INLINE void run_pairs_body(const Job<E>& job, int64_t lo, int64_t hi) {
     }
     M s = L::sel(rep0 | rep1, L::splat_mask(kRepeated), p.code);
     s = L::sel(finite, s, L::splat_mask(kNonfinite));
+    if (owned == W) {  // a full pack: W consecutive pairs, their rows of memory transposed
+      E *qo[W], *wo[W];
+      for (int l = 0; l < W; ++l)
+        qo[l] = job.quat_control + (i0 + l) * 24, wo[l] = job.numerator_control + (i0 + l) * 30;
+      L::template store_rows<24>(qc, qo);
+      L::template store_rows<30>(wc, wo);
+      L::store(job.rho1 + i0, p.rho), L::store(job.sigma0 + i0, p.sigma0);
+      L::store(job.sigma2 + i0, p.sigma2), L::store(job.lam1 + i0, p.lam);
+      for (int l = 0; l < W; ++l) job.status[i0 + l] = int8_t(s[l]), job.admissible[i0 + l] = s[l] <= kInSubspace;
+      continue;
+    }
     for (int l = 0; l < owned; ++l) {
       const int64_t i = i0 + l;
       E* qo = job.quat_control + i * 24;
@@ -512,17 +636,16 @@ JM_INLINE void run_pairs_body(const Job<E>& job, int64_t lo, int64_t hi) {
   }
 }
 
-// _quaternion.align_quaternions, first half, for poses [lo, hi) of the flattened (B, n)
-// batch: qhat = q / |q| (the norm after scaling by the largest component; NaN below
-// zero_norm), and flip = 1 where qhat_j . qhat_{j-1} < 0 (j > 0 in its motion).
-// The unit quaternions of W rows, as align_quaternions makes them.
+// _quaternion.align_quaternions, first half: the unit quaternions of W rows, as
+// align_quaternions makes them (the norm after scaling by the largest component; NaN below
+// zero_norm).
 template <typename E>
 JM_INLINE void unit_pack(const E* const* rows, E zero_norm, typename Lanes<E>::P* out) {
   using L = Lanes<E>;
   using P = typename L::P;
   const P zero = L::splat(E(0)), one = L::splat(E(1)), nan = L::splat(std::numeric_limits<E>::quiet_NaN());
   P q[4];
-  for (int c = 0; c < 4; ++c) q[c] = gather(rows, c);
+  L::template load_rows<4>(rows, q);
   P big = L::abs(q[0]);
   for (int c = 1; c < 4; ++c) {
     const P a = L::abs(q[c]);
@@ -536,50 +659,70 @@ JM_INLINE void unit_pack(const E* const* rows, E zero_norm, typename Lanes<E>::P
   for (int c = 0; c < 4; ++c) out[c] = out[c] * f;
 }
 
+// Poses [lo, hi) of the flattened (B, n) batch, W at a time: qhat, and sign = -1 where
+// qhat_j . qhat_{j-1} < 0 (j > 0 in its motion), else 1 (the flips; run_signs makes them
+// the running sign).
 template <typename E>
 JM_INLINE void run_unit_body(const Job<E>& job, int64_t lo, int64_t hi) {
-  using P = typename Lanes<E>::P;
-  constexpr int W = Lanes<E>::W;
+  using L = Lanes<E>;
+  using P = typename L::P;
+  using M = typename L::M;
+  constexpr int W = L::W;
   const int64_t n = 2 * job.m + 1;
-  for (int64_t j0 = lo; j0 < hi; j0 += W) {  // W poses a step
-    const int owned = int(std::min<int64_t>(W, hi - j0));
-    const E* rows[W];
-    for (int l = 0; l < W; ++l) rows[l] = job.quat + (j0 + std::min(l, owned - 1)) * 4;
-    P u[4];
-    unit_pack(rows, job.zero_norm, u);
-    for (int l = 0; l < owned; ++l)
-      for (int c = 0; c < 4; ++c) job.qhat[(j0 + l) * 4 + c] = u[c][l];
-  }
-  // flip_j = 1 where qhat_j . qhat_{j-1} < 0; pose lo - 1 belongs to another task, so it
-  // is computed again here by the same code (the same number).
+  // The unit quaternion of pose lo - 1, which belongs to another task: computed again here
+  // by the same code (the same number).
   E prev[4] = {E(0), E(0), E(0), E(0)};
-  if (lo % n != 0) {
+  int64_t j_in_motion = lo % n;
+  if (j_in_motion != 0) {
     const E* rows[W];
     for (int l = 0; l < W; ++l) rows[l] = job.quat + (lo - 1) * 4;
     P u[4];
     unit_pack(rows, job.zero_norm, u);
     for (int c = 0; c < 4; ++c) prev[c] = u[c][0];
   }
-  for (int64_t j = lo; j < hi; ++j) {
-    const E* u = job.qhat + j * 4;
-    const E d = u[0] * prev[0] + u[1] * prev[1] + u[2] * prev[2] + u[3] * prev[3];
-    job.flip[j] = (j % n != 0) && d < E(0);
-    for (int c = 0; c < 4; ++c) prev[c] = u[c];
+  for (int64_t j0 = lo; j0 < hi; j0 += W) {
+    const int owned = int(std::min<int64_t>(W, hi - j0));
+    const E* rows[W];
+    E* out[W];
+    M first;  // lanes at the first pose of a motion
+    for (int l = 0; l < W; ++l) {
+      rows[l] = job.quat + (j0 + std::min(l, owned - 1)) * 4, out[l] = job.qhat + (j0 + l) * 4;
+      int64_t j = j_in_motion + l;
+      while (j >= n) j -= n;
+      first[l] = j == 0 ? -1 : 0;
+    }
+    j_in_motion = (j_in_motion + W) % n;
+    P u[4], d = L::splat(E(0));
+    unit_pack(rows, job.zero_norm, u);
+    for (int c = 0; c < 4; ++c) d += u[c] * L::shift_in(u[c], prev[c]);  // with the pose before
+    const P sign = L::sel(~first & (d < L::splat(E(0))), L::splat(E(-1)), L::splat(E(1)));
+    if (owned == W) {
+      L::template store_rows<4>(u, out);
+      L::store(job.sign + j0, sign);
+    } else {
+      for (int l = 0; l < owned; ++l) {
+        for (int c = 0; c < 4; ++c) out[l][c] = u[c][l];
+        job.sign[j0 + l] = sign[l];
+      }
+    }
+    for (int c = 0; c < 4; ++c) prev[c] = u[c][W - 1];
   }
 }
 
-// Second half, motions [lo, hi): the running product of the flips (as a parity), then
-// the ghosts of _estimate._ghosts from the aligned end poses.
+// Second half, motions [lo, hi): the running product of the flips, then the ghosts of
+// _estimate._ghosts from the aligned end poses.
 template <typename E>
 void run_signs(const Job<E>& job, int64_t lo, int64_t hi) {
   const int64_t n = 2 * job.m + 1;
   for (int64_t b = lo; b < hi; ++b) {
-    int8_t* f = job.flip + b * n;
-    int8_t parity = 0;
-    for (int64_t j = 0; j < n; ++j) f[j] = parity = parity ^ f[j];
+    E* f = job.sign + b * n;
+    bool negative = false;
+    for (int64_t j = 0; j < n; ++j) {
+      negative = negative != (f[j] < E(0));
+      f[j] = negative ? E(-1) : E(1);
+    }
     auto x = [&](int64_t j, int c) {  // aligned pose j: quaternion (c < 4), position (c >= 4)
-      const E v = c < 4 ? job.qhat[(b * n + j) * 4 + c] : job.pos[(b * n + j) * 3 + c - 4];
-      return (c < 4 && f[j]) ? -v : v;
+      return c < 4 ? f[j] * job.qhat[(b * n + j) * 4 + c] : job.pos[(b * n + j) * 3 + c - 4];  // exact: a sign
     };
     E* g = job.ghost + b * 14;
     for (int c = 0; c < 7; ++c) {
@@ -739,7 +882,7 @@ template <ffi::DataType D>
 ffi::Error construct_estimated(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Buffer<D> quat, double zero_norm,
                                Out<D> quat_control, Out<D> numerator_control, Out<D> rho1, Out<D> sigma0,
                                Out<D> sigma2, Out<D> lam1, Out<ffi::PRED> admissible, Out<ffi::S8> status,
-                               Out<D> qhat, Out<ffi::S8> flip, Out<D> ghost) {
+                               Out<D> qhat, Out<D> sign, Out<D> ghost) {
   using T = ffi::NativeType<D>;
   Job<T> job{};
   int64_t total = 0;
@@ -748,12 +891,12 @@ ffi::Error construct_estimated(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Bu
   if (err.failure() || total == 0) return err;
   const int64_t m = job.m, n = 2 * m + 1, motions = total / m;
   if (pos.element_count() != motions * n * 3 || quat.element_count() != motions * n * 4 ||
-      qhat->element_count() != motions * n * 4 || flip->element_count() != motions * n ||
+      qhat->element_count() != motions * n * 4 || sign->element_count() != motions * n ||
       ghost->element_count() != motions * 14)
     return ffi::Error::InvalidArgument("jaxmotion construct_estimated: inconsistent sizes");
   job.given_mid = false, job.zero_norm = T(zero_norm);
   job.pos = pos.typed_data(), job.quat = quat.typed_data();
-  job.qhat = qhat->typed_data(), job.flip = flip->typed_data(), job.ghost = ghost->typed_data();
+  job.qhat = qhat->typed_data(), job.sign = sign->typed_data(), job.ghost = ghost->typed_data();
   advise_huge_pages(job.qhat, size_t(motions * n) * 4 * sizeof(T));
   parallel_for(motions * n, 2 * kMinPairsPerTask, pool, [&](int64_t lo, int64_t hi) { run_unit<T>(job, lo, hi); });
   parallel_for(motions, 64, pool, [&](int64_t lo, int64_t hi) { run_signs<T>(job, lo, hi); });
@@ -791,7 +934,7 @@ ffi::Error construct_estimated(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Bu
       .Arg<ffi::Buffer<D>>()                                                                                        \
       .Attr<double>("zero_norm") JM_BIND_OUTPUTS(D)                                                                 \
       .Ret<ffi::Buffer<D>>()                                                                                        \
-      .Ret<ffi::Buffer<ffi::S8>>()                                                                                  \
+      .Ret<ffi::Buffer<D>>()                                                                                        \
       .Ret<ffi::Buffer<D>>()
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxmotion_construct_f64, construct<ffi::F64>, JM_BIND(ffi::F64));

@@ -126,9 +126,9 @@ def _field_shapes(batch: tuple, m: int, dtype) -> tuple:
 @jax.jit
 def _construct_estimated(pos, quat) -> tuple:
     batch, n, dtype = pos.shape[:-2], pos.shape[-2], pos.dtype
-    scratch = (  # the kernel's own: unit quaternions, flips, ghost poses
+    scratch = (  # the kernel's own: unit quaternions, their signs, ghost poses
         jax.ShapeDtypeStruct(batch + (n, 4), dtype),
-        jax.ShapeDtypeStruct(batch + (n,), jnp.int8),
+        jax.ShapeDtypeStruct(batch + (n,), dtype),
         jax.ShapeDtypeStruct(batch + (2, 7), dtype),
     )
     shapes = _field_shapes(batch, (n - 1) // 2, dtype) + scratch
