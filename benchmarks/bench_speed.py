@@ -18,7 +18,9 @@ medians; compile time reported apart, never included):
 - vs the paper's QR route for the pair step written straightforwardly in NumPy (batched
   ``np.linalg.qr`` / ``det``; rotation parameters only, so it does less work than ours);
 - vs scipy ``RotationSpline`` built on the same 2N+1 key rotations (rotations only; ours
-  builds full rigid motions);
+  builds full rigid motions), the two calls interleaved with each other (``x/key``); ``row``
+  divides by our time in the row above instead, where the calls between ours allocate
+  gigabytes (the stages, one program) and ours then faults its outputs in afresh;
 - evaluation: positions + quaternions at 2N samples (jitted) vs ``RotationSpline(t)``
   (rotations only), samples per second;
 - peak memory: XLA's buffer assignment (temporaries) of the largest stage and of the
@@ -149,7 +151,7 @@ def run(sizes, dtypes, results):
         print(f"\n{np.dtype(dtype).name}")
         print(f"{'pairs N':>9} {'compile s':>9} {'build ms':>9} {'copy ms':>8} {'/copy':>6} {'warm ms':>8} "
               f"{'/warm':>6} {'Mpairs/s':>8} {'checked':>7} {'tangents':>8} {'stages':>7} {'1-prog':>7} "
-              f"{'numpyQR ms':>10} {'x':>6} {'scipy ms':>9} {'x/key':>6} "
+              f"{'numpyQR ms':>10} {'x':>6} {'scipy ms':>9} {'beside':>7} {'x/key':>6} {'row':>6} "
               f"{'eval Ms/s':>9} {'scipy Ms/s':>10} {'x':>6} {'temp MB':>8} {'1-prog MB':>9}")
         for n in sizes:
             pos_np, quat_np = poses(n, dtype)
@@ -192,7 +194,12 @@ def run(sizes, dtypes, results):
 
             knots = np.arange(2 * n + 1, dtype=np.float64)
             rot = Rotation.from_quat(np.roll(q_al, -1, axis=-1))  # scipy is scalar last
-            t_sp = median_time(lambda: RotationSpline(knots, rot), repeat=3, block=lambda x: x)
+            # scipy and ours side by side, interleaved (the row above interleaves ours with
+            # calls that allocate gigabytes, whose freed memory the next call faults in again)
+            pair = side_by_side({"build": lambda: jm.interpolate(pos, quat, throw=False),
+                                 "scipy": lambda: RotationSpline(knots, rot)},
+                                rounds=3 if n >= 10**6 else 5, repeat=1)
+            t_sp, t_build_pair = pair["scipy"], pair["build"]
             ts = np.linspace(0.0, 2 * n, 2 * n, endpoint=False) + 0.37
             spline = RotationSpline(knots, rot)
             t_sp_eval = median_time(lambda: spline(ts), repeat=3, block=lambda x: x)
@@ -209,7 +216,8 @@ def run(sizes, dtypes, results):
                 "ratio_copy_stages": times["stages"] / t_copy, "one_program_s": times["program"],
                 "ratio_copy_one_program": times["program"] / t_copy,
                 "numpy_qr_s": t_np, "ratio_numpy_qr": t_np / t_build,
-                "scipy_build_s": t_sp, "ratio_scipy_build_per_key": t_sp / t_build,
+                "scipy_build_s": t_sp, "build_beside_scipy_s": t_build_pair,
+                "ratio_scipy_build_per_key": t_sp / t_build_pair, "ratio_scipy_build_per_key_row": t_sp / t_build,
                 "eval_samples": int(ts.size), "eval_s": t_eval, "scipy_eval_s": t_sp_eval,
                 "ratio_scipy_eval": t_sp_eval / t_eval, "stage_temp_bytes": stage_temp,
                 "one_program_memory_bytes": mem,
@@ -220,8 +228,9 @@ def run(sizes, dtypes, results):
                   f"{n / t_build / 1e6:>8.2f} {times['checked'] / t_copy:>7.1f} {times['tangents'] / t_copy:>8.1f} "
                   f"{times['stages'] / t_copy:>7.1f} "
                   f"{times['program'] / t_copy:>7.1f} "
-                  f"{1e3 * t_np:>10.1f} {t_np / t_build:>6.1f} {1e3 * t_sp:>9.1f} "
-                  f"{t_sp / t_build:>6.1f} {ts.size / t_eval / 1e6:>9.2f} {ts.size / t_sp_eval / 1e6:>10.3f} "
+                  f"{1e3 * t_np:>10.1f} {t_np / t_build:>6.1f} {1e3 * t_sp:>9.1f} {1e3 * t_build_pair:>7.2f} "
+                  f"{t_sp / t_build_pair:>6.1f} {t_sp / t_build:>6.1f} "
+                  f"{ts.size / t_eval / 1e6:>9.2f} {ts.size / t_sp_eval / 1e6:>10.3f} "
                   f"{t_sp_eval / t_eval:>6.1f} {stage_temp / 1e6:>8.1f} {mem.get('temp', 0) / 1e6:>9.1f}",
                   flush=True)
 

@@ -898,6 +898,7 @@ ffi::Error construct_estimated(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Bu
   job.pos = pos.typed_data(), job.quat = quat.typed_data();
   job.qhat = qhat->typed_data(), job.sign = sign->typed_data(), job.ghost = ghost->typed_data();
   advise_huge_pages(job.qhat, size_t(motions * n) * 4 * sizeof(T));
+  advise_huge_pages(job.sign, size_t(motions * n) * sizeof(T));
   parallel_for(motions * n, 2 * kMinPairsPerTask, pool, [&](int64_t lo, int64_t hi) { run_unit<T>(job, lo, hi); });
   parallel_for(motions, 64, pool, [&](int64_t lo, int64_t hi) { run_signs<T>(job, lo, hi); });
   parallel_for(total, kMinPairsPerTask, pool, [&](int64_t lo, int64_t hi) { run_pairs<T, true>(job, lo, hi); });
