@@ -20,7 +20,8 @@ medians; compile time reported apart, never included):
 - vs scipy ``RotationSpline`` built on the same 2N+1 key rotations (rotations only; ours
   builds full rigid motions), the two calls interleaved with each other (``x/key``); ``row``
   divides by our time in the row above instead, where the calls between ours allocate
-  gigabytes (the stages, one program) and ours then faults its outputs in afresh;
+  gigabytes (the stages, one program) and ours then faults its outputs in afresh, and
+  ``alone`` by ours called back to back (its outputs reuse the memory just freed);
 - evaluation: positions + quaternions at 2N samples (jitted) vs ``RotationSpline(t)``
   (rotations only), samples per second;
 - peak memory: XLA's buffer assignment (temporaries) of the largest stage and of the
@@ -152,6 +153,7 @@ def run(sizes, dtypes, results):
         print(f"{'pairs N':>9} {'compile s':>9} {'build ms':>9} {'copy ms':>8} {'/copy':>6} {'warm ms':>8} "
               f"{'/warm':>6} {'Mpairs/s':>8} {'checked':>7} {'tangents':>8} {'stages':>7} {'1-prog':>7} "
               f"{'numpyQR ms':>10} {'x':>6} {'scipy ms':>9} {'beside':>7} {'x/key':>6} {'row':>6} "
+              f"{'alone':>7} {'x':>6} "
               f"{'eval Ms/s':>9} {'scipy Ms/s':>10} {'x':>6} {'temp MB':>8} {'1-prog MB':>9}")
         for n in sizes:
             pos_np, quat_np = poses(n, dtype)
@@ -184,6 +186,8 @@ def run(sizes, dtypes, results):
                 "program": lambda: compiled(pos, quat),
             })
             t_build, t_copy = times["build"], times["copy"]
+            # ours called back to back: its outputs reuse the memory the previous call freed
+            t_alone = median_time(lambda: jm.interpolate(pos, quat, throw=False), repeat=7)
             compile_s = max(first_s - t_build, 0.0)
 
             # NumPy QR route on the same pairs, with our estimated quaternion tangents.
@@ -216,7 +220,8 @@ def run(sizes, dtypes, results):
                 "ratio_copy_stages": times["stages"] / t_copy, "one_program_s": times["program"],
                 "ratio_copy_one_program": times["program"] / t_copy,
                 "numpy_qr_s": t_np, "ratio_numpy_qr": t_np / t_build,
-                "scipy_build_s": t_sp, "build_beside_scipy_s": t_build_pair,
+                "scipy_build_s": t_sp, "build_beside_scipy_s": t_build_pair, "build_back_to_back_s": t_alone,
+                "ratio_scipy_build_per_key_back_to_back": t_sp / t_alone,
                 "ratio_scipy_build_per_key": t_sp / t_build_pair, "ratio_scipy_build_per_key_row": t_sp / t_build,
                 "eval_samples": int(ts.size), "eval_s": t_eval, "scipy_eval_s": t_sp_eval,
                 "ratio_scipy_eval": t_sp_eval / t_eval, "stage_temp_bytes": stage_temp,
@@ -229,7 +234,7 @@ def run(sizes, dtypes, results):
                   f"{times['stages'] / t_copy:>7.1f} "
                   f"{times['program'] / t_copy:>7.1f} "
                   f"{1e3 * t_np:>10.1f} {t_np / t_build:>6.1f} {1e3 * t_sp:>9.1f} {1e3 * t_build_pair:>7.2f} "
-                  f"{t_sp / t_build_pair:>6.1f} {t_sp / t_build:>6.1f} "
+                  f"{t_sp / t_build_pair:>6.1f} {t_sp / t_build:>6.1f} {1e3 * t_alone:>7.2f} {t_sp / t_alone:>6.1f} "
                   f"{ts.size / t_eval / 1e6:>9.2f} {ts.size / t_sp_eval / 1e6:>10.3f} "
                   f"{t_sp_eval / t_eval:>6.1f} {stage_temp / 1e6:>8.1f} {mem.get('temp', 0) / 1e6:>9.1f}",
                   flush=True)
