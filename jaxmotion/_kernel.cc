@@ -27,7 +27,6 @@
 #include <condition_variable>
 #include <cstdint>
 #include <limits>
-#include <cstring>
 #include <mutex>
 #include <utility>
 
@@ -88,7 +87,6 @@ struct Lanes {
     for (int l = 0; l < W; ++l) r[l] = x;
     return r;
   }
-  static JM_INLINE M all() { return splat_mask(I(-1)); }
   static JM_INLINE bool any(M c) {
     I r = 0;
     for (int l = 0; l < W; ++l) r |= c[l];
@@ -822,12 +820,13 @@ void parallel_for(int64_t total, int64_t min_share, ffi::ThreadPool& pool, const
 template <ffi::DataType D>
 using Out = ffi::Result<ffi::Buffer<D>>;
 
-// The outputs shared by both handlers: the batch of pairs from rho1's shape (..., m) (job.m,
-// and total pairs; nothing more is done for 0), their sizes checked, the job's output fields.
+// What both handlers share: the batch of pairs from rho1's shape (..., m) (job.m, and total
+// pairs; nothing more is done for 0), the poses pos (B, n, 3) and quat (B, n, 4) and the
+// outputs, their sizes checked, and the job's fields for them.
 template <ffi::DataType D>
-ffi::Error bind_outputs(Job<ffi::NativeType<D>>& job, int64_t& total, Out<D>& quat_control,
-                        Out<D>& numerator_control, Out<D>& rho1, Out<D>& sigma0, Out<D>& sigma2, Out<D>& lam1,
-                        Out<ffi::PRED>& admissible, Out<ffi::S8>& status) {
+ffi::Error bind_common(Job<ffi::NativeType<D>>& job, int64_t& total, ffi::Buffer<D>& pos, ffi::Buffer<D>& quat,
+                       Out<D>& quat_control, Out<D>& numerator_control, Out<D>& rho1, Out<D>& sigma0,
+                       Out<D>& sigma2, Out<D>& lam1, Out<ffi::PRED>& admissible, Out<ffi::S8>& status) {
   using T = ffi::NativeType<D>;
   const auto dims = rho1->dimensions();
   if (dims.size() < 1) return ffi::Error::InvalidArgument("rho1: expected shape (..., m)");
@@ -837,6 +836,10 @@ ffi::Error bind_outputs(Job<ffi::NativeType<D>>& job, int64_t& total, Out<D>& qu
       sigma0->element_count() != total || sigma2->element_count() != total || lam1->element_count() != total ||
       admissible->element_count() != total || status->element_count() != total)
     return ffi::Error::InvalidArgument("jaxmotion kernel: inconsistent output sizes");
+  const int64_t n = 2 * job.m + 1, motions = total / job.m;
+  if (pos.element_count() != motions * n * 3 || quat.element_count() != motions * n * 4)
+    return ffi::Error::InvalidArgument("jaxmotion kernel: inconsistent pose sizes");
+  job.pos = pos.typed_data(), job.quat = quat.typed_data();
   const T eps = std::numeric_limits<T>::epsilon();
   job.tol = T(64) * eps, job.tol_c = eps < T(1e-10) ? std::sqrt(eps) : T(32) * eps;
   job.quat_control = quat_control->typed_data(), job.numerator_control = numerator_control->typed_data();
@@ -859,17 +862,16 @@ ffi::Error construct(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Buffer<D> qu
   using T = ffi::NativeType<D>;
   Job<T> job{};
   int64_t total = 0;
-  ffi::Error err = bind_outputs<D>(job, total, quat_control, numerator_control, rho1, sigma0, sigma2, lam1, admissible,
-                                   status);
+  ffi::Error err = bind_common<D>(job, total, pos, quat, quat_control, numerator_control, rho1, sigma0, sigma2, lam1,
+                                  admissible, status);
   if (err.failure() || total == 0) return err;
-  const int64_t m = job.m, n = 2 * m + 1, motions = total / m;
-  if (pos.element_count() != motions * n * 3 || quat.element_count() != motions * n * 4 ||
-      t_even.element_count() != motions * (m + 1) * 3 || u_even.element_count() != motions * (m + 1) * 4 ||
+  const int64_t m = job.m, motions = total / m;
+  if (t_even.element_count() != motions * (m + 1) * 3 || u_even.element_count() != motions * (m + 1) * 4 ||
       t_mid.element_count() != motions * m * 3 || (!given_mid && u_mid.element_count() != motions * m * 4))
     return ffi::Error::InvalidArgument("jaxmotion construct: inconsistent input sizes");
   job.given_mid = given_mid;
-  job.pos = pos.typed_data(), job.quat = quat.typed_data(), job.t_even = t_even.typed_data();
-  job.u_even = u_even.typed_data(), job.t_mid = t_mid.typed_data(), job.u_mid = u_mid.typed_data();
+  job.t_even = t_even.typed_data(), job.u_even = u_even.typed_data();
+  job.t_mid = t_mid.typed_data(), job.u_mid = u_mid.typed_data();
   parallel_for(total, kMinPairsPerTask, pool, [&](int64_t lo, int64_t hi) { run_pairs<T, false>(job, lo, hi); });
   return ffi::Error::Success();
 }
@@ -886,16 +888,14 @@ ffi::Error construct_estimated(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Bu
   using T = ffi::NativeType<D>;
   Job<T> job{};
   int64_t total = 0;
-  ffi::Error err = bind_outputs<D>(job, total, quat_control, numerator_control, rho1, sigma0, sigma2, lam1, admissible,
-                                   status);
+  ffi::Error err = bind_common<D>(job, total, pos, quat, quat_control, numerator_control, rho1, sigma0, sigma2, lam1,
+                                  admissible, status);
   if (err.failure() || total == 0) return err;
   const int64_t m = job.m, n = 2 * m + 1, motions = total / m;
-  if (pos.element_count() != motions * n * 3 || quat.element_count() != motions * n * 4 ||
-      qhat->element_count() != motions * n * 4 || sign->element_count() != motions * n ||
+  if (qhat->element_count() != motions * n * 4 || sign->element_count() != motions * n ||
       ghost->element_count() != motions * 14)
     return ffi::Error::InvalidArgument("jaxmotion construct_estimated: inconsistent sizes");
   job.given_mid = false, job.zero_norm = T(zero_norm);
-  job.pos = pos.typed_data(), job.quat = quat.typed_data();
   job.qhat = qhat->typed_data(), job.sign = sign->typed_data(), job.ghost = ghost->typed_data();
   advise_huge_pages(job.qhat, size_t(motions * n) * 4 * sizeof(T));
   advise_huge_pages(job.sign, size_t(motions * n) * sizeof(T));
