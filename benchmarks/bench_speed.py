@@ -176,8 +176,11 @@ def run(sizes, dtypes, results):
             # tangent data at the even poses, as a user with measured derivatives passes them
             t_even = jnp.asarray(np.gradient(pos_np, axis=0)[::2])
             u_even = jnp.asarray(np.gradient(quat_np, axis=0)[::2])
+            def ours():
+                return jm.interpolate(pos, quat, throw=False)
+
             times = side_by_side({
-                "build": lambda: jm.interpolate(pos, quat, throw=False),
+                "build": ours,
                 "copy": lambda: copy(buf),
                 "warm": copy_into_warm,
                 "checked": lambda: jm.interpolate(pos, quat),
@@ -187,7 +190,7 @@ def run(sizes, dtypes, results):
             })
             t_build, t_copy = times["build"], times["copy"]
             # ours called back to back: its outputs reuse the memory the previous call freed
-            t_alone = median_time(lambda: jm.interpolate(pos, quat, throw=False), repeat=7)
+            t_alone = median_time(ours, repeat=7)
             compile_s = max(first_s - t_build, 0.0)
 
             # NumPy QR route on the same pairs, with our estimated quaternion tangents.
@@ -200,8 +203,7 @@ def run(sizes, dtypes, results):
             rot = Rotation.from_quat(np.roll(q_al, -1, axis=-1))  # scipy is scalar last
             # scipy and ours side by side, interleaved (the row above interleaves ours with
             # calls that allocate gigabytes, whose freed memory the next call faults in again)
-            pair = side_by_side({"build": lambda: jm.interpolate(pos, quat, throw=False),
-                                 "scipy": lambda: RotationSpline(knots, rot)},
+            pair = side_by_side({"build": ours, "scipy": lambda: RotationSpline(knots, rot)},
                                 rounds=3 if n >= 10**6 else 5, repeat=1)
             t_sp, t_build_pair = pair["scipy"], pair["build"]
             ts = np.linspace(0.0, 2 * n, 2 * n, endpoint=False) + 0.37
