@@ -119,14 +119,30 @@ class Motion(eqx.Module):
         return _angular_velocity(q, dq)
 
     def points(self, t: ArrayLike, body_points: ArrayLike) -> Float[Array, "*batch *t *p 3"]:
-        """Trajectories p(t) = v(t) + R(t) p̂ of body points p̂ ``(*p, 3)``."""
+        """Trajectories p(t) = v(t) + R(t) p̂ of body points p̂ ``(*p, 3)``.
+
+        For several points, one matrix product per call: the 12 numbers (R, v) of each
+        sample times a (12, 3P) matrix that holds the points, which writes the output once
+        in its final layout (a batched 3 x 3 product followed by the translation was 2-3x
+        slower; benchmarks/bench_speed.py measures it against a memory copy).
+        """
         body_points = jnp.asarray(body_points, dtype=self.quat_control.dtype)
         pshape = body_points.shape[:-1]
         flat = body_points.reshape(-1, 3)
+        count = flat.shape[0]
         v = self.position(t)
         rot = self.rotation(t)
-        moved = jnp.einsum("...ij,pj->...pi", rot, flat)
-        out = jnp.expand_dims(v, -2) + moved
+        if count == 1:  # a matrix-vector product, fused with the translation
+            out = jnp.expand_dims(v + jnp.einsum("...ij,j->...i", rot, flat[0]), -2)
+        else:
+            # out[..., 3p + i] = sum_j R[..., i, j] p̂[p, j] + v[..., i]
+            eye = jnp.eye(3, dtype=flat.dtype)
+            points = jnp.concatenate(
+                [jnp.einsum("pj,ik->ijpk", flat, eye).reshape(9, 3 * count), jnp.tile(eye, (1, count))], axis=0)
+            frame = jnp.concatenate([rot.reshape(rot.shape[:-2] + (9,)), v], axis=-1)
+            out = lax.dot_general(frame, points, (((frame.ndim - 1,), (0,)), ((), ())),
+                                  precision=lax.Precision.HIGHEST)
+            out = out.reshape(out.shape[:-1] + (count, 3))
         return out.reshape(out.shape[:-2] + pshape + (3,))
 
     # --- exact rational forms -------------------------------------------------------------

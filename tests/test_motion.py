@@ -1,5 +1,6 @@
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from helpers import SmoothMotion
 
 import jaxmotion as jm
@@ -81,6 +82,27 @@ def test_evaluation_shapes_for_parameter_arrays_and_batches():
     assert motion.angular_velocity(t).shape == (2, 3, 4, 5, 3)
     assert motion.points(t, jnp.zeros((7, 2, 3))).shape == (2, 3, 4, 5, 7, 2, 3)
     assert motion.point_bezier(jnp.zeros((7, 3))).shape == (2, 3, 7, 6, 5, 4)
+
+
+@pytest.mark.parametrize("dtype, tol", [(np.float64, 1e-13), (np.float32, 2e-6)])
+@pytest.mark.parametrize("pshape", [(1,), (2,), (5,), (2, 3), ()])
+def test_points_are_the_moved_body_points(pshape, dtype, tol):
+    """p(t) = v(t) + R(t) p̂ for each point, in NumPy from position and rotation, for one
+    point (the matrix-vector route) and several (the one matrix product), batched motions
+    and parameter arrays, in float64 and float32."""
+    rows = [_motion(seed=s, n=7, h=0.5) for s in range(2)]  # steps float32 resolves
+    p = np.stack([r[1] for r in rows]).astype(dtype)
+    q = np.stack([r[2] for r in rows]).astype(dtype)
+    motion = jm.interpolate(p, q)
+    t = jnp.asarray(np.linspace(0.05, 5.95, 12).reshape(3, 4), dtype)
+    body = np.random.default_rng(3).normal(size=pshape + (3,)).astype(dtype)
+    got = np.asarray(motion.points(t, body))
+    assert got.shape == (2, 3, 4) + pshape + (3,) and got.dtype == dtype
+    v = np.asarray(motion.position(t), np.float64)  # (2, 3, 4, 3)
+    rot = np.asarray(motion.rotation(t), np.float64)  # (2, 3, 4, 3, 3)
+    flat = body.reshape(-1, 3).astype(np.float64)
+    want = v[..., None, :] + np.einsum("...ij,pj->...pi", rot, flat)
+    np.testing.assert_allclose(got.reshape(want.shape), want, rtol=0, atol=tol * (1 + np.abs(want).max()))
 
 
 def test_motion_is_a_pytree_through_jit_and_grad():
