@@ -24,6 +24,10 @@ medians; compile time reported apart, never included):
   ``alone`` by ours called back to back (its outputs reuse the memory just freed);
 - evaluation: positions + quaternions at 2N samples (jitted) vs ``RotationSpline(t)``
   (rotations only), samples per second;
+- body-point trajectories: ``motion.points(t, corners)`` for the 8 corners of a box at the
+  same 2N samples (jitted), vs a copy of as many bytes into a fresh and into a warm buffer,
+  and vs scipy (a ``CubicSpline`` of the positions plus ``RotationSpline(t).as_matrix()``
+  applied with ``np.einsum``);
 - peak memory: XLA's buffer assignment (temporaries) of the largest stage and of the
   one-program construction, which should grow linearly in N.
 
@@ -136,7 +140,12 @@ def stages_only(pos, quat):
             os.environ["JAXMOTION_NATIVE"] = previous
 
 
+BODY = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.3, 0.3) for z in (-0.2, 0.2)])
+"""The body points of the trajectory benchmark: the 8 corners of a box."""
+
+
 def run(sizes, dtypes, results):
+    from scipy.interpolate import CubicSpline
     from scipy.spatial.transform import Rotation, RotationSpline
 
     build = jax.jit(jm.interpolate)
@@ -148,6 +157,7 @@ def run(sizes, dtypes, results):
         return motion.position(t), motion.quaternion(t)
 
     evaluate = jax.jit(evaluate)
+    points = jax.jit(lambda motion, t, body: motion.points(t, body))
     for dtype in dtypes:
         print(f"\n{np.dtype(dtype).name}")
         print(f"{'pairs N':>9} {'compile s':>9} {'build ms':>9} {'copy ms':>8} {'/copy':>6} {'warm ms':>8} "
@@ -211,6 +221,25 @@ def run(sizes, dtypes, results):
             t_sp_eval = median_time(lambda: spline(ts), repeat=3, block=lambda x: x)
             ts_j = jnp.asarray(ts, dtype)
             t_eval = median_time(evaluate, motion, ts_j)
+            # body-point trajectories: the box's 8 corners at the same 2N parameters, vs a
+            # copy of as many bytes (output, parameters, points) and vs scipy + NumPy
+            body = jnp.asarray(BODY, dtype)
+            pts_bytes = points(motion, ts_j, body).nbytes + ts_j.nbytes + body.nbytes
+            pts_buf = jnp.zeros(pts_bytes // np.dtype(dtype).itemsize, dtype)
+            pts_warm = [jnp.zeros_like(pts_buf)]
+
+            def pts_copy_into_warm():
+                pts_warm[0] = copy_warm(pts_buf, pts_warm[0])
+                return pts_warm[0]
+
+            pts = side_by_side({"points": lambda: points(motion, ts_j, body), "copy": lambda: copy(pts_buf),
+                                "warm": pts_copy_into_warm}, rounds=3 if n >= 10**6 else 5)
+            pos_spline = CubicSpline(knots, np.asarray(pos_np, np.float64))
+
+            def scipy_points():  # what a scipy user writes: a C2 spline of positions, rotation matrices
+                return pos_spline(ts)[:, None, :] + np.einsum("tij,pj->tpi", spline(ts).as_matrix(), BODY)
+
+            t_sp_pts = median_time(scipy_points, repeat=3, block=lambda x: x)
             mem = peak_bytes(compiled)
             stage_temp = stage_temp_bytes(pos, quat)
             row = {
@@ -226,7 +255,11 @@ def run(sizes, dtypes, results):
                 "ratio_scipy_build_per_key_back_to_back": t_sp / t_alone,
                 "ratio_scipy_build_per_key": t_sp / t_build_pair, "ratio_scipy_build_per_key_row": t_sp / t_build,
                 "eval_samples": int(ts.size), "eval_s": t_eval, "scipy_eval_s": t_sp_eval,
-                "ratio_scipy_eval": t_sp_eval / t_eval, "stage_temp_bytes": stage_temp,
+                "ratio_scipy_eval": t_sp_eval / t_eval, "body_points": len(BODY), "points_s": pts["points"],
+                "points_bytes": int(pts_bytes), "points_copy_s": pts["copy"], "points_copy_warm_s": pts["warm"],
+                "ratio_points_copy": pts["points"] / pts["copy"], "ratio_points_copy_warm": pts["points"] / pts["warm"],
+                "scipy_points_s": t_sp_pts, "ratio_scipy_points": t_sp_pts / pts["points"],
+                "stage_temp_bytes": stage_temp,
                 "one_program_memory_bytes": mem,
             }
             results.append(row)
@@ -240,6 +273,17 @@ def run(sizes, dtypes, results):
                   f"{ts.size / t_eval / 1e6:>9.2f} {ts.size / t_sp_eval / 1e6:>10.3f} "
                   f"{t_sp_eval / t_eval:>6.1f} {stage_temp / 1e6:>8.1f} {mem.get('temp', 0) / 1e6:>9.1f}",
                   flush=True)
+        rows = [r for r in results if r["dtype"] == np.dtype(dtype).name]
+        print(f"\n{np.dtype(dtype).name}, trajectories of {len(BODY)} body points at 2N parameters")
+        print(f"{'pairs N':>9} {'samples':>9} {'MB out':>8} {'points ms':>9} {'copy ms':>8} {'/copy':>6} "
+              f"{'warm ms':>8} {'/warm':>6} {'Mpts/s':>8} {'scipy ms':>9} {'x':>6}")
+        for r in rows:
+            samples = r["eval_samples"]
+            print(f"{r['pairs']:>9} {samples:>9} {r['points_bytes'] / 1e6:>8.1f} {1e3 * r['points_s']:>9.2f} "
+                  f"{1e3 * r['points_copy_s']:>8.2f} {r['ratio_points_copy']:>6.2f} "
+                  f"{1e3 * r['points_copy_warm_s']:>8.2f} {r['ratio_points_copy_warm']:>6.1f} "
+                  f"{samples * r['body_points'] / r['points_s'] / 1e6:>8.1f} {1e3 * r['scipy_points_s']:>9.1f} "
+                  f"{r['ratio_scipy_points']:>6.1f}", flush=True)
 
 
 def plot(results, path):
