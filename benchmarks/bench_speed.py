@@ -78,6 +78,22 @@ def side_by_side(fns: dict, rounds: int = 5, repeat: int = 3) -> dict:
     return {k: float(np.median(v)) for k, v in samples.items()}
 
 
+# writes into the donated buffer (kept as an argument so that XLA can alias the output to it)
+_copy_warm = jax.jit(lambda x, into: x * 1, donate_argnums=1, keep_unused=True)
+
+
+def copier_into_warm(buf):
+    """A zero-argument callable that copies ``buf`` into one warm buffer, donated and
+    returned by each call (the memory bandwidth alone, no fresh pages)."""
+    warm = [jnp.zeros_like(buf)]
+
+    def copy_into_warm():
+        warm[0] = _copy_warm(buf, warm[0])
+        return warm[0]
+
+    return copy_into_warm
+
+
 def stage_temp_bytes(pos, quat) -> int:
     """Largest XLA temporary buffer among the compiled stages of the eager construction."""
     from jaxmotion import _interpolate as stages
@@ -150,8 +166,6 @@ def run(sizes, dtypes, results):
 
     build = jax.jit(jm.interpolate)
     copy = jax.jit(lambda x: x * 1)
-    # writes into the donated buffer (kept as an argument so that XLA can alias the output to it)
-    copy_warm = jax.jit(lambda x, into: x * 1, donate_argnums=1, keep_unused=True)
 
     def evaluate(motion, t):
         return motion.position(t), motion.quaternion(t)
@@ -177,11 +191,6 @@ def run(sizes, dtypes, results):
             out_bytes = sum(x.nbytes for x in jax.tree_util.tree_leaves(motion))
             nbytes = pos.nbytes + quat.nbytes + out_bytes
             buf = jnp.zeros(nbytes // np.dtype(dtype).itemsize, dtype)
-            warm = [jnp.zeros_like(buf)]
-
-            def copy_into_warm():
-                warm[0] = copy_warm(buf, warm[0])
-                return warm[0]
 
             # tangent data at the even poses, as a user with measured derivatives passes them
             t_even = jnp.asarray(np.gradient(pos_np, axis=0)[::2])
@@ -192,7 +201,7 @@ def run(sizes, dtypes, results):
             times = side_by_side({
                 "build": ours,
                 "copy": lambda: copy(buf),
-                "warm": copy_into_warm,
+                "warm": copier_into_warm(buf),
                 "checked": lambda: jm.interpolate(pos, quat),
                 "tangents": lambda: jm.interpolate(pos, quat, tangents=t_even, quat_tangents=u_even, throw=False),
                 "stages": lambda: stages_only(pos, quat),
@@ -226,14 +235,8 @@ def run(sizes, dtypes, results):
             body = jnp.asarray(BODY, dtype)
             pts_bytes = points(motion, ts_j, body).nbytes + ts_j.nbytes + body.nbytes
             pts_buf = jnp.zeros(pts_bytes // np.dtype(dtype).itemsize, dtype)
-            pts_warm = [jnp.zeros_like(pts_buf)]
-
-            def pts_copy_into_warm():
-                pts_warm[0] = copy_warm(pts_buf, pts_warm[0])
-                return pts_warm[0]
-
             pts = side_by_side({"points": lambda: points(motion, ts_j, body), "copy": lambda: copy(pts_buf),
-                                "warm": pts_copy_into_warm}, rounds=3 if n >= 10**6 else 5)
+                                "warm": copier_into_warm(pts_buf)}, rounds=3 if n >= 10**6 else 5)
             pos_spline = CubicSpline(knots, np.asarray(pos_np, np.float64))
 
             def scipy_points():  # what a scipy user writes: a C2 spline of positions, rotation matrices
