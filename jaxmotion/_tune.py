@@ -20,14 +20,17 @@ admissible after phase 1 admissible: if the solver's step lost one, the step is 
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import equinox as eqx
 import jax
+import jax.flatten_util
 import jax.numpy as jnp
 import lineax as lx
 import numpy as np
 import optimistix as optx
+from jax.custom_derivatives import SymbolicZero
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from ._estimate import BesselPositions, PositionEstimator, ProjectedBessel, QuaternionEstimator, _ghosts
@@ -103,7 +106,7 @@ def tune(
     quaternion_estimator: QuaternionEstimator = ProjectedBessel(),
     bound: float = 10.0,
     lengths: Int[ArrayLike, "*batch"] | None = None,
-    chunk: int = 64,
+    chunk: int | None = None,
     throw: bool = True,
     quat_norm_tolerance: float | None = QUAT_NORM_TOLERANCE,
 ) -> Motion:
@@ -128,7 +131,9 @@ def tune(
       it get ``status == PairStatus.PADDING``. Each motion is tuned as it would be alone
       (same windows, same result) with the default estimators.
     - ``chunk``: at most this many windows are solved at once (vectorised); the rest run
-      in sequence. Bounds the memory (~30 MB per window of 10 pairs in float64).
+      in sequence. Bounds the memory (~30 MB per window of 10 pairs in float64). Default:
+      1 on CPU (vectorising is no faster there: 65-81 ms per window of 10 pairs at 1 to
+      64 windows at once), 64 on other backends.
 
     **Returns:** a :class:`Motion` whose ``tuning`` field is a :class:`TuningReport`.
     Pairs that stay inadmissible keep a status that says why (non-finite data, a degenerate
@@ -149,6 +154,8 @@ def tune(
         solver = default_solver()
     if not isinstance(solver, (optx.AbstractLeastSquaresSolver, optx.AbstractMinimiser)):
         raise TypeError(f"solver must be an optimistix least-squares solver or minimiser, got {solver!r}")
+    if chunk is None:
+        chunk = 1 if jax.default_backend() == "cpu" else 64
     if int(window) < 1 or int(passes) < 0 or int(max_steps) < 1 or int(chunk) < 1:
         raise ValueError(
             f"need window >= 1, passes >= 0, max_steps >= 1, chunk >= 1; got {window}, {passes}, {max_steps}, {chunk}"
@@ -223,15 +230,107 @@ class _Config(eqx.Module):
     quaternion_estimator: QuaternionEstimator
 
 
-@eqx.filter_jit
 def _tune_batch(pos, quat, t_even, u_even, t_mid, lengths, config: _Config) -> Motion:
+    """Tune a batch of motions in stages: the set-up per motion (vmapped), then per pass the
+    windows of every motion gathered, solved ``config.chunk`` at a time and scattered back,
+    then the final check per motion.
+
+    Called eagerly, each stage is compiled on its own, and the solver's stage, which is
+    most of the compile, depends only on the window size, dtype and solver options: motions
+    of any length and batch share it (chunks of a power of two windows, the last one padded
+    with copies). Under an outer ``jit`` or ``vmap`` it is all one program.
+    """
     batch = pos.shape[:-2]
     flat = lambda x: None if x is None else x.reshape((-1,) + x.shape[len(batch) :])  # noqa: E731
-    fn = lambda a: _tune_one(*a, config)  # noqa: E731
-    _, windows = _pass_layouts(pos.shape[-2], config)
     args = (flat(pos), flat(quat), flat(t_even), flat(u_even), flat(t_mid), lengths.reshape(-1))
-    out = jax.lax.map(fn, args, batch_size=max(1, config.chunk // windows))
+    traced = any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(args))
+    n = pos.shape[-2]
+    m = n // 2
+    width = min(config.window, m)
+    passes = config.passes if m > width else min(config.passes, 1)
+    solving = _Solving(config.objectives, config.solver, config.max_steps)
+
+    setup = _setup_all(args, config)
+    size = setup.valid_pairs.shape[0]
+    t, u = setup.t_start, setup.u_start
+    steps, ok = jnp.zeros((size,), jnp.int32), jnp.ones((size,), bool)
+    for p in range(passes):
+        windows, places = _gather_all(setup, t, u, p, config)
+        solve = _solve_traced if traced else _solve_eager
+        solved = solve(windows, solving, config.chunk)
+        t, u, steps, ok = _scatter_all(t, u, solved, places, steps, ok)
+    out = _finish_all(setup, t, u, steps, ok, config)
     return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), out)
+
+
+class _Solving(eqx.Module):
+    """What the solver's stage depends on besides the windows' shapes."""
+
+    objectives: tuple[Objective, ...]
+    solver: optx.AbstractLeastSquaresSolver | optx.AbstractMinimiser
+    max_steps: int = eqx.field(static=True)
+
+
+@eqx.filter_jit
+def _setup_all(args, config: _Config) -> _Setup:
+    return jax.vmap(lambda a: _setup(*a, config))(args)
+
+
+@eqx.filter_jit
+def _gather_all(setup: _Setup, t, u, p: int, config: _Config):
+    """The windows of every motion in pass ``p``, flattened to one leading axis."""
+    n = setup.pos.shape[1]
+    layouts, _ = _pass_layouts(n, config)
+    layout = {k: jnp.asarray(v[p % len(v)]) for k, v in layouts.items()}
+    # When one window holds the whole motion, a shifted pass would only add a boundary.
+    active = (p == 0) | (setup.valid_pairs > min(config.window, n // 2))
+    windows, places = jax.vmap(_gather_windows, in_axes=(0, 0, 0, None, 0))(setup, t, u, layout, active)
+    return jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), windows), places
+
+
+@eqx.filter_jit
+def _scatter_all(t, u, solved, places, steps, ok):
+    count = places[-1].shape[1]
+    solved = jax.tree_util.tree_map(lambda x: x.reshape((-1, count) + x.shape[1:]), solved)
+    t, u, st, good = jax.vmap(_scatter_windows)(t, u, solved, places)
+    return t, u, steps + st.astype(steps.dtype), ok & good
+
+
+@eqx.filter_jit
+def _finish_all(setup: _Setup, t, u, steps, ok, config: _Config) -> Motion:
+    return jax.vmap(lambda *a: _finish(*a, config))(setup, t, u, steps, ok)
+
+
+def _solve_one(window, solving: _Solving):
+    return _solve_window(*window, objectives=solving.objectives, solver=solving.solver, max_steps=solving.max_steps)
+
+
+_solve_single = eqx.filter_jit(_solve_one)
+
+
+@eqx.filter_jit
+def _solve_chunk(windows, solving: _Solving):
+    return jax.vmap(lambda w: _solve_one(w, solving))(windows)
+
+
+def _solve_eager(windows, solving: _Solving, chunk: int):
+    """Solve the windows (leading axis) one compiled program at a time: one window, or
+    chunks of a power of two windows (the last one padded with copies of the last window)."""
+    count = windows[0].shape[0]
+    size = min(chunk, 1 << (count - 1).bit_length())
+    if size == 1:  # no vmap: the solver's loop traced once, not batched
+        parts = [_solve_single(jax.tree_util.tree_map(lambda x: x[i], windows), solving) for i in range(count)]
+        return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *parts)
+    padded = -(-count // size) * size
+    if padded > count:
+        windows = jax.tree_util.tree_map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], padded - count, 0)]), windows)
+    parts = [_solve_chunk(jax.tree_util.tree_map(lambda x: x[i : i + size], windows), solving)
+             for i in range(0, padded, size)]
+    return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs)[:count], *parts)
+
+
+def _solve_traced(windows, solving: _Solving, chunk: int):
+    return jax.lax.map(lambda w: _solve_one(w, solving), windows, batch_size=None if chunk == 1 else chunk)
 
 
 def _interleave(even: Array, odd: Array) -> Array:
@@ -248,8 +347,30 @@ def _typical(x: Array, valid: Array) -> Array:
     return jnp.where(med > 0, med, jnp.where(mean > 0, mean, 1.0))
 
 
-def _tune_one(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, length, config: _Config) -> Motion:
-    """Tune one motion: pos (n, 3), quat (n, 4) as given, the first ``length`` poses valid."""
+class _Setup(eqx.Module):
+    """One motion ready for the solver: aligned poses (past the end extended), the
+    feasible start and reference tangents, what is fixed, the scales, the masks."""
+
+    pos: Array  # (n, 3)
+    quat: Array  # (n, 4) unit, sign-aligned
+    signs: Array  # (n,) the alignment's signs and norms, to report in the input's convention
+    norm: Array  # (n, 1)
+    t_start: Array  # (n, 3) after phase 1
+    u_start: Array  # (m+1, 4)
+    t_ref: Array  # (n, 3) the estimates (or the fixed data)
+    u_ref: Array  # (m+1, 4)
+    fixed_t: Array  # (n,) bool
+    fixed_u: Array  # (m+1,) bool
+    scales: tuple[Array, Array]  # typical |t|, |u| (kinematic part)
+    pair_mask: Array  # (m,) pairs of the motion (not padding)
+    valid_pairs: Array  # ()
+    start_admissible: Array  # (m,) after phase 1
+    estimates_admissible: Array  # (m,) with the estimates
+
+
+def _setup(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, length, config: _Config) -> _Setup:
+    """Estimates and phase 1 for one motion: pos (n, 3), quat (n, 4) as given, the first
+    ``length`` poses valid."""
     n = pos.shape[0]
     m = n // 2
     last = length - 1
@@ -269,14 +390,18 @@ def _tune_one(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, length, config
         u_ref = u_est[::2]
     t_ref_even = t_est[::2] if t_even_fixed is None else t_even_fixed
 
-    motion_est, t_mid_est = assemble(pos, quat, t_ref_even, u_ref, t_mid_fixed, t_est[1::2], u_est[1::2])
     if u_even_fixed is None:
         u_start, _ = sweep_quat_tangents(quat, u_ref, bound=config.bound, pair_mask=pair_mask)
-        motion_start, t_mid_start = assemble(pos, quat, t_ref_even, u_start, t_mid_fixed, t_est[1::2], u_est[1::2])
+        u_both = jnp.stack([u_ref, u_start])
     else:  # nothing for the sweep to change
-        u_start, motion_start, t_mid_start = u_ref, motion_est, t_mid_est
+        u_start = u_ref
+        u_both = u_ref[None]
+    # The motions of the estimates and of the feasible start, built in one go.
+    motions, t_mids = jax.vmap(lambda u: assemble(pos, quat, t_ref_even, u, t_mid_fixed, t_est[1::2], u_est[1::2]))(
+        u_both
+    )
     t_ref = _interleave(t_ref_even, t_est[1::2] if t_mid_fixed is None else t_mid_fixed)
-    t_start = _interleave(t_ref_even, t_mid_start)
+    t_start = _interleave(t_ref_even, t_mids[-1])
 
     fixed_t = jnp.zeros((n,), bool)
     if t_even_fixed is not None:
@@ -286,57 +411,62 @@ def _tune_one(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, length, config
     fixed_u = jnp.full((m + 1,), u_even_fixed is not None)
 
     u_kin = u_est - jnp.sum(u_est * quat, -1, keepdims=True) * quat
-    scales = (_typical(t_est, pose_valid), _typical(u_kin, pose_valid))
+    return _Setup(
+        pos=pos,
+        quat=quat,
+        signs=signs,
+        norm=norm,
+        t_start=t_start,
+        u_start=u_start,
+        t_ref=t_ref,
+        u_ref=u_ref,
+        fixed_t=fixed_t,
+        fixed_u=fixed_u,
+        scales=(_typical(t_est, pose_valid), _typical(u_kin, pose_valid)),
+        pair_mask=pair_mask,
+        valid_pairs=valid_pairs,
+        start_admissible=motions.admissible[-1],
+        estimates_admissible=motions.admissible[0],
+    )
 
-    def total(t: Array, u: Array) -> Array:
-        state = _state(pos, quat, t, u, t_ref, u_ref, scales, pair_mask)
-        return sum(o.value(state) for o in config.objectives)
 
-    width = min(config.window, m)
-    layouts, _ = _pass_layouts(n, config)
-    passes = config.passes if m > width else min(config.passes, 1)
-
-    def one_pass(carry, p):
-        t, u, steps, ok = carry
-        layout = {k: jnp.asarray(v)[p % len(v)] for k, v in layouts.items()}
-        # When one window holds the whole motion, a shifted pass would only add a boundary.
-        active = (p == 0) | (valid_pairs > width)
-        t, u, st, good = _window_pass(
-            pos, quat, t, u, t_ref, u_ref, fixed_t, fixed_u, scales, layout, valid_pairs, active, config
-        )
-        return (t, u, steps + st.astype(steps.dtype), ok & good), None
-
-    init = (t_start, u_start, jnp.zeros((), jnp.int32), jnp.ones((), bool))
-    (t, u, steps, ok), _ = jax.lax.scan(one_pass, init, jnp.arange(passes))
-
-    # Keep every pair admissible that was admissible at the start.
-    fractions = jnp.asarray([1.0, 0.5, 0.25, 0.125, 0.0625, 0.0], pos.dtype)
+def _finish(setup: _Setup, t, u, steps, ok, config: _Config) -> Motion:
+    """The tuned motion of one set-up, keeping every pair admissible that was admissible at
+    the start (the solver's step shortened if needed), with its report."""
+    s = setup
+    fractions = jnp.asarray([1.0, 0.5, 0.25, 0.125, 0.0625, 0.0], s.pos.dtype)
 
     def build(f: Array) -> Motion:
-        tt = t_start + f * (t - t_start)
-        uu = u_start + f * (u - u_start)
-        return assemble(pos, quat, tt[::2], uu, tt[1::2])[0]
+        tt = s.t_start + f * (t - s.t_start)
+        uu = s.u_start + f * (u - s.u_start)
+        return assemble(s.pos, s.quat, tt[::2], uu, tt[1::2])[0]
 
     trial = jax.vmap(build)(fractions)
-    keeps = jnp.all(trial.admissible | ~motion_start.admissible[None] | ~pair_mask[None], axis=-1)
+    keeps = jnp.all(trial.admissible | ~s.start_admissible[None] | ~s.pair_mask[None], axis=-1)
     pick = jnp.argmax(keeps)
     frac = fractions[pick]
-    t, u = t_start + frac * (t - t_start), u_start + frac * (u - u_start)
+    t, u = s.t_start + frac * (t - s.t_start), s.u_start + frac * (u - s.u_start)
     motion = jax.tree_util.tree_map(lambda x: x[pick], trial)
-    status = jnp.where(pair_mask, motion.status, jnp.int8(PairStatus.PADDING))
-    motion = eqx.tree_at(lambda mo: (mo.status, mo.admissible), motion, (status, motion.admissible & pair_mask))
-    share = jnp.sum(motion_est.admissible & pair_mask) / jnp.maximum(valid_pairs, 1)
+    status = jnp.where(s.pair_mask, motion.status, jnp.int8(PairStatus.PADDING))
+    motion = eqx.tree_at(lambda mo: (mo.status, mo.admissible), motion, (status, motion.admissible & s.pair_mask))
+    share = jnp.sum(s.estimates_admissible & s.pair_mask) / jnp.maximum(s.valid_pairs, 1)
 
+    # The objective at the start and at the end, one evaluation for both.
+    def total(t: Array, u: Array) -> Array:
+        state = _state(s.pos, s.quat, t, u, s.t_ref, s.u_ref, s.scales, s.pair_mask)
+        return sum(o.value(state) for o in config.objectives)
+
+    objective = jax.vmap(total)(jnp.stack([s.t_start, t]), jnp.stack([s.u_start, u]))
     report = TuningReport(
         successful=ok,
         steps=steps,
-        objective_initial=total(t_start, u_start),
-        objective_final=total(t, u),
-        admissible_estimates=share.astype(pos.dtype),
+        objective_initial=objective[0],
+        objective_final=objective[1],
+        admissible_estimates=share.astype(s.pos.dtype),
         step_fraction=frac,
         tangents=t[::2],
         mid_tangents=t[1::2],
-        quat_tangents=u * (signs[::2] * norm[::2, 0])[:, None],
+        quat_tangents=u * (s.signs[::2] * s.norm[::2, 0])[:, None],
     )
     return eqx.tree_at(lambda mo: mo.tuning, motion, report, is_leaf=lambda x: x is None)
 
@@ -384,43 +514,53 @@ def _pad_layout(layout: dict[str, np.ndarray], count: int) -> dict[str, np.ndarr
     return out
 
 
-def _window_pass(pos, quat, t, u, t_ref, u_ref, fixed_t, fixed_u, scales, layout, valid_pairs, active, config):
-    """One pass over the windows of ``layout`` for a motion of ``valid_pairs`` pairs;
-    nothing moves unless ``active``."""
-    n = pos.shape[0]
+def _gather_windows(s: _Setup, t, u, layout, active):
+    """The windows of one motion in one pass (``layout``), as arguments of
+    :func:`_solve_window` with a leading window axis, and where their free entries go
+    back; nothing is free unless ``active``."""
+    n = s.pos.shape[0]
     m = n // 2
     pose_src, pose_idx = layout["pose_src"], layout["pose_idx"]
     start = layout["start"][:, None]
-    end = jnp.minimum(layout["end"], valid_pairs)[:, None]
+    end = jnp.minimum(layout["end"], s.valid_pairs)[:, None]
     nonempty = active & (start < end)
     boundary = (pose_idx == 2 * start) | (pose_idx == 2 * end)
-    motion_end = (pose_idx == 0) | (pose_idx == 2 * valid_pairs)
+    motion_end = (pose_idx == 0) | (pose_idx == 2 * s.valid_pairs)
     free_pose = nonempty & (pose_idx <= 2 * end) & (~boundary | motion_end)
     pair_valid = nonempty & (start + jnp.arange(pose_idx.shape[1] // 2)[None] < end)
-    sign = layout["sign"].astype(pos.dtype)[..., None]
+    sign = layout["sign"].astype(s.pos.dtype)[..., None]
     even_src = pose_src[:, ::2] // 2
 
     gather = lambda x, idx: jnp.take(x, idx, axis=0)  # noqa: E731
-    w_pos = gather(pos, pose_src)
-    w_quat = gather(quat, pose_src)
-    w_t = gather(t, pose_src) * sign
-    w_u = gather(u, even_src) * sign[:, ::2]
-    w_tref = gather(t_ref, pose_src) * sign
-    w_uref = gather(u_ref, even_src) * sign[:, ::2]
-    free_t = free_pose & ~gather(fixed_t, pose_src)
-    free_u = free_pose[:, ::2] & ~gather(fixed_u, even_src)
+    free_t = free_pose & ~gather(s.fixed_t, pose_src)
+    free_u = free_pose[:, ::2] & ~gather(s.fixed_u, even_src)
+    count = pose_src.shape[0]
+    windows = (
+        gather(s.pos, pose_src),
+        gather(s.quat, pose_src),
+        gather(t, pose_src) * sign,
+        gather(u, even_src) * sign[:, ::2],
+        gather(s.t_ref, pose_src) * sign,
+        gather(s.u_ref, even_src) * sign[:, ::2],
+        free_t,
+        free_u,
+        pair_valid,
+        tuple(jnp.broadcast_to(x, (count,)) for x in s.scales),
+    )
+    # Each free entry belongs to exactly one window; the others are dropped.
+    places = (jnp.where(free_t, pose_src, n), jnp.where(free_u, even_src, m + 1), sign, nonempty[:, 0])
+    return windows, places
 
-    solve = lambda *a: _solve_window(*a, scales=scales, config=config)  # noqa: E731
-    args = (w_pos, w_quat, w_t, w_u, w_tref, w_uref, free_t, free_u, pair_valid)
-    new_t, new_u, steps, good = jax.lax.map(lambda a: solve(*a), args, batch_size=config.chunk)
 
-    # Scatter the free entries back (each belongs to exactly one window).
-    dest_t = jnp.where(free_t, pose_src, n).reshape(-1)
-    dest_u = jnp.where(free_u, even_src, m + 1).reshape(-1)
-    t = t.at[dest_t].set((new_t * sign).reshape(-1, 3), mode="drop")
-    u = u.at[dest_u].set((new_u * sign[:, ::2]).reshape(-1, 4), mode="drop")
-    steps = jnp.max(jnp.where(nonempty[:, 0], steps, 0))
-    return t, u, steps, jnp.all(good | ~nonempty[:, 0])
+def _scatter_windows(t, u, solved, places):
+    """Write the solved windows of one motion back into its tangents t (n, 3), u (m+1, 4);
+    the steps (most over its windows) and whether every solver call succeeded."""
+    new_t, new_u, steps, good = solved
+    dest_t, dest_u, sign, nonempty = places
+    t = t.at[dest_t.reshape(-1)].set((new_t * sign).reshape(-1, 3), mode="drop")
+    u = u.at[dest_u.reshape(-1)].set((new_u * sign[:, ::2]).reshape(-1, 4), mode="drop")
+    steps = jnp.max(jnp.where(nonempty, steps, 0))
+    return t, u, steps, jnp.all(good | ~nonempty)
 
 
 def _state(pos, quat, t, u, t_ref, u_ref, scales, pair_mask) -> TuningState:
@@ -429,33 +569,79 @@ def _state(pos, quat, t, u, t_ref, u_ref, scales, pair_mask) -> TuningState:
     return TuningState(motion, quat, t, u, t_ref, u_ref, *scales, pair_mask)
 
 
-def _solve_window(pos, quat, t0, u0, t_ref, u_ref, free_t, free_u, pair_mask, *, scales, config: _Config):
-    s_t, s_u = scales
+def _solve_window(pos, quat, t0, u0, t_ref, u_ref, free_t, free_u, pair_mask, scales, *, objectives, solver, max_steps):
     ft = free_t[:, None].astype(pos.dtype)
     fu = free_u[:, None].astype(pos.dtype)
+    data = (pos, quat, t0, u0, t_ref, u_ref, ft, fu, scales, pair_mask)
+    x0 = (jnp.zeros_like(t0), jnp.zeros_like(u0))
+    z0, unravel = jax.flatten_util.ravel_pytree(x0)  # the solver works on one flat vector
 
-    def tangents(x):
-        xt, xu = x
+    def tangents(z, data):
+        t0, u0, ft, fu, (s_t, s_u) = data[2], data[3], data[6], data[7], data[8]
+        xt, xu = unravel(z)
         return t0 + ft * s_t * xt, u0 + fu * s_u * xu
 
-    def states(x):
-        return _state(pos, quat, *tangents(x), t_ref, u_ref, scales, pair_mask)
+    def state(z, data):
+        pos, quat, _, _, t_ref, u_ref, _, _, scales, pair_mask = data
+        return _state(pos, quat, *tangents(z, data), t_ref, u_ref, scales, pair_mask)
 
-    x0 = (jnp.zeros_like(t0), jnp.zeros_like(u0))
-    state0 = states(x0)
+    state0 = state(z0, data)
     norms = []
-    for o in config.objectives:
+    for o in objectives:
         if o.normalised:  # 1 / sqrt(value), the square root taken before the squares overflow
             v = jax.lax.stop_gradient(scaled_norm(o(state0)))
             norms.append(jnp.where(v > 0, 1.0 / jnp.where(v > 0, v, 1.0), 1.0))
         else:
             norms.append(jnp.ones((), pos.dtype))
 
-    def residuals(x, _):
-        state = states(x)
-        return jnp.concatenate([k * o(state) for k, o in zip(norms, config.objectives)])
+    def residuals(z, args):
+        data, norms = args
+        s = state(z, data)
+        return jnp.concatenate([k * o(s) for k, o in zip(norms, objectives)])
 
-    sol = optx.least_squares(residuals, config.solver, x0, max_steps=config.max_steps, throw=False)
-    t, u = tangents(sol.value)
+    sol = optx.least_squares(
+        _with_dense_jacobian(residuals), solver, z0, args=(data, tuple(norms)),
+        max_steps=max_steps, throw=False,
+    )
+    t, u = tangents(sol.value, data)
     good = sol.result == optx.RESULTS.successful
     return t, u, sol.stats["num_steps"], good
+
+
+def _with_dense_jacobian(fn):
+    """``fn(z, args) -> residuals`` whose derivative in ``z`` is its jacobian, materialised
+    once by forward mode (``z`` a flat vector).
+
+    A Gauss–Newton solver linearises its function and then applies the linear map several
+    times a step (to materialise it for the normal equations, and for the trust region's
+    predicted reduction); each application was a copy of the linearised construction in
+    the compiled program. With this rule it is one jacobian and matrix products. The
+    derivative in ``args`` (not used by the solver) is the plain forward mode of ``fn``.
+    """
+
+    @jax.custom_jvp
+    def f(z, args):
+        return fn(z, args)
+
+    @functools.partial(f.defjvp, symbolic_zeros=True)
+    def f_jvp(primals, tangents):
+        z, args = primals
+        dz, dargs = tangents
+        jac, value = jax.jacfwd(lambda x: (fn(x, args), fn(x, args)), has_aux=True)(z)
+        out = jnp.zeros_like(value) if type(dz) is SymbolicZero else jac @ dz
+        leaves, tree = jax.tree_util.tree_flatten(args)
+        dleaves = tree.flatten_up_to(dargs)
+        moved = [i for i, (a, d) in enumerate(zip(leaves, dleaves))
+                 if type(d) is not SymbolicZero and jnp.issubdtype(jnp.result_type(a), jnp.inexact)]
+        if moved:  # differentiated in args too (not by the solver)
+
+            def of_args(*xs):
+                new = list(leaves)
+                for i, x in zip(moved, xs):
+                    new[i] = x
+                return fn(z, tree.unflatten(new))
+
+            out = out + jax.jvp(of_args, [leaves[i] for i in moved], [dleaves[i] for i in moved])[1]
+        return value, out
+
+    return f

@@ -8,6 +8,7 @@ import pytest
 from helpers import SmoothMotion, check_grads
 
 import jaxmotion as jm
+from jaxmotion import _tune
 from jaxmotion._examples import load_example
 from jaxmotion._interpolate import assemble
 from jaxmotion._objectives import TuningState
@@ -77,6 +78,55 @@ def test_batched_tuning_equals_tuning_each_motion_alone(tum, tum_single):
     np.testing.assert_allclose(batched.numerator_control[i], single.numerator_control, rtol=1e-10, atol=1e-12)
     assert int(batched.tuning.steps[i]) == int(single.tuning.steps)
 
+
+
+def test_chunked_and_traced_tuning_equal_the_default(tum_single):
+    # chunk > 1 (the default off CPU): windows solved vmapped, the last chunk padded with
+    # copies; under jit: all one program, the windows in a loop
+    p, q, mo = tum_single
+    for other in (jm.tune(p, q, chunk=4), jax.jit(lambda p, q: jm.tune(p, q, throw=False))(p, q)):
+        np.testing.assert_allclose(other.quat_control, mo.quat_control, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(other.numerator_control, mo.numerator_control, rtol=1e-10, atol=1e-12)
+        assert int(other.tuning.steps) == int(mo.tuning.steps)
+
+
+def test_the_solver_is_compiled_once_for_every_motion_shape(tum, monkeypatch):
+    # the solver's stage, most of the compile, depends on the window size and the options
+    # only: a motion of another length compiles its own set-up and final check, not it
+    traced = []
+    solve_window = _tune._solve_window
+    monkeypatch.setattr(_tune, "_solve_window", lambda *a, **k: traced.append(a[0].shape) or solve_window(*a, **k))
+    p, q, _ = tum
+    mo = jm.tune(p[1, :31], q[1, :31])
+    assert traced == []
+    np.testing.assert_allclose(jm.interpolation_error(mo, p[1, :31], q[1, :31])[0], 0.0, atol=1e-9)
+
+
+def test_the_dense_jacobian_rule_is_the_derivative():
+    # the solver's residuals differentiate through one materialised jacobian in z; in the
+    # other arguments by plain forward mode
+    def fn(z, args):
+        a, b, mask = args
+        r = jnp.sin(a * z) * b[0] + jnp.roll(z, 1) ** 2 * b[1]
+        return jnp.where(mask, r, 0.5 * r)
+
+    rng = np.random.default_rng(0)
+    z, dz = jnp.asarray(rng.normal(size=5)), jnp.asarray(rng.normal(size=5))
+    args = (jnp.asarray(rng.normal(size=5)), jnp.asarray(rng.normal(size=2)), jnp.arange(5) % 2 == 0)
+    dargs = (jnp.asarray(rng.normal(size=5)), jnp.asarray(rng.normal(size=2)))
+    f = _tune._with_dense_jacobian(fn)
+    np.testing.assert_allclose(f(z, args), fn(z, args), rtol=1e-15)
+    in_z = lambda g: lambda z: g(z, args)  # noqa: E731
+    in_args = lambda g: lambda a, b: g(z, (a, b, args[2]))  # noqa: E731
+    both = lambda g: lambda z, a, b: g(z, (a, b, args[2]))  # noqa: E731
+    for wrap, primals, tangents in ((in_z, (z,), (dz,)), (in_args, args[:2], dargs),
+                                    (both, (z, *args[:2]), (dz, *dargs))):
+        np.testing.assert_allclose(jax.jvp(wrap(f), primals, tangents)[1], jax.jvp(wrap(fn), primals, tangents)[1],
+                                   rtol=1e-13, atol=1e-14)
+    np.testing.assert_allclose(jax.jacrev(in_z(f))(z), jax.jacfwd(in_z(fn))(z), rtol=1e-13, atol=1e-14)
+    _, lin = jax.linearize(in_z(f), z)  # how the solver uses it
+    np.testing.assert_allclose(lin(dz), jax.jvp(in_z(fn), (z,), (dz,))[1], rtol=1e-13, atol=1e-14)
+    check_grads(lambda z, a: jnp.sum(f(z, (a, args[1], args[2])) ** 2), (z, args[0]), rtol=1e-6)
 
 def test_fixed_derivative_data_is_kept(tum_single):
     p, q, _ = tum_single
