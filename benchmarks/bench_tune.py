@@ -13,6 +13,9 @@ All figures come from this one run: ``interpolate`` (default estimates) and ``tu
   between knots, where the left-out samples are (position error, rotation angle).
 - Smooth noise-free motions (tests/helpers.py) where the estimates are admissible:
   acceleration energy before/after.
+- Compile: the first ``tune`` call of the process (the solver's stage, which every shape
+  shares, and the shape's own stages), a second shape, and the same call jitted as one
+  program, side by side.
 - Timings (compile apart): 1000 motions of 21 poses in one batched call; one motion of
   2001 poses.
 """
@@ -70,6 +73,21 @@ def main() -> None:
     ap.add_argument("--json", default="bench_tune.json")
     args = ap.parse_args()
     results: dict = {"device": str(jax.devices()[0]), "tum": [], "held_out": [], "smooth": {}, "timing": {}}
+
+    print("Compile (first calls; TUM stride 10, 41 poses, then 21 poses)")
+    excerpt = load_example(10)
+    p41, q41 = np.asarray(excerpt.positions[:41]), np.asarray(excerpt.quaternions[:41])
+    _, first = timed(lambda: jm.tune(p41, q41).quat_control)
+    _, again = timed(lambda: jm.tune(p41, q41).quat_control)
+    _, other = timed(lambda: jm.tune(p41[:21], q41[:21]).quat_control)
+    _, other_again = timed(lambda: jm.tune(p41[:21], q41[:21]).quat_control)
+    _, whole = timed(lambda: jax.jit(lambda p, q: jm.tune(p, q, throw=False))(p41, q41).quat_control)
+    results["compile"] = dict(first_s=first - again, new_shape_s=other - other_again, one_program_s=whole - again,
+                              run_41_s=again, run_21_s=other_again)
+    print(f"  first tune in the process: {first - again:.1f} s (solver stage + this shape's stages; run {again:.2f} s)")
+    print(f"  a new shape (21 poses): {other - other_again:.1f} s (its own stages; the solver stage reused)")
+    print(f"  the same call as one jitted program: {whole - again:.1f} s "
+          f"({(whole - again) / (first - again):.2f}x the first staged call)\n")
 
     print("TUM freiburg1_xyz: admissible pairs, default estimates -> tuned")
     print(f"{'stride':>6} {'pairs':>6} {'before':>8} {'after':>8} {'interp err':>11} {'G1 defect':>10} {'time s':>7}")

@@ -215,7 +215,7 @@ def build(poses, tune: bool, reporter: Reporter, path: str):
 
     try:
         if tune:
-            with reporter.stage(f"tuning {len(poses.times) // 2} pairs (compiles first, about a minute)"):
+            with reporter.stage(f"tuning {len(poses.times) // 2} pairs (compiles first, about half a minute)"):
                 return jm.tune(poses.positions, poses.quaternions)
         with reporter.stage(f"interpolating {len(poses.times) // 2} pairs"):
             return jm.interpolate(poses.positions, poses.quaternions)
@@ -354,7 +354,7 @@ def cmd_demo(args, reporter: Reporter) -> int:
     excerpt = load_example(10)
     excerpt = type(excerpt)(*(a[:101] for a in excerpt))
     for tuned in (False, True):
-        with reporter.stage("tuning (compiles first, about a minute)" if tuned else "interpolating"):
+        with reporter.stage("tuning (compiles first, about half a minute)" if tuned else "interpolating"):
             motion = (jm.tune if tuned else jm.interpolate)(excerpt.positions, excerpt.quaternions)
         label = "tuned" if tuned else "default estimates"
         print_summary(f"TUM freiburg1_xyz ground truth, every 10th pose, first 101 poses, {label}",
