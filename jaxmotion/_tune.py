@@ -250,16 +250,16 @@ def _tune_batch(pos, quat, t_even, u_even, t_mid, lengths, config: _Config) -> M
     passes = config.passes if m > width else min(config.passes, 1)
     solving = _Solving(config.objectives, config.solver, config.max_steps)
 
-    setup = _setup_all(args, config)
+    setup = _setup_all(args, (config.position_estimator, config.quaternion_estimator), config.bound)
     size = setup.valid_pairs.shape[0]
     t, u = setup.t_start, setup.u_start
     steps, ok = jnp.zeros((size,), jnp.int32), jnp.ones((size,), bool)
     for p in range(passes):
-        windows, places = _gather_all(setup, t, u, p, config)
+        windows, places = _gather_all(setup, t, u, p, config.window, config.passes)
         solve = _solve_traced if traced else _solve_eager
         solved = solve(windows, solving, config.chunk)
         t, u, steps, ok = _scatter_all(t, u, solved, places, steps, ok)
-    out = _finish_all(setup, t, u, steps, ok, config)
+    out = _finish_all(setup, t, u, steps, ok, config.objectives)
     return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), out)
 
 
@@ -272,18 +272,18 @@ class _Solving(eqx.Module):
 
 
 @eqx.filter_jit
-def _setup_all(args, config: _Config) -> _Setup:
-    return jax.vmap(lambda a: _setup(*a, config))(args)
+def _setup_all(args, estimators: tuple[PositionEstimator, QuaternionEstimator], bound: float) -> _Setup:
+    return jax.vmap(lambda a: _setup(*a, estimators, bound))(args)
 
 
 @eqx.filter_jit
-def _gather_all(setup: _Setup, t, u, p: int, config: _Config):
+def _gather_all(setup: _Setup, t, u, p: int, window: int, passes: int):
     """The windows of every motion in pass ``p``, flattened to one leading axis."""
     n = setup.pos.shape[1]
-    layouts, _ = _pass_layouts(n, config)
+    layouts, _ = _pass_layouts(n, window, passes)
     layout = {k: jnp.asarray(v[p % len(v)]) for k, v in layouts.items()}
     # When one window holds the whole motion, a shifted pass would only add a boundary.
-    active = (p == 0) | (setup.valid_pairs > min(config.window, n // 2))
+    active = (p == 0) | (setup.valid_pairs > min(window, n // 2))
     windows, places = jax.vmap(_gather_windows, in_axes=(0, 0, 0, None, 0))(setup, t, u, layout, active)
     return jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), windows), places
 
@@ -297,8 +297,8 @@ def _scatter_all(t, u, solved, places, steps, ok):
 
 
 @eqx.filter_jit
-def _finish_all(setup: _Setup, t, u, steps, ok, config: _Config) -> Motion:
-    return jax.vmap(lambda *a: _finish(*a, config))(setup, t, u, steps, ok)
+def _finish_all(setup: _Setup, t, u, steps, ok, objectives: tuple[Objective, ...]) -> Motion:
+    return jax.vmap(lambda *a: _finish(*a, objectives))(setup, t, u, steps, ok)
 
 
 def _solve_one(window, solving: _Solving):
@@ -368,7 +368,7 @@ class _Setup(eqx.Module):
     estimates_admissible: Array  # (m,) with the estimates
 
 
-def _setup(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, length, config: _Config) -> _Setup:
+def _setup(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, length, estimators, bound: float) -> _Setup:
     """Estimates and phase 1 for one motion: pos (n, 3), quat (n, 4) as given, the first
     ``length`` poses valid."""
     n = pos.shape[0]
@@ -381,8 +381,9 @@ def _setup(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, length, config: _
     # Past the end: the estimators' own end ghost, then a mirror image (finite, non-degenerate).
     pos = _extend_past(pos, last)
     quat_ext = _extend_past(quat, last)
-    t_est = config.position_estimator(pos)
-    u_est = config.quaternion_estimator(quat_ext)
+    position_estimator, quaternion_estimator = estimators
+    t_est = position_estimator(pos)
+    u_est = quaternion_estimator(quat_ext)
     quat = quat_ext / jnp.linalg.norm(quat_ext, axis=-1, keepdims=True)
     if u_even_fixed is not None:
         u_ref = align_quat_tangents(u_even_fixed, signs, norm)
@@ -391,7 +392,7 @@ def _setup(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, length, config: _
     t_ref_even = t_est[::2] if t_even_fixed is None else t_even_fixed
 
     if u_even_fixed is None:
-        u_start, _ = sweep_quat_tangents(quat, u_ref, bound=config.bound, pair_mask=pair_mask)
+        u_start, _ = sweep_quat_tangents(quat, u_ref, bound=bound, pair_mask=pair_mask)
         u_both = jnp.stack([u_ref, u_start])
     else:  # nothing for the sweep to change
         u_start = u_ref
@@ -430,7 +431,7 @@ def _setup(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, length, config: _
     )
 
 
-def _finish(setup: _Setup, t, u, steps, ok, config: _Config) -> Motion:
+def _finish(setup: _Setup, t, u, steps, ok, objectives: tuple[Objective, ...]) -> Motion:
     """The tuned motion of one set-up, keeping every pair admissible that was admissible at
     the start (the solver's step shortened if needed), with its report."""
     s = setup
@@ -454,7 +455,7 @@ def _finish(setup: _Setup, t, u, steps, ok, config: _Config) -> Motion:
     # The objective at the start and at the end, one evaluation for both.
     def total(t: Array, u: Array) -> Array:
         state = _state(s.pos, s.quat, t, u, s.t_ref, s.u_ref, s.scales, s.pair_mask)
-        return sum(o.value(state) for o in config.objectives)
+        return sum(o.value(state) for o in objectives)
 
     objective = jax.vmap(total)(jnp.stack([s.t_start, t]), jnp.stack([s.u_start, u]))
     report = TuningReport(
@@ -471,13 +472,13 @@ def _finish(setup: _Setup, t, u, steps, ok, config: _Config) -> Motion:
     return eqx.tree_at(lambda mo: mo.tuning, motion, report, is_leaf=lambda x: x is None)
 
 
-def _pass_layouts(n: int, config: _Config) -> tuple[dict[str, np.ndarray], int]:
+def _pass_layouts(n: int, window: int, passes: int) -> tuple[dict[str, np.ndarray], int]:
     """The window layouts of the passes (one, or two with the second shifted by half a
     window), padded to a common window count and stacked on a leading axis; and that count."""
     m = n // 2
-    width = min(config.window, m)
+    width = min(window, m)
     layouts = [_window_layout(n, width, 0)]
-    if config.passes > 1 and m > width:
+    if passes > 1 and m > width:
         layouts.append(_window_layout(n, width, width // 2 if width > 1 else 0))
     count = max(len(lay["start"]) for lay in layouts)
     layouts = [_pad_layout(lay, count) for lay in layouts]

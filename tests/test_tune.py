@@ -80,26 +80,33 @@ def test_batched_tuning_equals_tuning_each_motion_alone(tum, tum_single):
 
 
 
-def test_chunked_and_traced_tuning_equal_the_default(tum_single):
-    # chunk > 1 (the default off CPU): windows solved vmapped, the last chunk padded with
-    # copies; under jit: all one program, the windows in a loop
-    p, q, mo = tum_single
-    for other in (jm.tune(p, q, chunk=4), jax.jit(lambda p, q: jm.tune(p, q, throw=False))(p, q)):
+def test_chunked_and_traced_tuning_equal_the_default(tum):
+    # chunk > 1 (the default off CPU): windows solved vmapped, chunks of 4 with the last one
+    # padded with copies (6 and 9 windows in the two passes); under jit: all one program,
+    # the windows in a loop. The plumbing does not depend on the objective: closeness alone
+    # keeps the three extra compiles short.
+    p, q, _ = tum
+    cheap = dict(objectives=(jm.TangentCloseness(),), max_steps=3)
+    mo = jm.tune(p, q, **cheap)
+    assert np.all(np.asarray(mo.tuning.steps) > 0)
+    for other in (jm.tune(p, q, chunk=4, **cheap), jax.jit(lambda p, q: jm.tune(p, q, throw=False, **cheap))(p, q)):
         np.testing.assert_allclose(other.quat_control, mo.quat_control, rtol=1e-10, atol=1e-12)
         np.testing.assert_allclose(other.numerator_control, mo.numerator_control, rtol=1e-10, atol=1e-12)
-        assert int(other.tuning.steps) == int(mo.tuning.steps)
+        np.testing.assert_array_equal(other.tuning.steps, mo.tuning.steps)
 
 
 def test_the_solver_is_compiled_once_for_every_motion_shape(tum, monkeypatch):
     # the solver's stage, most of the compile, depends on the window size and the options
-    # only: a motion of another length compiles its own set-up and final check, not it
+    # only: a motion of another length compiles its own set-up and final check, not it.
+    # (21 poses: a shape this module first tunes here, in file order; the ragged test
+    # below reuses it.)
     traced = []
     solve_window = _tune._solve_window
     monkeypatch.setattr(_tune, "_solve_window", lambda *a, **k: traced.append(a[0].shape) or solve_window(*a, **k))
-    p, q, _ = tum
-    mo = jm.tune(p[1, :31], q[1, :31])
+    p21, q21 = _excerpt(50)
+    mo = jm.tune(p21[:21], q21[:21])
     assert traced == []
-    np.testing.assert_allclose(jm.interpolation_error(mo, p[1, :31], q[1, :31])[0], 0.0, atol=1e-9)
+    np.testing.assert_allclose(jm.interpolation_error(mo, p21[:21], q21[:21])[0], 0.0, atol=1e-9)
 
 
 def test_the_dense_jacobian_rule_is_the_derivative():
