@@ -254,9 +254,9 @@ def _tune_batch(pos, quat, t_even, u_even, t_mid, lengths, config: _Config) -> M
     size = setup.valid_pairs.shape[0]
     t, u = setup.t_start, setup.u_start
     steps, ok = jnp.zeros((size,), jnp.int32), jnp.ones((size,), bool)
+    solve = _solve_traced if traced else _solve_eager
     for p in range(passes):
         windows, places = _gather_all(setup, t, u, p, config.window, config.passes)
-        solve = _solve_traced if traced else _solve_eager
         solved = solve(windows, solving, config.chunk)
         t, u, steps, ok = _scatter_all(t, u, solved, places, steps, ok)
     out = _finish_all(setup, t, u, steps, ok, config.objectives)
@@ -578,7 +578,7 @@ def _solve_window(pos, quat, t0, u0, t_ref, u_ref, free_t, free_u, pair_mask, sc
     z0, unravel = jax.flatten_util.ravel_pytree(x0)  # the solver works on one flat vector
 
     def tangents(z, data):
-        t0, u0, ft, fu, (s_t, s_u) = data[2], data[3], data[6], data[7], data[8]
+        _, _, t0, u0, _, _, ft, fu, (s_t, s_u), _ = data
         xt, xu = unravel(z)
         return t0 + ft * s_t * xt, u0 + fu * s_u * xu
 
@@ -628,7 +628,11 @@ def _with_dense_jacobian(fn):
     def f_jvp(primals, tangents):
         z, args = primals
         dz, dargs = tangents
-        jac, value = jax.jacfwd(lambda x: (fn(x, args), fn(x, args)), has_aux=True)(z)
+        def with_value(x):  # one evaluation: the value rides along as jacfwd's aux
+            r = fn(x, args)
+            return r, r
+
+        jac, value = jax.jacfwd(with_value, has_aux=True)(z)
         out = jnp.zeros_like(value) if type(dz) is SymbolicZero else jac @ dz
         leaves, tree = jax.tree_util.tree_flatten(args)
         dleaves = tree.flatten_up_to(dargs)
