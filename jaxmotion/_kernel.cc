@@ -481,11 +481,35 @@ JM_INLINE void bessel_at(const typename Lanes<E>::P (*x)[D], int w, typename Lan
   for (int c = 0; c < D; ++c) out[c] = L::sel(ok_c, central[c], L::sel(ok_f, forward[c], backward[c]));
 }
 
+// The estimates (ProjectedBessel's u, BesselPositions' t) at the first pose of the pair
+// with flat index next, kept from the pack before, whose last lane made them at its last
+// pose: a pack of W consecutive pairs of one motion shares each even pose between two
+// lanes, so it makes two estimates a lane instead of three. next is -1 where there is none.
+template <typename E>
+struct EvenCarry {
+  int64_t next = -1;
+  E u[4], t[3];
+};
+
+// The ProjectedBessel and BesselPositions estimates at window row w (the pose there).
+template <typename E>
+JM_INLINE void estimate_at(const typename Lanes<E>::P (*qw)[4], const typename Lanes<E>::P (*cw)[3], int w,
+                           V4<typename Lanes<E>::P>& u, typename Lanes<E>::P* t) {
+  using P = typename Lanes<E>::P;
+  P mq[4];
+  bessel_at<E, 4>(qw, w, mq);
+  bessel_at<E, 3>(cw, w, t);
+  const P d = mq[0] * qw[w][0] + mq[1] * qw[w][1] + mq[2] * qw[w][2] + mq[3] * qw[w][3];
+  for (int i = 0; i < 4; ++i) u[i] = mq[i] - d * qw[w][i];
+}
+
 // construct_estimated: aligned unit quaternions and positions at poses 2k-2 .. 2k+4 of
 // each lane's pair (the rows _estimate._stencil reads: ghosts at -1 and n, NaN beyond),
-// then BesselPositions and ProjectedBessel at 2k, 2k+1, 2k+2.
+// then BesselPositions and ProjectedBessel at 2k, 2k+1, 2k+2; at 2k from carry where it
+// holds them (the same operations on the same rows: the same numbers), and carry updated.
 template <typename E>
-JM_INLINE PackInputs<E> load_estimated(const Job<E>& job, const int64_t* motion, const int64_t* within) {
+JM_INLINE PackInputs<E> load_estimated(const Job<E>& job, const int64_t* idx, const int64_t* motion,
+                                       const int64_t* within, int owned, EvenCarry<E>& carry) {
   using L = Lanes<E>;
   using P = typename L::P;
   constexpr int W = L::W;
@@ -497,6 +521,9 @@ JM_INLINE PackInputs<E> load_estimated(const Job<E>& job, const int64_t* motion,
     first[l] = b * n, row0[l] = 2 * k - 2;
     interior = interior & (row0[l] >= 0) & (row0[l] + 6 <= n - 1);
   }
+  // lanes 0 .. W-1 are W consecutive pairs of one motion, so lane l's last pose is lane
+  // l+1's first
+  const bool chained = owned == W && motion[0] == motion[W - 1];
   P qw[7][4], cw[7][3];
   if (interior) {  // each lane's 7 rows are consecutive poses of its motion
     const E *qh[W], *c[W], *sg[W];
@@ -532,19 +559,19 @@ JM_INLINE PackInputs<E> load_estimated(const Job<E>& job, const int64_t* motion,
       }
     }
   }
-  PackInputs<E> in;
-  V4<P> u[3];
-  for (int j = 0; j < 3; ++j) {  // poses 2k + j at window rows 2 + j
-    P mq[4], t[3];
-    bessel_at<E, 4>(qw, 2 + j, mq);
-    bessel_at<E, 3>(cw, 2 + j, t);
-    const P d = mq[0] * qw[2 + j][0] + mq[1] * qw[2 + j][1] + mq[2] * qw[2 + j][2] + mq[3] * qw[2 + j][3];
-    for (int i = 0; i < 4; ++i) u[j][i] = mq[i] - d * qw[2 + j][i];
-    P* dst = j == 0 ? in.t0 : j == 1 ? in.t_mid : in.t2;
-    for (int i = 0; i < 3; ++i) dst[i] = t[i];
+  PackInputs<E> in;  // poses 2k + j at window rows 2 + j
+  estimate_at<E>(qw, cw, 3, in.U_mid, in.t_mid);
+  estimate_at<E>(qw, cw, 4, in.U2, in.t2);
+  if (chained && carry.next == idx[0]) {  // the first pose's from the pack before, the others' from lane l - 1
+    for (int i = 0; i < 4; ++i) in.U0[i] = L::shift_in(in.U2[i], carry.u[i]);
+    for (int i = 0; i < 3; ++i) in.t0[i] = L::shift_in(in.t2[i], carry.t[i]);
+  } else {
+    estimate_at<E>(qw, cw, 2, in.U0, in.t0);
   }
+  carry.next = chained && within[W - 1] + 1 < m ? idx[W - 1] + 1 : -1;
+  for (int i = 0; i < 4; ++i) carry.u[i] = in.U2[i][W - 1];
+  for (int i = 0; i < 3; ++i) carry.t[i] = in.t2[i][W - 1];
   for (int i = 0; i < 4; ++i) in.Q0[i] = qw[2][i], in.Q1[i] = qw[3][i], in.Q2[i] = qw[4][i];
-  in.U0 = u[0], in.U_mid = u[1], in.U2 = u[2];
   for (int i = 0; i < 3; ++i) in.C0[i] = cw[2][i], in.C1[i] = cw[3][i], in.C2[i] = cw[4][i];
   return in;
 }
@@ -562,6 +589,7 @@ JM_INLINE void run_pairs_body(const Job<E>& job, int64_t lo, int64_t hi) {
   const P zero = L::splat(E(0)), one = L::splat(E(1));
   const int64_t m = job.m;
   int64_t b0 = lo / m, k0 = lo - b0 * m;  // pair i0's motion and its index there
+  EvenCarry<E> carry;
   for (int64_t i0 = lo; i0 < hi; i0 += W) {
     const int owned = int(std::min<int64_t>(W, hi - i0));
     int64_t idx[W], motion[W], within[W];  // each lane's pair: flat, its motion, its index there
@@ -572,7 +600,8 @@ JM_INLINE void run_pairs_body(const Job<E>& job, int64_t lo, int64_t hi) {
       idx[l] = i0 + d, motion[l] = b, within[l] = k;
     }
     for (k0 += W; k0 >= m;) k0 -= m, ++b0;
-    const PackInputs<E> in = kEstimated ? load_estimated(job, motion, within) : load_given(job, idx, motion, within);
+    const PackInputs<E> in =
+        kEstimated ? load_estimated(job, idx, motion, within, owned, carry) : load_given(job, idx, motion, within);
     const V4<P>&Q0 = in.Q0, &Q1 = in.Q1, &Q2 = in.Q2;
     const Pair<E> p = solve_pair<E>(Q0, Q1, Q2, in.U0, in.U2, job.tol, job.tol_c);
 

@@ -178,6 +178,25 @@ def test_the_kernel_with_its_own_estimates_matches_the_stages(dtype, n, count):
 
 
 @pytest.mark.skipif(not _native.available(), reason="kernel not built")
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_each_even_pose_estimate_is_the_same_number_wherever_the_kernel_makes_it(dtype):
+    """The kernel with its own estimates makes an even pose's estimates once, in the lane
+    of the pair that ends there, and hands them on to the pair that starts there (lane to
+    lane, and pack to pack); afresh at the start of a motion or of a task, and in packs
+    that cross motions. 17 motions of 301 pairs, at offsets 0, 301, 602, ... pairs in the
+    batch (every alignment against packs of 4 and of 8; motion 8, clean, starts where a
+    pack of either does), split over two tasks mid-motion: each bit for bit what it is
+    alone."""
+    pos, quat = _raw_poses(dtype, 603, 17, seed=3)
+    batch = _native.construct_estimated(jnp.asarray(pos), jnp.asarray(quat))
+    for i in range(len(pos)):
+        alone = _native.construct_estimated(jnp.asarray(pos[i]), jnp.asarray(quat[i]))
+        for name in _native._FIELDS:
+            np.testing.assert_array_equal(np.asarray(getattr(batch, name))[i], np.asarray(getattr(alone, name)),
+                                          err_msg=f"motion {i}, {name}")
+
+
+@pytest.mark.skipif(not _native.available(), reason="kernel not built")
 @pytest.mark.parametrize("batch", [(), (3, 2), (0,)])
 def test_interpolate_uses_the_kernel_eagerly_and_the_switch_turns_it_off(batch, monkeypatch):
     rng = np.random.default_rng(1)
