@@ -24,6 +24,9 @@ def is_concrete(x) -> bool:
 
 
 def as_float_array(x, name: str, dtype=None) -> jax.Array:
+    if isinstance(x, jax.Array) and (dtype is None or x.dtype == dtype) and jnp.issubdtype(x.dtype, jnp.floating):
+        if jnp.finfo(x.dtype).bits >= 32:
+            return x  # already what the rest needs (a call's fixed cost: jnp.asarray is ~20 us)
     try:
         arr = jnp.asarray(x) if dtype is None else jnp.asarray(x, dtype=dtype)
     except (TypeError, ValueError) as err:
@@ -99,10 +102,12 @@ def prepare_inputs(positions, quaternions, tangents, quat_tangents, mid_tangents
     except ValueError:
         shapes = ", ".join(str(a.shape) for a in arrays)
         raise ValueError(f"positions, quaternions and tangent data: batch axes do not broadcast ({shapes})") from None
-    dtype = jnp.result_type(*arrays)
+    dtype = arrays[0].dtype if all(a.dtype == arrays[0].dtype for a in arrays) else jnp.result_type(*arrays)
 
     def fit(a):
-        return None if a is None else jnp.broadcast_to(a.astype(dtype), batch + a.shape[-2:])
+        if a is None or (a.dtype == dtype and a.shape[:-2] == batch):
+            return a
+        return jnp.broadcast_to(a.astype(dtype), batch + a.shape[-2:])
 
     pos, quat = fit(pos), fit(quat)
     optional = {k: fit(v) for k, v in optional.items()}
