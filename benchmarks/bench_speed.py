@@ -2,6 +2,7 @@
 
     python benchmarks/bench_speed.py            # N = 10^3 ... 10^6 pairs, float64 and float32
     python benchmarks/bench_speed.py --quick    # N <= 10^5
+    python benchmarks/bench_speed.py --sizes 1000 30000   # any pairs N
 
 Every figure is measured in this one run, side by side (the calls of one row interleaved,
 medians; compile time reported apart, never included):
@@ -320,6 +321,7 @@ def plot(results, path):
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true", help="N <= 10^5")
+    parser.add_argument("--sizes", type=int, nargs="+", help="these pairs N instead (the test suite's smoke run)")
     parser.add_argument("--out", default="bench_speed.json")
     parser.add_argument("--plot", default="bench_speed.png")
     args = parser.parse_args()
@@ -327,7 +329,7 @@ def main() -> None:
     print(f"device: {device.device_kind} ({device.platform}), {len(jax.devices())} device(s); "
           f"jax {jax.__version__}; {platform.processor() or platform.machine()}; "
           f"compiled CPU kernel {'built' if _native.available() else 'not built'}")
-    sizes = [10**3, 10**4, 10**5] + ([] if args.quick else [10**6])
+    sizes = args.sizes or [10**3, 10**4, 10**5] + ([] if args.quick else [10**6])
     results: list[dict] = []
     run(sizes, [np.float64, np.float32], results)
     with open(args.out, "w") as fh:

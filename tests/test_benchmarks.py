@@ -1,0 +1,63 @@
+"""The README's benchmark commands run (each at a small size, in a subprocess), print their
+tables and write what they say they write. Nothing is timed here: the figures themselves
+come from full runs on a quiet machine (README, "Speed"). bench_tune is left out (its
+--quick run takes minutes); the tuning it times is tested in test_tune."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def _run(tmp_path, script, *args):
+    proc = subprocess.run([sys.executable, str(BENCHMARKS / script), *args], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    return proc.stdout
+
+
+def test_bench_speed_prints_its_tables_and_writes_json_and_a_plot(tmp_path):
+    out = _run(tmp_path, "bench_speed.py", "--sizes", "100", "--out", "speed.json", "--plot", "speed.png")
+    assert out.startswith("device: cpu (cpu)") and "pairs N" in out and "trajectories of 8 body points" in out
+    data = json.loads((tmp_path / "speed.json").read_text())
+    assert data["device"] == "cpu (cpu)"
+    rows = data["results"]
+    assert [(r["dtype"], r["pairs"]) for r in rows] == [("float64", 100), ("float32", 100)]
+    for r in rows:
+        for key in ("build_s", "copy_s", "copy_warm_s", "checked_s", "tangents_s", "stages_s", "one_program_s",
+                    "numpy_qr_s", "scipy_build_s", "build_beside_scipy_s", "eval_s", "scipy_eval_s", "points_s",
+                    "scipy_points_s", "ratio_copy", "ratio_scipy_build_per_key", "ratio_scipy_eval"):
+            assert np.isfinite(r[key]) and r[key] > 0, (r["dtype"], key, r[key])
+        assert r["eval_samples"] == 200 and r["body_points"] == 8
+        # the copy baseline's bytes: 2N+1 poses of 7 numbers in; per pair 2 segments of 12 + 15
+        # control points, 4 parameters, a flag and a status byte out
+        size = np.dtype(r["dtype"]).itemsize
+        assert r["bytes"] == size * (7 * 201 + (24 + 30 + 4) * 100) + 2 * 100
+    assert (tmp_path / "speed.png").stat().st_size > 10_000
+
+
+def test_bench_contact_agrees_with_numpy_roots(tmp_path):
+    _run(tmp_path, "bench_contact.py", "--quick", "--json", "contact.json")
+    data = json.loads((tmp_path / "contact.json").read_text())
+    assert (data["points"], data["planes"]) == (10_000, 10)
+    assert data["agree_with_numpy"] == 1.0 and data["max_diff_vs_numpy"] < 1e-9
+    assert 0 < data["contact_share"] <= 1 and data["point_plane_queries_per_s"] > 0
+
+
+def test_bench_large_file_runs_the_cli_on_a_written_file(tmp_path):
+    _run(tmp_path, "bench_large_file.py", "--lines", "1001", "--json", "large.json")
+    (row,) = json.loads((tmp_path / "large.json").read_text())
+    assert row["lines"] == 1001 and row["rc"] == 0 and row["out_mb"] > 0 and row["peak_mb"] > 0
+
+
+def test_precision_benchmark_measures_both_dtypes(tmp_path):
+    _run(tmp_path, "precision.py", "--motions", "2", "--json", "precision.json")
+    rows = json.loads((tmp_path / "precision.json").read_text())
+    assert len(rows) >= 3 and all(r["pairs"] == 20 for r in rows)
+    for r in rows:  # float64 close to its prediction's scale, float32 far coarser, both finite
+        assert 0 <= r["param_err_f64_median"] < 1e-6 and np.isfinite(r["param_err_f32_median"])
+        assert r["g1_defect_f64_median"] < 1e-10
