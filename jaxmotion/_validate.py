@@ -24,9 +24,8 @@ def is_concrete(x) -> bool:
 
 
 def as_float_array(x, name: str, dtype=None) -> jax.Array:
-    if isinstance(x, jax.Array) and (dtype is None or x.dtype == dtype) and jnp.issubdtype(x.dtype, jnp.floating):
-        if jnp.finfo(x.dtype).bits >= 32:
-            return x  # already what the rest needs (a call's fixed cost: jnp.asarray is ~20 us)
+    if isinstance(x, jax.Array) and x.dtype in (np.float32, np.float64) and (dtype is None or x.dtype == dtype):
+        return x  # already what the rest needs (jnp.asarray would cost ~20 us of each call)
     try:
         arr = jnp.asarray(x) if dtype is None else jnp.asarray(x, dtype=dtype)
     except (TypeError, ValueError) as err:
