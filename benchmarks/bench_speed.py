@@ -33,7 +33,8 @@ medians; compile time reported apart, never included):
   one-program construction, which should grow linearly in N.
 
 Writes ``bench_speed.json`` and ``bench_speed.png`` (throughput vs N). Says which device
-ran it; runs unchanged on a GPU. Nothing here is asserted.
+ran it and whether the construction ran the compiled CPU kernel; runs unchanged on a GPU
+(the pure-JAX stages there). Nothing here is asserted.
 """
 
 from __future__ import annotations
@@ -155,6 +156,15 @@ def stages_only(pos, quat):
             del os.environ["JAXMOTION_NATIVE"]
         else:
             os.environ["JAXMOTION_NATIVE"] = previous
+
+
+def kernel_use() -> str:
+    """Whether the construction timed here runs the compiled CPU kernel (README, "Speed")."""
+    if not _native.available():
+        return "compiled CPU kernel not built: pure-JAX stages"
+    if not _native.usable(jnp.zeros((3, 3))):  # an array on the default device
+        return "compiled CPU kernel not used here (JAXMOTION_NATIVE=0 or not a CPU device): pure-JAX stages"
+    return "compiled CPU kernel used"
 
 
 BODY = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.3, 0.3) for z in (-0.2, 0.2)])
@@ -328,13 +338,13 @@ def main() -> None:
     device = jax.devices()[0]
     print(f"device: {device.device_kind} ({device.platform}), {len(jax.devices())} device(s); "
           f"jax {jax.__version__}; {platform.processor() or platform.machine()}; "
-          f"compiled CPU kernel {'built' if _native.available() else 'not built'}")
+          f"{kernel_use()}")
     sizes = args.sizes or [10**3, 10**4, 10**5] + ([] if args.quick else [10**6])
     results: list[dict] = []
     run(sizes, [np.float64, np.float32], results)
     with open(args.out, "w") as fh:
         json.dump({"device": f"{device.device_kind} ({device.platform})", "jax": jax.__version__,
-                   "results": results}, fh, indent=1)
+                   "kernel": kernel_use(), "results": results}, fh, indent=1)
     plot(results, args.plot)
     print(f"\nwrote {args.out}, {args.plot}")
 

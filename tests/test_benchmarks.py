@@ -4,27 +4,39 @@ come from full runs on a quiet machine (README, "Speed"). bench_tune is left out
 --quick run takes minutes); the tuning it times is tested in test_tune."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
+
+from jaxmotion import _native
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
-def _run(tmp_path, script, *args):
+def _run(tmp_path, script, *args, env=None):
     proc = subprocess.run([sys.executable, str(BENCHMARKS / script), *args], cwd=tmp_path, capture_output=True,
-                          text=True, timeout=900)
+                          text=True, timeout=900, env=None if env is None else {**os.environ, **env})
     assert proc.returncode == 0, proc.stderr[-4000:]
     return proc.stdout
 
 
-def test_bench_speed_prints_its_tables_and_writes_json_and_a_plot(tmp_path):
-    out = _run(tmp_path, "bench_speed.py", "--sizes", "100", "--out", "speed.json", "--plot", "speed.png")
+@pytest.mark.parametrize("native", ["1", "0"])
+def test_bench_speed_prints_its_tables_and_writes_json_and_a_plot(tmp_path, native):
+    """With the compiled kernel, and without it (the path a GPU takes: pure-JAX stages)."""
+    if native == "1" and not _native.available():
+        pytest.skip("kernel not built")
+    out = _run(tmp_path, "bench_speed.py", "--sizes", "100", "--out", "speed.json", "--plot", "speed.png",
+               env={"JAXMOTION_NATIVE": native})
     assert out.startswith("device: cpu (cpu)") and "pairs N" in out and "trajectories of 8 body points" in out
     data = json.loads((tmp_path / "speed.json").read_text())
     assert data["device"] == "cpu (cpu)"
+    assert data["kernel"].startswith("compiled CPU kernel used" if native == "1" else
+                                     "compiled CPU kernel not used here (JAXMOTION_NATIVE=0")
+    assert data["kernel"] in out.splitlines()[0]
     rows = data["results"]
     assert [(r["dtype"], r["pairs"]) for r in rows] == [("float64", 100), ("float32", 100)]
     for r in rows:
