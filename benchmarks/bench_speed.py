@@ -335,16 +335,15 @@ def main() -> None:
     parser.add_argument("--out", default="bench_speed.json")
     parser.add_argument("--plot", default="bench_speed.png")
     args = parser.parse_args()
-    device = jax.devices()[0]
+    device, kernel = jax.devices()[0], kernel_use()
     print(f"device: {device.device_kind} ({device.platform}), {len(jax.devices())} device(s); "
-          f"jax {jax.__version__}; {platform.processor() or platform.machine()}; "
-          f"{kernel_use()}")
+          f"jax {jax.__version__}; {platform.processor() or platform.machine()}; {kernel}")
     sizes = args.sizes or [10**3, 10**4, 10**5] + ([] if args.quick else [10**6])
     results: list[dict] = []
     run(sizes, [np.float64, np.float32], results)
     with open(args.out, "w") as fh:
         json.dump({"device": f"{device.device_kind} ({device.platform})", "jax": jax.__version__,
-                   "kernel": kernel_use(), "results": results}, fh, indent=1)
+                   "kernel": kernel, "results": results}, fh, indent=1)
     plot(results, args.plot)
     print(f"\nwrote {args.out}, {args.plot}")
 
