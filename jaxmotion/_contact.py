@@ -120,7 +120,9 @@ def first_contact(motion: Motion, points: Float[ArrayLike, "P 3"], normal: Float
                   offset: Float[ArrayLike, ""]) -> Float[Array, "*batch P"]:
     """First parameter t in [0, 2m] at which each body point reaches the fixed plane
     ``normal · x = offset``; +inf where it never does, NaN where the motion has a
-    non-finite (``NONFINITE_INPUT``) segment before any contact. Shape ``(*batch, P)``."""
+    non-finite (``NONFINITE_INPUT``) segment before any contact. Shape ``(*batch, P)``.
+    Differentiable in every input (the implicit-function rule at the root,
+    :func:`._roots.roots_unit_interval`); 0 where there is no contact or it is tangential."""
     return _first(_point_plane_coefficients(motion, points, normal, offset), motion.num_segments)
 
 

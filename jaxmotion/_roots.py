@@ -18,6 +18,7 @@ direction 0 as well (it does cross).
 
 from __future__ import annotations
 
+from functools import partial
 from math import comb
 
 import jax
@@ -171,7 +172,34 @@ def roots_unit_interval(
     ``SNAP``) there is no root in [0, 1] (convex hull property of the Bernstein form); such
     rows are masked to no roots, which can never drop a real one. Shapes are fixed, so
     excluded rows are still computed.
+
+    Differentiable (forward and reverse mode) by the implicit-function rule
+    dx = -(dc . B(x)) / p'(x) at each root, not through the iteration; a root with direction
+    0 (p'(x) = 0 to rounding: tangential or of higher multiplicity, where the root is not a
+    differentiable function of c) and a NaN entry carry derivative 0.
     """
+    roots = _roots(c, max_iter)
+    direction = _direction(c, jax.lax.stop_gradient(roots))
+    return compact_roots(roots, direction) if compact else (roots, direction)
+
+
+def _slope_and_tiny(c: Array, roots: Array) -> tuple[Array, Array]:
+    """p'(x) at the roots (0.5 in place of NaN) and the rounding level below which it is 0."""
+    d = c.shape[-1] - 1
+    _, slope = _horner(bernstein_to_power(c), jnp.where(jnp.isnan(roots), 0.5, roots))
+    tiny = SNAP * jnp.finfo(c.dtype).eps * d * jnp.max(jnp.abs(c), axis=-1)[..., None]
+    return slope, tiny
+
+
+def _direction(c: Array, roots: Array) -> Array:
+    slope, tiny = _slope_and_tiny(c, roots)
+    direction = jnp.where(jnp.abs(slope) <= tiny, 0, jnp.sign(slope)).astype(jnp.int8)
+    return jnp.where(jnp.isnan(roots), jnp.int8(0), direction)
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(1,))
+def _roots(c: Array, max_iter: int) -> Array:
+    """The roots (..., d) in [0, 1], ascending, NaN where an isolating interval held none."""
     d = c.shape[-1] - 1
     scale = jnp.max(jnp.abs(c), axis=-1)
     a = bernstein_to_power(c)
@@ -195,9 +223,16 @@ def roots_unit_interval(
     # (_level_roots snaps it), so it must not be excluded by a coefficient of -1e-16.
     snap = SNAP * jnp.finfo(c.dtype).eps * scale[..., None]
     excluded = jnp.all(c > snap, axis=-1) | jnp.all(c < -snap, axis=-1) | (scale == 0)
-    roots = jnp.where(excluded[..., None], jnp.nan, roots)
-    _, slope = _horner(a, jnp.where(jnp.isnan(roots), 0.5, roots))
-    tiny = SNAP * jnp.finfo(c.dtype).eps * d * scale[..., None]
-    direction = jnp.where(jnp.abs(slope) <= tiny, 0, jnp.sign(slope)).astype(jnp.int8)
-    direction = jnp.where(jnp.isnan(roots), jnp.int8(0), direction)
-    return compact_roots(roots, direction) if compact else (roots, direction)
+    return jnp.where(excluded[..., None], jnp.nan, roots)
+
+
+@_roots.defjvp
+def _roots_jvp(max_iter, primals, tangents):
+    """The implicit-function rule: p(x(c), c) = 0 gives dx = -(dc . B(x)) / p'(x)."""
+    (c,), (dc,) = primals, tangents
+    roots = _roots(c, max_iter)
+    slope, tiny = _slope_and_tiny(c, roots)
+    simple = ~jnp.isnan(roots) & (jnp.abs(slope) > tiny)
+    x = jnp.where(jnp.isnan(roots), 0.5, roots)
+    dp, _ = _horner(bernstein_to_power(dc), x)  # linear in dc
+    return roots, jnp.where(simple, -dp / jnp.where(simple, slope, 1.0), 0.0)

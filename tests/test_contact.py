@@ -209,3 +209,77 @@ def test_a_root_within_rounding_of_an_end_is_not_excluded():
     roots, direction = roots_unit_interval(c)
     np.testing.assert_allclose(np.asarray(roots[0, 0]), 1.0, atol=1e-15)
     assert np.isnan(np.asarray(roots[1])).all()
+
+
+def _central_jacobian(f, x, h):
+    x = np.asarray(x, np.float64)
+    cols = []
+    for k in range(x.size):
+        e = np.zeros_like(x)
+        e.flat[k] = h
+        cols.append((np.asarray(f(jnp.asarray(x + e))) - np.asarray(f(jnp.asarray(x - e)))) / (2 * h))
+    return np.stack(cols, axis=-1)
+
+
+@pytest.mark.parametrize("degree", [4, 8])
+def test_root_derivatives_match_finite_differences_in_both_modes(degree):
+    """The implicit-function rule against central differences of the roots themselves, on
+    random polynomials whose roots in [0, 1] are simple and apart (so that they move
+    smoothly); forward and reverse mode agree; NaN entries carry derivative 0."""
+    rng = np.random.default_rng(degree)
+    c = rng.normal(size=(200, degree + 1))
+    roots_of = jax.jit(lambda c: roots_unit_interval(c)[0])
+    r = np.asarray(roots_of(jnp.asarray(c)))
+    keep = np.array([row[~np.isnan(row)].size > 0 and np.diff(np.r_[0.0, row[~np.isnan(row)], 1.0]).min() >= 0.02
+                     for row in r])
+    c, r = c[keep], r[keep]
+    rev = np.asarray(jax.jit(jax.vmap(jax.jacrev(roots_of)))(jnp.asarray(c)))  # (K, d, d+1)
+    fwd = np.asarray(jax.jit(jax.vmap(jax.jacfwd(roots_of)))(jnp.asarray(c)))
+    np.testing.assert_allclose(rev, fwd, rtol=1e-9, atol=1e-13)
+    h = 1e-5  # the roots carry rounding noise of ~1e-13 / |p'|: a smaller step amplifies it
+    fd = np.stack([(np.asarray(roots_of(jnp.asarray(c + h * e))) - np.asarray(roots_of(jnp.asarray(c - h * e))))
+                   / (2 * h) for e in np.eye(degree + 1)], axis=-1)
+    found = ~np.isnan(r)
+    np.testing.assert_allclose(rev[found], fd[found], rtol=1e-5, atol=1e-7)
+    assert np.all(rev[~found] == 0)
+    assert found.sum() >= 40
+
+
+def test_a_tangential_root_has_a_finite_zero_derivative():
+    """A double root is not a differentiable function of the coefficients (it splits or
+    vanishes); its derivative is 0, never NaN or inf, and the simple root beside it keeps
+    its own (compared with the closed form for p = 3 (s - 0.5)^2 (s - 0.8) (s - 2))."""
+    c = jnp.asarray(_bernstein_from_roots([0.5, 0.5, 0.8, 2.0], lead=3.0))
+    r, d = roots_unit_interval(c)
+    assert list(np.asarray(d)[:2]) == [0, -1]
+    jac = np.asarray(jax.jacrev(lambda c: roots_unit_interval(c)[0])(c))
+    assert np.all(jac[0] == 0) and np.all(np.isfinite(jac))
+    # dx = -B(x) / p'(x) at the simple root x = 0.8: p'(0.8) = 3 (0.3)^2 (0.8 - 2)
+    x, deg = 0.8, 4
+    basis = np.array([comb(deg, k) * x**k * (1 - x) ** (deg - k) for k in range(deg + 1)])
+    np.testing.assert_allclose(jac[1], -basis / (3 * 0.3**2 * (0.8 - 2.0)), rtol=1e-9)
+
+
+def test_first_contact_is_differentiable_in_the_plane_and_the_poses():
+    """Reverse-mode gradients of first_contact through the root finder and the construction:
+    against d t*/d offset = 1 / (n . v'(t*)) (the contact condition n . x(t*) = offset), and
+    against central differences in the poses' positions (interpolate traced under grad)."""
+    rng = np.random.default_rng(11)
+    pos, quat, *_ = SmoothMotion(rng).samples(0.35, 9)
+    point = np.array([[0.2, -0.1, 0.3]])
+    normal = np.array([0.3, -0.5, 0.8])
+    motion = jm.interpolate(pos, quat)
+    height = np.asarray(motion.points(jnp.linspace(0.0, 8.0, 801), point))[:, 0] @ normal
+    offset = float(height[0] + 0.6 * (height.max() - height[0]) if height.max() > height[0] + 0.1
+                   else height[0] - 0.6 * (height[0] - height.min()))
+    t_star = float(jm.first_contact(motion, point, normal, offset)[0])
+    assert 0.0 < t_star < 8.0
+    d_offset = float(jax.grad(lambda o: jm.first_contact(motion, point, normal, o)[0])(offset))
+    v_t = jax.jacfwd(lambda t: motion.points(t, point)[0] @ jnp.asarray(normal))(jnp.asarray(t_star))
+    np.testing.assert_allclose(d_offset, 1.0 / float(v_t), rtol=1e-9)
+
+    contact = jax.jit(lambda p: jm.first_contact(jm.interpolate(p, quat), point, normal, offset)[0])
+    grad = np.asarray(jax.grad(contact)(jnp.asarray(pos)))
+    fd = _central_jacobian(contact, pos, 1e-6).reshape(pos.shape)
+    assert np.abs(grad).max() > 1e-3
+    np.testing.assert_allclose(grad, fd, rtol=1e-5, atol=1e-7)
