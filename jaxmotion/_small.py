@@ -58,4 +58,6 @@ def scaled_norm(x: Array, axis: int | None = None) -> Array:
     big = jnp.max(jnp.abs(x), axis=axis, keepdims=True)
     safe = jnp.where(big > 0, big, 1.0)
     scaled = x / safe
-    return jnp.squeeze(safe, axis) * jnp.sqrt(jnp.sum(scaled * scaled, axis=axis))
+    sq = jnp.sum(scaled * scaled, axis=axis)
+    root = jnp.sqrt(jnp.where(sq > 0, sq, 1.0))  # derivative 0, not NaN, at a zero vector
+    return jnp.squeeze(safe, axis) * jnp.where(sq > 0, root, 0.0)

@@ -590,7 +590,7 @@ def _solve_window(pos, quat, t0, u0, t_ref, u_ref, free_t, free_u, pair_mask, sc
     norms = []
     for o in objectives:
         if o.normalised:  # 1 / sqrt(value), the square root taken before the squares overflow
-            v = jax.lax.stop_gradient(scaled_norm(o(state0)))
+            v = scaled_norm(o(state0))  # differentiable: the tuned result depends on it
             norms.append(jnp.where(v > 0, 1.0 / jnp.where(v > 0, v, 1.0), 1.0))
         else:
             norms.append(jnp.ones((), pos.dtype))

@@ -57,3 +57,45 @@ def test_gradients_within_the_fixed_axis_family_match_finite_differences():
         return _objective(p, q)
 
     check_grads(f, (jnp.asarray(0.1 + 0.3 * np.arange(7) + 0.01 * np.arange(7) ** 2),))
+
+
+def test_gradient_through_tune_matches_finite_differences():
+    """tune as a function of the positions: optimistix's implicit adjoint at the solver's
+    optimum, plus the dependence of the energies' normalisation (their value at the start)
+    on the data. Solved tightly, so that central differences (step 1e-4, noise ~1e-5) see
+    the same optimum; with the normalisation held fixed (stop_gradient) the gradient was
+    off by 1.1e-4, past the tolerance. Closeness weighted like the energy, so that the
+    optimum depends on their ratio."""
+    import optimistix as optx
+
+    rng = np.random.default_rng(0)
+    pos, quat, *_ = SmoothMotion(rng).samples(0.35, 9)
+    weights = rng.normal(size=(17, 4))
+
+    def loss(p):
+        motion = jm.tune(p, quat, passes=1, max_steps=200, solver=optx.LevenbergMarquardt(rtol=1e-13, atol=1e-15),
+                         objectives=(jm.AccelerationEnergy(), jm.TangentCloseness(weight=1.0)), throw=False)
+        t = jnp.linspace(0.1, 7.9, 17)
+        return jnp.sum(motion.position(t) ** 2) + jnp.sum(motion.quaternion(t) * weights)
+
+    grad = np.asarray(jax.jit(jax.grad(loss))(jnp.asarray(pos)))
+    value = jax.jit(loss)
+    h = 1e-4
+    fd = np.zeros_like(pos)
+    for index in np.ndindex(pos.shape):
+        e = np.zeros_like(pos)
+        e[index] = h
+        fd[index] = (value(pos + e) - value(pos - e)) / (2 * h)
+    assert np.abs(fd).max() > 1.0
+    np.testing.assert_allclose(grad, fd, rtol=0, atol=3e-5)
+
+
+def test_scaled_norm_has_a_finite_gradient_at_zero():
+    """tune differentiates the energies' start values through scaled_norm; an energy of 0
+    (a motion without acceleration) must give derivative 0, not NaN (sqrt at 0)."""
+    from jaxmotion._small import scaled_norm
+
+    x = jnp.asarray([3.0, -4.0, 12.0])
+    np.testing.assert_allclose(np.asarray(jax.grad(scaled_norm)(x)), np.asarray(x) / 13.0, rtol=1e-15)
+    np.testing.assert_array_equal(np.asarray(jax.grad(scaled_norm)(jnp.zeros(3))), np.zeros(3))
+    np.testing.assert_allclose(float(scaled_norm(jnp.asarray([1e200, 1e200]))), np.sqrt(2) * 1e200, rtol=1e-15)
