@@ -59,5 +59,5 @@ def scaled_norm(x: Array, axis: int | None = None) -> Array:
     safe = jnp.where(big > 0, big, 1.0)
     scaled = x / safe
     sq = jnp.sum(scaled * scaled, axis=axis)
-    root = jnp.sqrt(jnp.where(sq > 0, sq, 1.0))  # derivative 0, not NaN, at a zero vector
-    return jnp.squeeze(safe, axis) * jnp.where(sq > 0, root, 0.0)
+    # sqrt guarded at 0 (derivative 0 there, not NaN); NaN stays NaN
+    return jnp.squeeze(safe, axis) * jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), sq)

@@ -99,3 +99,4 @@ def test_scaled_norm_has_a_finite_gradient_at_zero():
     np.testing.assert_allclose(np.asarray(jax.grad(scaled_norm)(x)), np.asarray(x) / 13.0, rtol=1e-15)
     np.testing.assert_array_equal(np.asarray(jax.grad(scaled_norm)(jnp.zeros(3))), np.zeros(3))
     np.testing.assert_allclose(float(scaled_norm(jnp.asarray([1e200, 1e200]))), np.sqrt(2) * 1e200, rtol=1e-15)
+    assert np.isnan(float(scaled_norm(jnp.asarray([1.0, np.nan])))) and float(scaled_norm(jnp.zeros(2))) == 0.0
