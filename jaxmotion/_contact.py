@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
@@ -99,13 +100,30 @@ def _first(coeffs: Array, segments: int) -> Array:
     return jnp.where(first_bad < first, jnp.nan, first)
 
 
-def _point_plane_coefficients(motion: Motion, points, normal, offset) -> Array:
-    """Bernstein coefficients (*batch, P, 2m, 5) of n·N(s) - offset r(s) per point and segment."""
+def _checked(motion: Motion, points, normal, offset) -> tuple[Array, Array, Array]:
+    """The eager checks of every query: (points, normal, offset) in the motion's dtype."""
     check_motion(motion)
     dtype = motion.quat_control.dtype
     normal, offset = _plane(normal, offset, dtype)
-    bez = motion.point_bezier(_points(points, dtype))  # (*batch, P, 2m, 5, 4)
+    return _points(points, dtype), normal, offset
+
+
+def _point_plane_coefficients(motion: Motion, points: Array, normal: Array, offset: Array) -> Array:
+    """Bernstein coefficients (*batch, P, 2m, 5) of n·N(s) - offset r(s) per point and segment."""
+    bez = motion.point_bezier(points)  # (*batch, P, 2m, 5, 4)
     return jnp.einsum("...k,k->...", bez[..., :3], normal) - offset * bez[..., 3]
+
+
+# The queries compiled once per shape (called eagerly, the root finder's while_loop and ~100
+# small ops otherwise dispatch one by one: 11 s for the first call of one point, 1 s after).
+@jax.jit
+def _crossings_point_plane(motion: Motion, points: Array, normal: Array, offset: Array) -> Crossings:
+    return _crossings(_point_plane_coefficients(motion, points, normal, offset), motion.num_segments)
+
+
+@jax.jit
+def _first_point_plane(motion: Motion, points: Array, normal: Array, offset: Array) -> Array:
+    return _first(_point_plane_coefficients(motion, points, normal, offset), motion.num_segments)
 
 
 def crossings(motion: Motion, points: Float[ArrayLike, "P 3"], normal: Float[ArrayLike, "3"],
@@ -113,7 +131,7 @@ def crossings(motion: Motion, points: Float[ArrayLike, "P 3"], normal: Float[Arr
     """Every parameter at which a body point ``points (P, 3)`` moving with ``motion`` meets
     the fixed plane ``normal · x = offset`` (normal need not be unit), per segment, with
     its direction; see :class:`Crossings`. Roots are exact to ~1e-15 in the parameter."""
-    return _crossings(_point_plane_coefficients(motion, points, normal, offset), motion.num_segments)
+    return _crossings_point_plane(motion, *_checked(motion, points, normal, offset))
 
 
 def first_contact(motion: Motion, points: Float[ArrayLike, "P 3"], normal: Float[ArrayLike, "3"],
@@ -123,7 +141,7 @@ def first_contact(motion: Motion, points: Float[ArrayLike, "P 3"], normal: Float
     non-finite (``NONFINITE_INPUT``) segment before any contact. Shape ``(*batch, P)``.
     Differentiable in every input (the implicit-function rule at the root,
     :func:`._roots.roots_unit_interval`); 0 where there is no contact or it is tangential."""
-    return _first(_point_plane_coefficients(motion, points, normal, offset), motion.num_segments)
+    return _first_point_plane(motion, *_checked(motion, points, normal, offset))
 
 
 def _quartic_product(a: Array, b: Array) -> Array:
@@ -136,13 +154,9 @@ def _quartic_product(a: Array, b: Array) -> Array:
     return jnp.stack([sum(t) for t in terms], axis=-1)
 
 
-def _plane_point_coefficients(motion: Motion, normal, offset, points) -> Array:
+def _plane_point_coefficients(motion: Motion, points: Array, normal: Array, offset: Array) -> Array:
     """Bernstein coefficients (*batch, P, 2m, 9) of (M n̂·X) r - (M n̂)·w - d̂ r^2 per point
     X and segment (module docstring)."""
-    check_motion(motion)
-    dtype = motion.quat_control.dtype
-    normal, offset = _plane(normal, offset, dtype)
-    points = _points(points, dtype)
     nb = len(motion.batch_shape)
     bez = motion.point_bezier(normal)  # (*batch, 2m, 5, 4): W_k + (M n̂)_k, r_k
     w = motion.numerator_control  # (*batch, 2m, 5, 3)
@@ -155,13 +169,23 @@ def _plane_point_coefficients(motion: Motion, normal, offset, points) -> Array:
     return _quartic_product(mn_x, r_p) - jnp.expand_dims(mn_w + offset * _quartic_product(r, r), nb)
 
 
+@jax.jit
+def _crossings_plane_point(motion: Motion, points: Array, normal: Array, offset: Array) -> Crossings:
+    return _crossings(_plane_point_coefficients(motion, points, normal, offset), motion.num_segments)
+
+
+@jax.jit
+def _first_plane_point(motion: Motion, points: Array, normal: Array, offset: Array) -> Array:
+    return _first(_plane_point_coefficients(motion, points, normal, offset), motion.num_segments)
+
+
 def crossings_moving_plane(motion: Motion, normal: Float[ArrayLike, "3"], offset: Float[ArrayLike, ""],
                            points: Float[ArrayLike, "P 3"]) -> Crossings:
     """Every parameter at which the plane ``normal · x̂ = offset``, fixed in the moving body
     (body coordinates x̂), passes through the fixed points ``points (P, 3)`` (world
     coordinates), per segment: roots of a degree-8 polynomial (module docstring). Direction
     is the sign change of the point's signed distance to the moving plane."""
-    return _crossings(_plane_point_coefficients(motion, normal, offset, points), motion.num_segments)
+    return _crossings_plane_point(motion, *_checked(motion, points, normal, offset))
 
 
 def first_contact_moving_plane(motion: Motion, normal: Float[ArrayLike, "3"], offset: Float[ArrayLike, ""],
@@ -169,4 +193,4 @@ def first_contact_moving_plane(motion: Motion, normal: Float[ArrayLike, "3"], of
     """First parameter t in [0, 2m] at which the body-fixed plane ``normal · x̂ = offset``
     reaches each fixed point; +inf where it never does, NaN where the motion has a
     non-finite segment before any contact. Shape ``(*batch, P)``."""
-    return _first(_plane_point_coefficients(motion, normal, offset, points), motion.num_segments)
+    return _first_plane_point(motion, *_checked(motion, points, normal, offset))

@@ -274,8 +274,8 @@ def test_first_contact_is_differentiable_in_the_plane_and_the_poses():
                    else height[0] - 0.6 * (height[0] - height.min()))
     t_star = float(jm.first_contact(motion, point, normal, offset)[0])
     assert 0.0 < t_star < 8.0
-    d_offset = float(jax.grad(lambda o: jm.first_contact(motion, point, normal, o)[0])(offset))
-    v_t = jax.jacfwd(lambda t: motion.points(t, point)[0] @ jnp.asarray(normal))(jnp.asarray(t_star))
+    d_offset = float(jax.jit(jax.grad(lambda o: jm.first_contact(motion, point, normal, o)[0]))(offset))
+    v_t = jax.jit(jax.jacfwd(lambda t: motion.points(t, point)[0] @ jnp.asarray(normal)))(jnp.asarray(t_star))
     np.testing.assert_allclose(d_offset, 1.0 / float(v_t), rtol=1e-9)
 
     contact = jax.jit(lambda p: jm.first_contact(jm.interpolate(p, quat), point, normal, offset)[0])

@@ -66,14 +66,17 @@ def test_gradient_through_tune_matches_finite_differences():
     the same optimum; with the normalisation held fixed (stop_gradient) the gradient was
     off by 1.1e-4, past the tolerance. Closeness weighted like the energy, so that the
     optimum depends on their ratio."""
+    import lineax as lx
     import optimistix as optx
 
     rng = np.random.default_rng(0)
     pos, quat, *_ = SmoothMotion(rng).samples(0.35, 9)
     weights = rng.normal(size=(17, 4))
 
+    solver = optx.LevenbergMarquardt(rtol=1e-13, atol=1e-15, linear_solver=lx.Normal(lx.Cholesky()))  # default_solver
+
     def loss(p):
-        motion = jm.tune(p, quat, passes=1, max_steps=200, solver=optx.LevenbergMarquardt(rtol=1e-13, atol=1e-15),
+        motion = jm.tune(p, quat, passes=1, max_steps=200, solver=solver,
                          objectives=(jm.AccelerationEnergy(), jm.TangentCloseness(weight=1.0)), throw=False)
         t = jnp.linspace(0.1, 7.9, 17)
         return jnp.sum(motion.position(t) ** 2) + jnp.sum(motion.quaternion(t) * weights)
