@@ -14,6 +14,7 @@ Parameters t are knot parameters in [0, 2m]; segment j reports its roots in (j, 
 
 from __future__ import annotations
 
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -114,16 +115,12 @@ def _point_plane_coefficients(motion: Motion, points: Array, normal: Array, offs
     return jnp.einsum("...k,k->...", bez[..., :3], normal) - offset * bez[..., 3]
 
 
-# The queries compiled once per shape (called eagerly, the root finder's while_loop and ~100
-# small ops otherwise dispatch one by one: 11 s for the first call of one point, 1 s after).
-@jax.jit
-def _crossings_point_plane(motion: Motion, points: Array, normal: Array, offset: Array) -> Crossings:
-    return _crossings(_point_plane_coefficients(motion, points, normal, offset), motion.num_segments)
-
-
-@jax.jit
-def _first_point_plane(motion: Motion, points: Array, normal: Array, offset: Array) -> Array:
-    return _first(_point_plane_coefficients(motion, points, normal, offset), motion.num_segments)
+@partial(jax.jit, static_argnums=(0, 1))
+def _query(coefficients, answer, motion: Motion, points: Array, normal: Array, offset: Array):
+    """``answer`` (_crossings or _first) of the polynomials ``coefficients`` makes, compiled
+    once per shape: called eagerly, the root finder's while_loop and ~100 small ops would
+    otherwise dispatch one by one (11 s for the first call on one point, 1 s after)."""
+    return answer(coefficients(motion, points, normal, offset), motion.num_segments)
 
 
 def crossings(motion: Motion, points: Float[ArrayLike, "P 3"], normal: Float[ArrayLike, "3"],
@@ -131,7 +128,7 @@ def crossings(motion: Motion, points: Float[ArrayLike, "P 3"], normal: Float[Arr
     """Every parameter at which a body point ``points (P, 3)`` moving with ``motion`` meets
     the fixed plane ``normal · x = offset`` (normal need not be unit), per segment, with
     its direction; see :class:`Crossings`. Roots are exact to ~1e-15 in the parameter."""
-    return _crossings_point_plane(motion, *_checked(motion, points, normal, offset))
+    return _query(_point_plane_coefficients, _crossings, motion, *_checked(motion, points, normal, offset))
 
 
 def first_contact(motion: Motion, points: Float[ArrayLike, "P 3"], normal: Float[ArrayLike, "3"],
@@ -141,7 +138,7 @@ def first_contact(motion: Motion, points: Float[ArrayLike, "P 3"], normal: Float
     non-finite (``NONFINITE_INPUT``) segment before any contact. Shape ``(*batch, P)``.
     Differentiable in every input (the implicit-function rule at the root,
     :func:`._roots.roots_unit_interval`); 0 where there is no contact or it is tangential."""
-    return _first_point_plane(motion, *_checked(motion, points, normal, offset))
+    return _query(_point_plane_coefficients, _first, motion, *_checked(motion, points, normal, offset))
 
 
 def _quartic_product(a: Array, b: Array) -> Array:
@@ -169,15 +166,6 @@ def _plane_point_coefficients(motion: Motion, points: Array, normal: Array, offs
     return _quartic_product(mn_x, r_p) - jnp.expand_dims(mn_w + offset * _quartic_product(r, r), nb)
 
 
-@jax.jit
-def _crossings_plane_point(motion: Motion, points: Array, normal: Array, offset: Array) -> Crossings:
-    return _crossings(_plane_point_coefficients(motion, points, normal, offset), motion.num_segments)
-
-
-@jax.jit
-def _first_plane_point(motion: Motion, points: Array, normal: Array, offset: Array) -> Array:
-    return _first(_plane_point_coefficients(motion, points, normal, offset), motion.num_segments)
-
 
 def crossings_moving_plane(motion: Motion, normal: Float[ArrayLike, "3"], offset: Float[ArrayLike, ""],
                            points: Float[ArrayLike, "P 3"]) -> Crossings:
@@ -185,7 +173,7 @@ def crossings_moving_plane(motion: Motion, normal: Float[ArrayLike, "3"], offset
     (body coordinates x̂), passes through the fixed points ``points (P, 3)`` (world
     coordinates), per segment: roots of a degree-8 polynomial (module docstring). Direction
     is the sign change of the point's signed distance to the moving plane."""
-    return _crossings_plane_point(motion, *_checked(motion, points, normal, offset))
+    return _query(_plane_point_coefficients, _crossings, motion, *_checked(motion, points, normal, offset))
 
 
 def first_contact_moving_plane(motion: Motion, normal: Float[ArrayLike, "3"], offset: Float[ArrayLike, ""],
@@ -193,4 +181,4 @@ def first_contact_moving_plane(motion: Motion, normal: Float[ArrayLike, "3"], of
     """First parameter t in [0, 2m] at which the body-fixed plane ``normal · x̂ = offset``
     reaches each fixed point; +inf where it never does, NaN where the motion has a
     non-finite segment before any contact. Shape ``(*batch, P)``."""
-    return _first_plane_point(motion, *_checked(motion, points, normal, offset))
+    return _query(_plane_point_coefficients, _first, motion, *_checked(motion, points, normal, offset))
