@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import numbers
 from typing import Any
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
@@ -69,54 +71,34 @@ class Motion(eqx.Module):
         return self.quat_control.shape[:-3]
 
     # --- segment lookup ------------------------------------------------------------------
-    def _locate(self, t: ArrayLike) -> tuple[Array, Array]:
-        t = jnp.asarray(t, dtype=self.quat_control.dtype)
-        j = jnp.clip(jnp.floor(t), 0, self.num_segments - 1)
-        return j.astype(jnp.int32), t - j
-
-    def _take(self, arr: Array, j: Array) -> Array:
-        return jnp.take(arr, j, axis=len(self.batch_shape), mode="clip")
-
     def _pieces(self, j: Array, s: Array) -> tuple[Array, Array, Array, Array]:
         """(q, q', w, w') of segment(s) j at local parameter s, each (*batch, *s.shape, d)."""
-        qc = self._take(self.quat_control, j)
-        wc = self._take(self.numerator_control, j)
-        q = bz.evaluate(qc, s)
-        dq = bz.evaluate(bz.derivative(qc), s)
-        w = bz.evaluate(wc, s)
-        dw = bz.evaluate(bz.derivative(wc), s)
-        return q, dq, w, dw
+        return _pieces(self.quat_control, self.numerator_control, j, s)
 
     # --- evaluation ----------------------------------------------------------------------
+    # Each method runs one module-level jitted program (compiled once per shape and dtype):
+    # called eagerly, the ~50-100 small operations were dispatched one by one (position
+    # 9.8 ms against 0.27 ms jitted, 101 parameters on 8 segments). Under an outer jit,
+    # vmap or grad it is traced into the caller's program.
     def quaternion(self, t: ArrayLike) -> Float[Array, "*batch *t 4"]:
         """Unit quaternion (scalar first) at parameter(s) t."""
-        j, s = self._locate(t)
-        q = bz.evaluate(self._take(self.quat_control, j), s)
-        return q * lax.rsqrt(dot(q, q, keepdims=True))
+        return _quaternion_at(self.quat_control, _as_array(t))
 
     def rotation(self, t: ArrayLike) -> Float[Array, "*batch *t 3 3"]:
         """Rotation matrix R(t)."""
-        j, s = self._locate(t)
-        return rotation_matrix(bz.evaluate(self._take(self.quat_control, j), s))
+        return _rotation_at(self.quat_control, _as_array(t))
 
     def position(self, t: ArrayLike) -> Float[Array, "*batch *t 3"]:
         """Position v(t) of the origin of the moving frame."""
-        j, s = self._locate(t)
-        q = bz.evaluate(self._take(self.quat_control, j), s)
-        w = bz.evaluate(self._take(self.numerator_control, j), s)
-        inv = lax.rsqrt(dot(q, q, keepdims=True))  # shared with quaternion(t) in one program
-        return w * (inv * inv)
+        return _position_at(self.quat_control, self.numerator_control, _as_array(t))
 
     def velocity(self, t: ArrayLike) -> Float[Array, "*batch *t 3"]:
         """Linear velocity v'(t) of the origin, per unit of the knot parameter."""
-        j, s = self._locate(t)
-        return _velocity(*self._pieces(j, s))
+        return _velocity_at(self.quat_control, self.numerator_control, _as_array(t))
 
     def angular_velocity(self, t: ArrayLike) -> Float[Array, "*batch *t 3"]:
         """Angular velocity ω = 2 vec(q' q̄) / |q|^2 in the fixed (world) frame, per unit t."""
-        j, s = self._locate(t)
-        q, dq, _, _ = self._pieces(j, s)
-        return _angular_velocity(q, dq)
+        return _angular_velocity_at(self.quat_control, _as_array(t))
 
     def points(self, t: ArrayLike, body_points: ArrayLike) -> Float[Array, "*batch *t *p 3"]:
         """Trajectories p(t) = v(t) + R(t) p̂ of body points p̂ ``(*p, 3)``.
@@ -126,24 +108,7 @@ class Motion(eqx.Module):
         in its final layout (a batched 3 x 3 product followed by the translation was 2-3x
         slower; benchmarks/bench_speed.py measures it against a memory copy).
         """
-        body_points = jnp.asarray(body_points, dtype=self.quat_control.dtype)
-        pshape = body_points.shape[:-1]
-        flat = body_points.reshape(-1, 3)
-        count = flat.shape[0]
-        v = self.position(t)
-        rot = self.rotation(t)
-        if count == 1:  # a matrix-vector product, fused with the translation
-            out = jnp.expand_dims(v + jnp.einsum("...ij,j->...i", rot, flat[0]), -2)
-        else:
-            # out[..., 3p + i] = sum_j R[..., i, j] p̂[p, j] + v[..., i]
-            eye = jnp.eye(3, dtype=flat.dtype)
-            points = jnp.concatenate(
-                [jnp.einsum("pj,ik->ijpk", flat, eye).reshape(9, 3 * count), jnp.tile(eye, (1, count))], axis=0)
-            frame = jnp.concatenate([rot.reshape(rot.shape[:-2] + (9,)), v], axis=-1)
-            out = lax.dot_general(frame, points, (((frame.ndim - 1,), (0,)), ((), ())),
-                                  precision=lax.Precision.HIGHEST)
-            out = out.reshape(out.shape[:-1] + (count, 3))
-        return out.reshape(out.shape[:-2] + pshape + (3,))
+        return _points_at(self.quat_control, self.numerator_control, _as_array(t), _as_array(body_points))
 
     # --- exact rational forms -------------------------------------------------------------
     def weight_control(self) -> Float[Array, "*batch segments 5"]:
@@ -205,3 +170,93 @@ def _image_derivative(q: Array, dq: Array, w: Array, dw: Array) -> Array:
     dv = _velocity(q, dq, w, dw)
     _, d_rot = jax.jvp(rotation_matrix, (q,), (dq,))
     return jnp.concatenate([dv, d_rot.reshape(d_rot.shape[:-2] + (9,))], axis=-1)
+
+
+# --- evaluation kernels on the control arrays (qc (*batch, seg, 3, 4), wc (*batch, seg, 5, 3)) ---
+def _as_array(x: ArrayLike) -> Array | np.ndarray:
+    """Arrays and scalars pass to jit as they are; lists and tuples become one array."""
+    return x if isinstance(x, (jax.Array, np.ndarray, numbers.Number)) else np.asarray(x)
+
+
+def _locate(qc: Array, t: Array) -> tuple[Array, Array]:
+    t = jnp.asarray(t, dtype=qc.dtype)
+    j = jnp.clip(jnp.floor(t), 0, qc.shape[-3] - 1)
+    return j.astype(jnp.int32), t - j
+
+
+def _take(arr: Array, j: Array, batch_ndim: int) -> Array:
+    return jnp.take(arr, j, axis=batch_ndim, mode="clip")
+
+
+def _pieces(qc: Array, wc: Array, j: Array, s: Array) -> tuple[Array, Array, Array, Array]:
+    nb = qc.ndim - 3
+    q_ctrl, w_ctrl = _take(qc, j, nb), _take(wc, j, nb)
+    q = bz.evaluate(q_ctrl, s)
+    dq = bz.evaluate(bz.derivative(q_ctrl), s)
+    w = bz.evaluate(w_ctrl, s)
+    dw = bz.evaluate(bz.derivative(w_ctrl), s)
+    return q, dq, w, dw
+
+
+def _quaternion_piece(qc: Array, t: Array) -> Array:
+    j, s = _locate(qc, t)
+    return bz.evaluate(_take(qc, j, qc.ndim - 3), s)
+
+
+@jax.jit
+def _quaternion_at(qc: Array, t: Array) -> Array:
+    q = _quaternion_piece(qc, t)
+    return q * lax.rsqrt(dot(q, q, keepdims=True))
+
+
+@jax.jit
+def _rotation_at(qc: Array, t: Array) -> Array:
+    return rotation_matrix(_quaternion_piece(qc, t))
+
+
+def _position(qc: Array, wc: Array, t: Array) -> Array:
+    j, s = _locate(qc, t)
+    nb = qc.ndim - 3
+    q = bz.evaluate(_take(qc, j, nb), s)
+    w = bz.evaluate(_take(wc, j, nb), s)
+    inv = lax.rsqrt(dot(q, q, keepdims=True))  # shared with the rotation in one program
+    return w * (inv * inv)
+
+
+_position_at = jax.jit(_position)
+
+
+@jax.jit
+def _velocity_at(qc: Array, wc: Array, t: Array) -> Array:
+    j, s = _locate(qc, t)
+    return _velocity(*_pieces(qc, wc, j, s))
+
+
+@jax.jit
+def _angular_velocity_at(qc: Array, t: Array) -> Array:
+    j, s = _locate(qc, t)
+    nb = qc.ndim - 3
+    q_ctrl = _take(qc, j, nb)
+    return _angular_velocity(bz.evaluate(q_ctrl, s), bz.evaluate(bz.derivative(q_ctrl), s))
+
+
+@jax.jit
+def _points_at(qc: Array, wc: Array, t: Array, body_points: Array) -> Array:
+    body_points = jnp.asarray(body_points, dtype=qc.dtype)
+    pshape = body_points.shape[:-1]
+    flat = body_points.reshape(-1, 3)
+    count = flat.shape[0]
+    v = _position(qc, wc, t)
+    rot = rotation_matrix(_quaternion_piece(qc, t))
+    if count == 1:  # a matrix-vector product, fused with the translation
+        out = jnp.expand_dims(v + jnp.einsum("...ij,j->...i", rot, flat[0]), -2)
+    else:
+        # out[..., 3p + i] = sum_j R[..., i, j] p̂[p, j] + v[..., i]
+        eye = jnp.eye(3, dtype=flat.dtype)
+        points = jnp.concatenate(
+            [jnp.einsum("pj,ik->ijpk", flat, eye).reshape(9, 3 * count), jnp.tile(eye, (1, count))], axis=0)
+        frame = jnp.concatenate([rot.reshape(rot.shape[:-2] + (9,)), v], axis=-1)
+        out = lax.dot_general(frame, points, (((frame.ndim - 1,), (0,)), ((), ())),
+                              precision=lax.Precision.HIGHEST)
+        out = out.reshape(out.shape[:-1] + (count, 3))
+    return out.reshape(out.shape[:-2] + pshape + (3,))

@@ -116,3 +116,23 @@ def test_motion_is_a_pytree_through_jit_and_grad():
 
     g = eqx.filter_grad(energy)(motion)  # float leaves get gradients; flags and codes do not
     assert np.isfinite(np.asarray(g.quat_control)).all() and np.abs(np.asarray(g.numerator_control)).sum() > 0
+
+
+def test_eager_evaluation_takes_lists_and_compiles_once_per_shape():
+    """Eager calls run one jitted program per method: Python lists and scalars are accepted
+    as arrays, and new parameter values of the same shape reuse the compiled program."""
+    from jaxmotion import _motion as kernels
+
+    motion, _, _ = _motion()
+    np.testing.assert_array_equal(np.asarray(motion.position([0.5, 1.5])),
+                                  np.asarray(motion.position(jnp.asarray([0.5, 1.5]))))
+    np.testing.assert_array_equal(np.asarray(motion.points((0.5, 1.5), [[1.0, 0.0, 0.0]])),
+                                  np.asarray(motion.points(jnp.asarray([0.5, 1.5]), jnp.asarray([[1.0, 0.0, 0.0]]))))
+    np.testing.assert_array_equal(np.asarray(motion.velocity(2.5)), np.asarray(motion.velocity(jnp.asarray(2.5))))
+    for method, kernel, args in [(motion.position, kernels._position_at, ()),
+                                 (motion.points, kernels._points_at, (np.ones((2, 3)),))]:
+        method(jnp.zeros((3, 4)), *args)
+        size = kernel._cache_size()
+        for value in (0.25, 3.5, 7.0):
+            method(jnp.zeros((3, 4)) + value, *args)
+        assert kernel._cache_size() == size
