@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from ._motion import Motion
+from ._motion import Motion, _knot_derivatives, _position, _quaternion_at
 from ._small import scaled_norm
 
 
@@ -25,7 +26,12 @@ class G1Check(eqx.Module):
 
 def g1_check(motion: Motion) -> G1Check:
     """G1 factor and relative defect at every interior knot of ``motion`` (see :class:`G1Check`)."""
-    left, right = motion.knot_derivatives()
+    return _g1_check(motion.quat_control, motion.numerator_control)
+
+
+@jax.jit  # one program per shape: eagerly, the ~100 small operations took 3-4 s to dispatch
+def _g1_check(qc: Array, wc: Array) -> G1Check:
+    left, right = _knot_derivatives(qc, wc)
     # scaled per knot first: derivatives of positions near 1e200 would overflow when squared
     big = jnp.maximum(jnp.max(jnp.abs(left), axis=-1, keepdims=True), jnp.max(jnp.abs(right), axis=-1, keepdims=True))
     big = jnp.where(big > 0, big, 1.0)
@@ -47,11 +53,17 @@ def interpolation_error(
     Quaternions may have any norm and sign (compared up to sign). Norms are scaled before
     squaring (no overflow for positions near 1e200).
     """
-    positions = jnp.asarray(positions, motion.quat_control.dtype)
-    quaternions = jnp.asarray(quaternions, motion.quat_control.dtype)
-    knots = jnp.arange(motion.num_segments + 1, dtype=positions.dtype)
-    pos_err = scaled_norm(motion.position(knots) - positions, axis=-1)
-    q = motion.quaternion(knots)
+    return _interpolation_error(motion.quat_control, motion.numerator_control, jnp.asarray(positions),
+                                jnp.asarray(quaternions))
+
+
+@jax.jit
+def _interpolation_error(qc: Array, wc: Array, positions: Array, quaternions: Array) -> tuple[Array, Array]:
+    positions = positions.astype(qc.dtype)
+    quaternions = quaternions.astype(qc.dtype)
+    knots = jnp.arange(qc.shape[-3] + 1, dtype=qc.dtype)
+    pos_err = scaled_norm(_position(qc, wc, knots) - positions, axis=-1)
+    q = _quaternion_at(qc, knots)
     qn = quaternions / jnp.linalg.norm(quaternions, axis=-1, keepdims=True)
     # With φ the angle between q and q̂ in R^4, atan2(|q - q̂|, |q + q̂|) = φ/2 and the
     # rotation angle is 2φ; unlike 2 arccos(q·q̂) this is accurate for tiny angles.

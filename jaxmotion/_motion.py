@@ -145,14 +145,7 @@ class Motion(eqx.Module):
     def knot_derivatives(self) -> tuple[Array, Array]:
         """Derivatives of the 12-D image X = (v, vec R) at the interior knots 1..2m-1,
         from the left and from the right: two arrays ``(*batch, 2m-1, 12)``."""
-        n = self.num_segments
-        dtype = self.quat_control.dtype
-        left_j = jnp.arange(0, n - 1, dtype=jnp.int32)
-        right_j = jnp.arange(1, n, dtype=jnp.int32)
-        return (
-            _image_derivative(*self._pieces(left_j, jnp.ones(n - 1, dtype))),
-            _image_derivative(*self._pieces(right_j, jnp.zeros(n - 1, dtype))),
-        )
+        return _knot_derivatives_at(self.quat_control, self.numerator_control)
 
 
 def _velocity(q: Array, dq: Array, w: Array, dw: Array) -> Array:
@@ -260,3 +253,16 @@ def _points_at(qc: Array, wc: Array, t: Array, body_points: Array) -> Array:
                               precision=lax.Precision.HIGHEST)
         out = out.reshape(out.shape[:-1] + (count, 3))
     return out.reshape(out.shape[:-2] + pshape + (3,))
+
+
+def _knot_derivatives(qc: Array, wc: Array) -> tuple[Array, Array]:
+    n = qc.shape[-3]
+    left_j = jnp.arange(0, n - 1, dtype=jnp.int32)
+    right_j = jnp.arange(1, n, dtype=jnp.int32)
+    return (
+        _image_derivative(*_pieces(qc, wc, left_j, jnp.ones(n - 1, qc.dtype))),
+        _image_derivative(*_pieces(qc, wc, right_j, jnp.zeros(n - 1, qc.dtype))),
+    )
+
+
+_knot_derivatives_at = jax.jit(_knot_derivatives)
