@@ -126,17 +126,22 @@ def check_grads(f, args, eps=2e-6, rtol=2e-5, seed=0):
     random directions (the construction is strongly nonlinear in q and u, whose system has
     condition ~6 h^-3, so plain differences need tiny steps)."""
     rng = np.random.default_rng(seed)
+
+    def line(dirs, e):
+        return f(*(a + e * d for a, d in zip(args, dirs)))
+
+    # compiled once for both directions (eagerly, every primitive of the construction and
+    # of its transpose was dispatched one by one)
+    values = jax.jit(jax.vmap(line, in_axes=(None, 0)))
+    slope = jax.jit(lambda dirs: jax.jvp(lambda e: line(dirs, e), (0.0,), (1.0,))[1])
+    grads = jax.jit(jax.grad(f, argnums=tuple(range(len(args)))))(*args)
     for _ in range(2):
         dirs = tuple(jnp.asarray(rng.normal(size=a.shape)) for a in args)
-
-        def line(e):
-            return f(*(a + e * d for a, d in zip(args, dirs)))
-
-        d1 = (line(eps) - line(-eps)) / (2 * eps)
-        d2 = (line(eps / 2) - line(-eps / 2)) / eps
+        v = values(dirs, jnp.asarray([eps, -eps, eps / 2, -eps / 2]))
+        d1 = (v[0] - v[1]) / (2 * eps)
+        d2 = (v[2] - v[3]) / eps
         fd = float((4 * d2 - d1) / 3)
-        _, jvp = jax.jvp(line, (0.0,), (1.0,))
-        grads = jax.grad(f, argnums=tuple(range(len(args))))(*args)
+        jvp = slope(dirs)
         vjp = sum(float(jnp.sum(g * d)) for g, d in zip(grads, dirs))
         for name, val in (("jvp", float(jvp)), ("vjp", vjp)):
             assert np.isfinite(val), name
