@@ -31,6 +31,7 @@ chosen the same way.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import warnings
 
 import equinox as eqx
@@ -39,7 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float
 
-from ._motion import Motion, _angular_velocity, _velocity
+from ._motion import Motion, _angular_velocity, _as_array, _velocity
 from ._status import PairStatus
 from ._validate import as_float_array, check_motion, is_concrete
 
@@ -192,43 +193,28 @@ class TimedMotion(eqx.Module):
 
     def position(self, tau: ArrayLike) -> Float[Array, "*batch *t 3"]:
         """Position v(τ) of the origin of the moving frame."""
-        t, _, _ = self._local(tau)
-        return self._per_batch(Motion.position, t)
+        return _evaluate(self, _as_array(tau), "position")
 
     def quaternion(self, tau: ArrayLike) -> Float[Array, "*batch *t 4"]:
         """Unit quaternion (scalar first) at time(s) τ."""
-        t, _, _ = self._local(tau)
-        return self._per_batch(Motion.quaternion, t)
+        return _evaluate(self, _as_array(tau), "quaternion")
 
     def rotation(self, tau: ArrayLike) -> Float[Array, "*batch *t 3 3"]:
         """Rotation matrix R(τ)."""
-        t, _, _ = self._local(tau)
-        return self._per_batch(Motion.rotation, t)
+        return _evaluate(self, _as_array(tau), "rotation")
 
     def velocity(self, tau: ArrayLike) -> Float[Array, "*batch *t 3"]:
         """Linear velocity dv/dτ of the origin, per unit of τ."""
-        t, h, _ = self._local(tau)
-        return self._per_batch(Motion.velocity, t) / h[..., None]
+        return _evaluate(self, _as_array(tau), "velocity")
 
     def angular_velocity(self, tau: ArrayLike) -> Float[Array, "*batch *t 3"]:
         """Angular velocity ω(τ) in the fixed (world) frame, per unit of τ."""
-        t, h, _ = self._local(tau)
-        return self._per_batch(Motion.angular_velocity, t) / h[..., None]
+        return _evaluate(self, _as_array(tau), "angular_velocity")
 
     def knot_velocities(self) -> tuple[Float[Array, "*batch knots 6"], Float[Array, "*batch knots 6"]]:
         """(v', ω) per unit τ at the interior knots from the left and from the right: two
         arrays ``(*batch, 2m-1, 6)``; equal where :attr:`c1` holds."""
-        n = self.num_segments
-        dtype = self.times.dtype
-        h = self._steps()
-
-        def side(j, s, hh):
-            q, dq, w, dw = self.motion._pieces(j, s)
-            return jnp.concatenate([_velocity(q, dq, w, dw), _angular_velocity(q, dq)], axis=-1) / hh[..., None]
-
-        left = side(jnp.arange(0, n - 1), jnp.ones(n - 1, dtype), h[..., :-1])
-        right = side(jnp.arange(1, n), jnp.zeros(n - 1, dtype), h[..., 1:])
-        return left, right
+        return _knot_velocities(self)
 
 
 def _search(inner: Array, tau: Array) -> Array:
@@ -273,15 +259,8 @@ def retime(motion: Motion, times: Float[ArrayLike, "*batch n"], *, warn: bool = 
     n = motion.num_segments + 1
     times = as_float_array(times, "times", motion.quat_control.dtype)
     _check_times(times, n)
-    times = jnp.broadcast_to(times, motion.batch_shape + (n,))
-    h = jnp.diff(times, axis=-1)
-    valid = jnp.isfinite(h) & (h > 0)
-    h_safe = jnp.where(valid, h, 1.0)
-    factor = knot_factors(motion)
-    ok = _chain_may_cross(motion, factor) & valid[..., :-1] & valid[..., 1:]
-    log_factor = jnp.log(jnp.where(ok, factor, 1.0))
-    ell, ok = _chain(jnp.log(h_safe), log_factor, ok)
-    timed = TimedMotion(motion=_retimed_controls(motion, ell), times=times, log_speed=ell, c1=ok)
+    timed = _retime(dataclasses.replace(motion, tuning=None), times)
+    ok = timed.c1
     if warn and is_concrete(ok) and not bool(np.all(np.asarray(ok))):
         knots = np.argwhere(~np.asarray(ok))
         shown = ", ".join(str(tuple(int(i) for i in k[:-1]) + (int(k[-1]) + 1,)) for k in knots[:10])
@@ -293,3 +272,40 @@ def retime(motion: Motion, times: Float[ArrayLike, "*batch n"], *, warn: bool = 
             stacklevel=2,
         )
     return timed
+
+
+@jax.jit  # one program per shape (eagerly, the scan and ~60 small ops were dispatched one by one)
+def _retime(motion: Motion, times: Array) -> TimedMotion:
+    n = motion.num_segments + 1
+    times = jnp.broadcast_to(times, motion.batch_shape + (n,))
+    h = jnp.diff(times, axis=-1)
+    valid = jnp.isfinite(h) & (h > 0)
+    h_safe = jnp.where(valid, h, 1.0)
+    factor = knot_factors(motion)
+    ok = _chain_may_cross(motion, factor) & valid[..., :-1] & valid[..., 1:]
+    log_factor = jnp.log(jnp.where(ok, factor, 1.0))
+    ell, ok = _chain(jnp.log(h_safe), log_factor, ok)
+    return TimedMotion(motion=_retimed_controls(motion, ell), times=times, log_speed=ell, c1=ok)
+
+
+@functools.partial(jax.jit, static_argnames="quantity")
+def _evaluate(timed: TimedMotion, tau: Array, quantity: str) -> Array:
+    """TimedMotion.<quantity>(tau), one program per quantity and shape."""
+    t, h, _ = timed._local(tau)
+    out = timed._per_batch(getattr(Motion, quantity), t)
+    return out / h[..., None] if quantity in ("velocity", "angular_velocity") else out
+
+
+@jax.jit
+def _knot_velocities(timed: TimedMotion) -> tuple[Array, Array]:
+    n = timed.num_segments
+    dtype = timed.times.dtype
+    h = timed._steps()
+
+    def side(j, s, hh):
+        q, dq, w, dw = timed.motion._pieces(j, s)
+        return jnp.concatenate([_velocity(q, dq, w, dw), _angular_velocity(q, dq)], axis=-1) / hh[..., None]
+
+    left = side(jnp.arange(0, n - 1), jnp.ones(n - 1, dtype), h[..., :-1])
+    right = side(jnp.arange(1, n), jnp.zeros(n - 1, dtype), h[..., 1:])
+    return left, right
