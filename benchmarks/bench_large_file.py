@@ -2,7 +2,9 @@
 
 Writes synthetic TUM files (a smooth motion at 100 Hz, 4-6 decimals as in real files) of
 10^4 ... 10^6 lines and runs ``jaxmotion interpolate FILE -o OUT.npz`` (retimed, float64)
-in a fresh process each, which reports its own peak resident memory (VmHWM).
+in a fresh process each, which reports its own peak resident memory (VmHWM). Each run
+compiles from scratch: the command's persistent compilation cache is turned off
+(JAXMOTION_COMPILE_CACHE=0, and JAX_COMPILATION_CACHE_DIR is not passed on).
 
     python benchmarks/bench_large_file.py [--lines 10000 100000 1000000] [--json out.json]
 """
@@ -11,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -40,7 +43,9 @@ def run_cli(args: list[str]) -> tuple[int, float, float]:
     """(exit code, wall seconds, peak RSS in MB) of the jaxmotion command with ``args``, in a
     fresh process that reports its own peak (VmHWM; ru_maxrss would include this process')."""
     start = time.perf_counter()
-    run = subprocess.run([sys.executable, "-c", PEAK, *args], capture_output=True, text=True)
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    env["JAXMOTION_COMPILE_CACHE"] = "0"
+    run = subprocess.run([sys.executable, "-c", PEAK, *args], capture_output=True, text=True, env=env)
     wall = time.perf_counter() - start
     return run.returncode, wall, int(run.stdout.strip().splitlines()[-1]) / 1024
 

@@ -424,6 +424,35 @@ def _positive(text: str) -> int:
     return value
 
 
+COMPILE_CACHE_SIZE = 512 * 2**20
+
+
+def use_compile_cache(jax) -> str | None:
+    """Keep compiled XLA programs between runs (``tune`` compiles for ~30 s): JAX's persistent
+    cache in ``$JAXMOTION_COMPILE_CACHE``, else ``$XDG_CACHE_HOME/jaxmotion/xla`` (default
+    ``~/.cache/jaxmotion/xla``; about 1 MB per tuned motion shape). Where the ``filelock``
+    package is installed, JAX locks the cache for concurrent runs and keeps it under 512 MB
+    (least recently used entries go first); without it the cache is unbounded (delete the
+    directory to clear it). ``JAXMOTION_COMPILE_CACHE=0`` turns it off; a cache the user set for JAX
+    (``JAX_COMPILATION_CACHE_DIR``) is used as it is. Returns the directory, or None."""
+    setting = os.environ.get("JAXMOTION_COMPILE_CACHE", "")
+    if setting == "0" or jax.config.jax_compilation_cache_dir:
+        return None
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    path = setting or os.path.join(base, "jaxmotion", "xla")
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError:  # e.g. a read-only home: run without the cache
+        return None
+    jax.config.update("jax_compilation_cache_dir", path)
+    try:
+        import filelock  # noqa: F401  (JAX's cache uses it for its lock and its size limit)
+    except ImportError:
+        return path
+    jax.config.update("jax_compilation_cache_max_size", COMPILE_CACHE_SIZE)
+    return path
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
@@ -433,6 +462,7 @@ def main(argv: list[str] | None = None) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)  # the CLI is an application: it may choose float64
+    use_compile_cache(jax)
     reporter = Reporter(sys.stderr.isatty() if args.progress is None else args.progress)
     command = {"demo": cmd_demo, "interpolate": cmd_interpolate, "check": cmd_check}[args.command]
     try:

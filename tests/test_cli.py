@@ -248,3 +248,29 @@ def test_million_line_file_with_a_bad_last_line(tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["big.txt"]
     peak_mb = int(run.stdout.strip()) / 1024  # kB
     assert peak_mb < 600, peak_mb  # measured 245 MB, of which importing jax takes 220 MB
+
+
+def test_compiled_programs_are_cached_between_runs_unless_turned_off(tmp_path):
+    """The command keeps JAX's persistent compilation cache in $XDG_CACHE_HOME/jaxmotion/xla
+    (every program cached here: minimum compile time 0); a second run reads it and prints
+    the same report; JAXMOTION_COMPILE_CACHE=0 turns it off."""
+    src = tmp_path / "poses.txt"
+    src.write_text("\n".join(_tum_lines(9)) + "\n")
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    env.update(XDG_CACHE_HOME=str(tmp_path / "xdg"), JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
+
+    def check(**extra):
+        run = subprocess.run([sys.executable, "-m", "jaxmotion", "check", str(src)], capture_output=True, text=True,
+                             env={**env, **extra})
+        assert run.returncode in (0, 3), run.stderr
+        return run.stdout
+
+    first = check()
+    cache = tmp_path / "xdg" / "jaxmotion" / "xla"
+    entries = set(os.listdir(cache))
+    assert entries
+    assert check() == first
+    assert set(os.listdir(cache)) == entries  # the second run compiled nothing new
+    env["XDG_CACHE_HOME"] = str(tmp_path / "off")
+    assert check(JAXMOTION_COMPILE_CACHE="0") == first
+    assert not (tmp_path / "off").exists()
