@@ -77,9 +77,9 @@ class Motion(eqx.Module):
 
     # --- evaluation ----------------------------------------------------------------------
     # Each method runs one module-level jitted program (compiled once per shape and dtype):
-    # called eagerly, the ~50-100 small operations were dispatched one by one (position
-    # 9.8 ms against 0.27 ms jitted, 101 parameters on 8 segments). Under an outer jit,
-    # vmap or grad it is traced into the caller's program.
+    # called eagerly, the ~50-100 small operations were dispatched one by one (position at
+    # 101 parameters on 8 segments: 4.4 ms, against 0.19 ms now). Under an outer jit, vmap
+    # or grad the program is traced into the caller's.
     def quaternion(self, t: ArrayLike) -> Float[Array, "*batch *t 4"]:
         """Unit quaternion (scalar first) at parameter(s) t."""
         return _quaternion_at(self.quat_control, _as_array(t))
