@@ -113,7 +113,7 @@ class Motion(eqx.Module):
     # --- exact rational forms -------------------------------------------------------------
     def weight_control(self) -> Float[Array, "*batch segments 5"]:
         """Quartic Bernstein coefficients of r_j = |q_j|^2, the common denominator."""
-        return _quad_product(self.quat_control, self.quat_control, lambda a, b: dot(a, b, True))[..., 0]
+        return _weight_control_at(self.quat_control)
 
     def point_bezier(self, body_points: ArrayLike) -> Float[Array, "*batch *p segments 5 4"]:
         """Homogeneous Bézier control points (x, y, z, weight) of body-point trajectories.
@@ -122,24 +122,7 @@ class Motion(eqx.Module):
         N_k = W_k + Σ_{i+l=k} c_il vec(P_i p̂ P̄_l), r_k the coefficients of |q_j|^2; the
         returned last axis is (N_k, r_k). Body points ``(*p, 3)``; p̂ = 0 gives the origin.
         """
-        qc = self.quat_control
-        body_points = jnp.asarray(body_points, dtype=qc.dtype)
-        pshape = body_points.shape[:-1]
-        flat = body_points.reshape(-1, 3)
-        nb = len(self.batch_shape)
-        pure = jnp.concatenate([jnp.zeros_like(flat[:, :1]), flat], axis=-1)  # (P, 4)
-        pure = pure.reshape((1,) * nb + (flat.shape[0], 1, 1, 4))
-        qc_p = jnp.expand_dims(qc, nb)  # (*batch, 1, seg, 3, 4)
-        left = multiply(qc_p, pure)  # P_i p̂ for every point
-
-        def sandwich(a: Array, b: Array) -> Array:
-            return multiply(a, conjugate(b))[..., 1:]
-
-        rot = _quad_product(left, jnp.broadcast_to(qc_p, left.shape), sandwich)
-        num = jnp.expand_dims(self.numerator_control, nb) + rot
-        weight = jnp.broadcast_to(jnp.expand_dims(self.weight_control(), nb)[..., None], num.shape[:-1] + (1,))
-        out = jnp.concatenate([num, weight], axis=-1)
-        return out.reshape(self.batch_shape + pshape + out.shape[nb + 1 :])
+        return _point_bezier_at(self.quat_control, self.numerator_control, _as_array(body_points))
 
     # --- one-sided derivatives at the knots -----------------------------------------------
     def knot_derivatives(self) -> tuple[Array, Array]:
@@ -266,3 +249,31 @@ def _knot_derivatives(qc: Array, wc: Array) -> tuple[Array, Array]:
 
 
 _knot_derivatives_at = jax.jit(_knot_derivatives)
+
+
+def _weight_control(qc: Array) -> Array:
+    return _quad_product(qc, qc, lambda a, b: dot(a, b, True))[..., 0]
+
+
+_weight_control_at = jax.jit(_weight_control)
+
+
+@jax.jit
+def _point_bezier_at(qc: Array, wc: Array, body_points: Array) -> Array:
+    body_points = jnp.asarray(body_points, dtype=qc.dtype)
+    pshape = body_points.shape[:-1]
+    flat = body_points.reshape(-1, 3)
+    nb = qc.ndim - 3
+    pure = jnp.concatenate([jnp.zeros_like(flat[:, :1]), flat], axis=-1)  # (P, 4)
+    pure = pure.reshape((1,) * nb + (flat.shape[0], 1, 1, 4))
+    qc_p = jnp.expand_dims(qc, nb)  # (*batch, 1, seg, 3, 4)
+    left = multiply(qc_p, pure)  # P_i p̂ for every point
+
+    def sandwich(a: Array, b: Array) -> Array:
+        return multiply(a, conjugate(b))[..., 1:]
+
+    rot = _quad_product(left, jnp.broadcast_to(qc_p, left.shape), sandwich)
+    num = jnp.expand_dims(wc, nb) + rot
+    weight = jnp.broadcast_to(jnp.expand_dims(_weight_control(qc), nb)[..., None], num.shape[:-1] + (1,))
+    out = jnp.concatenate([num, weight], axis=-1)
+    return out.reshape(qc.shape[:nb] + pshape + out.shape[nb + 1 :])
