@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from ._motion import Motion, _knot_derivatives, _position, _quaternion_at
+from ._motion import Motion, _frame, _knot_derivatives, _unit
 from ._small import scaled_norm
 
 
@@ -62,8 +62,9 @@ def _interpolation_error(qc: Array, wc: Array, positions: Array, quaternions: Ar
     positions = positions.astype(qc.dtype)
     quaternions = quaternions.astype(qc.dtype)
     knots = jnp.arange(qc.shape[-3] + 1, dtype=qc.dtype)
-    pos_err = scaled_norm(_position(qc, wc, knots) - positions, axis=-1)
-    q = _quaternion_at(qc, knots)
+    q, v = _frame(qc, wc, knots)
+    pos_err = scaled_norm(v - positions, axis=-1)
+    q = _unit(q)
     qn = quaternions / jnp.linalg.norm(quaternions, axis=-1, keepdims=True)
     # With φ the angle between q and q̂ in R^4, atan2(|q - q̂|, |q + q̂|) = φ/2 and the
     # rotation angle is 2φ; unlike 2 arccos(q·q̂) this is accurate for tiny angles.

@@ -70,11 +70,6 @@ class Motion(eqx.Module):
     def batch_shape(self) -> tuple[int, ...]:
         return self.quat_control.shape[:-3]
 
-    # --- segment lookup ------------------------------------------------------------------
-    def _pieces(self, j: Array, s: Array) -> tuple[Array, Array, Array, Array]:
-        """(q, q', w, w') of segment(s) j at local parameter s, each (*batch, *s.shape, d)."""
-        return _pieces(self.quat_control, self.numerator_control, j, s)
-
     # --- evaluation ----------------------------------------------------------------------
     # Each method runs one module-level jitted program (compiled once per shape and dtype):
     # called eagerly, the ~50-100 small operations were dispatched one by one (position at
@@ -98,7 +93,7 @@ class Motion(eqx.Module):
 
     def angular_velocity(self, t: ArrayLike) -> Float[Array, "*batch *t 3"]:
         """Angular velocity ω = 2 vec(q' q̄) / |q|^2 in the fixed (world) frame, per unit t."""
-        return _angular_velocity_at(self.quat_control, _as_array(t))
+        return _angular_velocity_at(self.quat_control, self.numerator_control, _as_array(t))
 
     def points(self, t: ArrayLike, body_points: ArrayLike) -> Float[Array, "*batch *t *p 3"]:
         """Trajectories p(t) = v(t) + R(t) p̂ of body points p̂ ``(*p, 3)``.
@@ -155,18 +150,20 @@ def _as_array(x: ArrayLike) -> Array | np.ndarray:
 
 
 def _locate(qc: Array, t: Array) -> tuple[Array, Array]:
+    """Segment j (int32) and local parameter s = t - j of parameters t."""
     t = jnp.asarray(t, dtype=qc.dtype)
     j = jnp.clip(jnp.floor(t), 0, qc.shape[-3] - 1)
     return j.astype(jnp.int32), t - j
 
 
-def _take(arr: Array, j: Array, batch_ndim: int) -> Array:
-    return jnp.take(arr, j, axis=batch_ndim, mode="clip")
+def _segment(control: Array, j: Array) -> Array:
+    """The control points (*batch, *j.shape, n, d) of segments j (control (*batch, seg, n, d))."""
+    return jnp.take(control, j, axis=control.ndim - 3, mode="clip")
 
 
 def _pieces(qc: Array, wc: Array, j: Array, s: Array) -> tuple[Array, Array, Array, Array]:
-    nb = qc.ndim - 3
-    q_ctrl, w_ctrl = _take(qc, j, nb), _take(wc, j, nb)
+    """(q, q', w, w') of segment(s) j at local parameter s, each (*batch, *s.shape, d)."""
+    q_ctrl, w_ctrl = _segment(qc, j), _segment(wc, j)
     q = bz.evaluate(q_ctrl, s)
     dq = bz.evaluate(bz.derivative(q_ctrl), s)
     w = bz.evaluate(w_ctrl, s)
@@ -174,15 +171,36 @@ def _pieces(qc: Array, wc: Array, j: Array, s: Array) -> tuple[Array, Array, Arr
     return q, dq, w, dw
 
 
+def _knot_pieces(qc: Array, wc: Array) -> tuple[tuple[Array, ...], tuple[Array, ...]]:
+    """:func:`_pieces` at the interior knots 1..2m-1: from the left (segment j-1 at s = 1)
+    and from the right (segment j at s = 0)."""
+    n = qc.shape[-3]
+    return (_pieces(qc, wc, jnp.arange(0, n - 1, dtype=jnp.int32), jnp.ones(n - 1, qc.dtype)),
+            _pieces(qc, wc, jnp.arange(1, n, dtype=jnp.int32), jnp.zeros(n - 1, qc.dtype)))
+
+
 def _quaternion_piece(qc: Array, t: Array) -> Array:
+    """q(t), not normalised."""
     j, s = _locate(qc, t)
-    return bz.evaluate(_take(qc, j, qc.ndim - 3), s)
+    return bz.evaluate(_segment(qc, j), s)
+
+
+def _frame(qc: Array, wc: Array, t: Array) -> tuple[Array, Array]:
+    """(q(t) not normalised, v(t) = w(t) / |q(t)|^2), the segment looked up once."""
+    j, s = _locate(qc, t)
+    q = bz.evaluate(_segment(qc, j), s)
+    w = bz.evaluate(_segment(wc, j), s)
+    inv = lax.rsqrt(dot(q, q, keepdims=True))
+    return q, w * (inv * inv)
+
+
+def _unit(q: Array) -> Array:
+    return q * lax.rsqrt(dot(q, q, keepdims=True))
 
 
 @jax.jit
 def _quaternion_at(qc: Array, t: Array) -> Array:
-    q = _quaternion_piece(qc, t)
-    return q * lax.rsqrt(dot(q, q, keepdims=True))
+    return _unit(_quaternion_piece(qc, t))
 
 
 @jax.jit
@@ -190,16 +208,9 @@ def _rotation_at(qc: Array, t: Array) -> Array:
     return rotation_matrix(_quaternion_piece(qc, t))
 
 
-def _position(qc: Array, wc: Array, t: Array) -> Array:
-    j, s = _locate(qc, t)
-    nb = qc.ndim - 3
-    q = bz.evaluate(_take(qc, j, nb), s)
-    w = bz.evaluate(_take(wc, j, nb), s)
-    inv = lax.rsqrt(dot(q, q, keepdims=True))  # shared with the rotation in one program
-    return w * (inv * inv)
-
-
-_position_at = jax.jit(_position)
+@jax.jit
+def _position_at(qc: Array, wc: Array, t: Array) -> Array:
+    return _frame(qc, wc, t)[1]
 
 
 @jax.jit
@@ -209,11 +220,10 @@ def _velocity_at(qc: Array, wc: Array, t: Array) -> Array:
 
 
 @jax.jit
-def _angular_velocity_at(qc: Array, t: Array) -> Array:
+def _angular_velocity_at(qc: Array, wc: Array, t: Array) -> Array:
     j, s = _locate(qc, t)
-    nb = qc.ndim - 3
-    q_ctrl = _take(qc, j, nb)
-    return _angular_velocity(bz.evaluate(q_ctrl, s), bz.evaluate(bz.derivative(q_ctrl), s))
+    q, dq, _, _ = _pieces(qc, wc, j, s)
+    return _angular_velocity(q, dq)
 
 
 @jax.jit
@@ -222,8 +232,8 @@ def _points_at(qc: Array, wc: Array, t: Array, body_points: Array) -> Array:
     pshape = body_points.shape[:-1]
     flat = body_points.reshape(-1, 3)
     count = flat.shape[0]
-    v = _position(qc, wc, t)
-    rot = rotation_matrix(_quaternion_piece(qc, t))
+    q, v = _frame(qc, wc, t)
+    rot = rotation_matrix(q)
     if count == 1:  # a matrix-vector product, fused with the translation
         out = jnp.expand_dims(v + jnp.einsum("...ij,j->...i", rot, flat[0]), -2)
     else:
@@ -239,13 +249,8 @@ def _points_at(qc: Array, wc: Array, t: Array, body_points: Array) -> Array:
 
 
 def _knot_derivatives(qc: Array, wc: Array) -> tuple[Array, Array]:
-    n = qc.shape[-3]
-    left_j = jnp.arange(0, n - 1, dtype=jnp.int32)
-    right_j = jnp.arange(1, n, dtype=jnp.int32)
-    return (
-        _image_derivative(*_pieces(qc, wc, left_j, jnp.ones(n - 1, qc.dtype))),
-        _image_derivative(*_pieces(qc, wc, right_j, jnp.zeros(n - 1, qc.dtype))),
-    )
+    left, right = _knot_pieces(qc, wc)
+    return _image_derivative(*left), _image_derivative(*right)
 
 
 _knot_derivatives_at = jax.jit(_knot_derivatives)

@@ -40,7 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float
 
-from ._motion import Motion, _angular_velocity, _as_array, _velocity
+from ._motion import Motion, _angular_velocity, _as_array, _knot_pieces, _velocity
 from ._status import PairStatus
 from ._validate import as_float_array, check_motion, is_concrete
 
@@ -298,14 +298,11 @@ def _evaluate(timed: TimedMotion, tau: Array, quantity: str) -> Array:
 
 @jax.jit
 def _knot_velocities(timed: TimedMotion) -> tuple[Array, Array]:
-    n = timed.num_segments
-    dtype = timed.times.dtype
     h = timed._steps()
+    left, right = _knot_pieces(timed.motion.quat_control, timed.motion.numerator_control)
 
-    def side(j, s, hh):
-        q, dq, w, dw = timed.motion._pieces(j, s)
+    def side(pieces, hh):
+        q, dq, w, dw = pieces
         return jnp.concatenate([_velocity(q, dq, w, dw), _angular_velocity(q, dq)], axis=-1) / hh[..., None]
 
-    left = side(jnp.arange(0, n - 1), jnp.ones(n - 1, dtype), h[..., :-1])
-    right = side(jnp.arange(1, n), jnp.zeros(n - 1, dtype), h[..., 1:])
-    return left, right
+    return side(left, h[..., :-1]), side(right, h[..., 1:])
