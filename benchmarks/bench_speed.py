@@ -23,12 +23,15 @@ medians; compile time reported apart, never included):
   divides by our time in the row above instead, where the calls between ours allocate
   gigabytes (the stages, one program) and ours then faults its outputs in afresh, and
   ``alone`` by ours called back to back (its outputs reuse the memory just freed);
-- evaluation: positions + quaternions at 2N samples (jitted) vs ``RotationSpline(t)``
-  (rotations only), samples per second;
+- evaluation: positions + quaternions at 2N samples, ``motion.pose(t)`` called eagerly (on
+  CPU the compiled evaluation kernel) and inside ``jax.jit`` (the JAX program), vs a copy
+  of as many bytes as its parameters and outputs (the control points it reads come on top)
+  into a fresh and into a warm buffer, and vs ``RotationSpline(t)`` (rotations only),
+  samples per second;
 - body-point trajectories: ``motion.points(t, corners)`` for the 8 corners of a box at the
-  same 2N samples (jitted), vs a copy of as many bytes into a fresh and into a warm buffer,
-  and vs scipy (a ``CubicSpline`` of the positions plus ``RotationSpline(t).as_matrix()``
-  applied with ``np.einsum``);
+  same 2N samples, eagerly and jitted, vs a copy of as many bytes (output, parameters,
+  points) into a fresh and into a warm buffer, and vs scipy (a ``CubicSpline`` of the
+  positions plus ``RotationSpline(t).as_matrix()`` applied with ``np.einsum``);
 - peak memory: XLA's buffer assignment (temporaries) of the largest stage and of the
   one-program construction, which should grow linearly in N.
 
@@ -44,6 +47,7 @@ import json
 import os
 import platform
 import time
+import warnings
 
 import jax
 
@@ -178,18 +182,21 @@ def run(sizes, dtypes, results):
     build = jax.jit(jm.interpolate)
     copy = jax.jit(lambda x: x * 1)
 
-    def evaluate(motion, t):
-        return motion.position(t), motion.quaternion(t)
-
-    evaluate = jax.jit(evaluate)
-    points = jax.jit(lambda motion, t, body: motion.points(t, body))
+    evaluate_jit = jax.jit(lambda motion, t: motion.pose(t))
+    points_jit = jax.jit(lambda motion, t, body: motion.points(t, body))
     for dtype in dtypes:
         print(f"\n{np.dtype(dtype).name}")
+        if dtype == np.float32:
+            # the test motion's quaternion step (0.015) is below what float32 resolves
+            # (README, "Precision"): interpolate warns on every call; the timings stand
+            print("(float32: the data rotate 0.015 per pose, too little for float32's accuracy; its "
+                  "PrecisionWarning is silenced here, the timings stand)")
+            warnings.filterwarnings("ignore", category=jm.PrecisionWarning)
         print(f"{'pairs N':>9} {'compile s':>9} {'build ms':>9} {'copy ms':>8} {'/copy':>6} {'warm ms':>8} "
               f"{'/warm':>6} {'Mpairs/s':>8} {'checked':>7} {'tangents':>8} {'stages':>7} {'1-prog':>7} "
               f"{'numpyQR ms':>10} {'x':>6} {'scipy ms':>9} {'beside':>7} {'x/key':>6} {'row':>6} "
               f"{'alone':>7} {'x':>6} "
-              f"{'eval Ms/s':>9} {'scipy Ms/s':>10} {'x':>6} {'temp MB':>8} {'1-prog MB':>9}")
+              f"{'temp MB':>8} {'1-prog MB':>9}")
         for n in sizes:
             pos_np, quat_np = poses(n, dtype)
             pos, quat = jnp.asarray(pos_np), jnp.asarray(quat_np)
@@ -240,13 +247,21 @@ def run(sizes, dtypes, results):
             spline = RotationSpline(knots, rot)
             t_sp_eval = median_time(lambda: spline(ts), repeat=3, block=lambda x: x)
             ts_j = jnp.asarray(ts, dtype)
-            t_eval = median_time(evaluate, motion, ts_j)
+            # evaluation, eagerly (the kernel on CPU) and jitted, vs a copy of its parameters
+            # and outputs (positions and quaternions)
+            ev_bytes = ts_j.nbytes + sum(x.nbytes for x in motion.pose(ts_j))
+            ev_buf = jnp.zeros(ev_bytes // np.dtype(dtype).itemsize, dtype)
+            ev = side_by_side({"eager": lambda: motion.pose(ts_j), "jit": lambda: evaluate_jit(motion, ts_j),
+                               "copy": lambda: copy(ev_buf), "warm": copier_into_warm(ev_buf)},
+                              rounds=3 if n >= 10**6 else 5)
+            t_eval = ev["eager"]
             # body-point trajectories: the box's 8 corners at the same 2N parameters, vs a
             # copy of as many bytes (output, parameters, points) and vs scipy + NumPy
             body = jnp.asarray(BODY, dtype)
-            pts_bytes = points(motion, ts_j, body).nbytes + ts_j.nbytes + body.nbytes
+            pts_bytes = motion.points(ts_j, body).nbytes + ts_j.nbytes + body.nbytes
             pts_buf = jnp.zeros(pts_bytes // np.dtype(dtype).itemsize, dtype)
-            pts = side_by_side({"points": lambda: points(motion, ts_j, body), "copy": lambda: copy(pts_buf),
+            pts = side_by_side({"points": lambda: motion.points(ts_j, body),
+                                "jit": lambda: points_jit(motion, ts_j, body), "copy": lambda: copy(pts_buf),
                                 "warm": copier_into_warm(pts_buf)}, rounds=3 if n >= 10**6 else 5)
             pos_spline = CubicSpline(knots, np.asarray(pos_np, np.float64))
 
@@ -269,9 +284,13 @@ def run(sizes, dtypes, results):
                 "ratio_scipy_build_per_key_back_to_back": t_sp / t_alone,
                 "ratio_scipy_build_per_key": t_sp / t_build_pair, "ratio_scipy_build_per_key_row": t_sp / t_build,
                 "eval_samples": int(ts.size), "eval_s": t_eval, "scipy_eval_s": t_sp_eval,
-                "ratio_scipy_eval": t_sp_eval / t_eval, "body_points": len(BODY), "points_s": pts["points"],
+                "ratio_scipy_eval": t_sp_eval / t_eval, "eval_jit_s": ev["jit"], "eval_bytes": int(ev_bytes),
+                "eval_copy_s": ev["copy"], "eval_copy_warm_s": ev["warm"], "ratio_eval_copy": t_eval / ev["copy"],
+                "ratio_eval_copy_warm": t_eval / ev["warm"], "ratio_eval_jit_copy": ev["jit"] / ev["copy"],
+                "body_points": len(BODY), "points_s": pts["points"], "points_jit_s": pts["jit"],
                 "points_bytes": int(pts_bytes), "points_copy_s": pts["copy"], "points_copy_warm_s": pts["warm"],
                 "ratio_points_copy": pts["points"] / pts["copy"], "ratio_points_copy_warm": pts["points"] / pts["warm"],
+                "ratio_points_jit_copy": pts["jit"] / pts["copy"],
                 "scipy_points_s": t_sp_pts, "ratio_scipy_points": t_sp_pts / pts["points"],
                 "stage_temp_bytes": stage_temp,
                 "one_program_memory_bytes": mem,
@@ -284,18 +303,29 @@ def run(sizes, dtypes, results):
                   f"{times['program'] / t_copy:>7.1f} "
                   f"{1e3 * t_np:>10.1f} {t_np / t_build:>6.1f} {1e3 * t_sp:>9.1f} {1e3 * t_build_pair:>7.2f} "
                   f"{t_sp / t_build_pair:>6.1f} {t_sp / t_build:>6.1f} {1e3 * t_alone:>7.2f} {t_sp / t_alone:>6.1f} "
-                  f"{ts.size / t_eval / 1e6:>9.2f} {ts.size / t_sp_eval / 1e6:>10.3f} "
-                  f"{t_sp_eval / t_eval:>6.1f} {stage_temp / 1e6:>8.1f} {mem.get('temp', 0) / 1e6:>9.1f}",
+                  f"{stage_temp / 1e6:>8.1f} {mem.get('temp', 0) / 1e6:>9.1f}",
                   flush=True)
         rows = [r for r in results if r["dtype"] == np.dtype(dtype).name]
+        print(f"\n{np.dtype(dtype).name}, evaluation: positions + quaternions (motion.pose) at 2N parameters")
+        print(f"{'pairs N':>9} {'samples':>9} {'MB':>7} {'eager ms':>8} {'copy ms':>8} {'/copy':>6} "
+              f"{'warm ms':>8} {'/warm':>6} {'jit ms':>8} {'/copy':>6} {'Ms/s':>7} {'scipy':>7} {'x':>6}")
+        for r in rows:
+            samples = r["eval_samples"]
+            print(f"{r['pairs']:>9} {samples:>9} {r['eval_bytes'] / 1e6:>7.1f} {1e3 * r['eval_s']:>8.2f} "
+                  f"{1e3 * r['eval_copy_s']:>8.2f} {r['ratio_eval_copy']:>6.2f} "
+                  f"{1e3 * r['eval_copy_warm_s']:>8.2f} {r['ratio_eval_copy_warm']:>6.2f} "
+                  f"{1e3 * r['eval_jit_s']:>8.2f} {r['ratio_eval_jit_copy']:>6.2f} "
+                  f"{samples / r['eval_s'] / 1e6:>7.1f} {samples / r['scipy_eval_s'] / 1e6:>7.2f} "
+                  f"{r['ratio_scipy_eval']:>6.1f}", flush=True)
         print(f"\n{np.dtype(dtype).name}, trajectories of {len(BODY)} body points at 2N parameters")
         print(f"{'pairs N':>9} {'samples':>9} {'MB out':>8} {'points ms':>9} {'copy ms':>8} {'/copy':>6} "
-              f"{'warm ms':>8} {'/warm':>6} {'Mpts/s':>8} {'scipy ms':>9} {'x':>6}")
+              f"{'warm ms':>8} {'/warm':>6} {'jit ms':>8} {'/copy':>6} {'Mpts/s':>8} {'scipy ms':>9} {'x':>6}")
         for r in rows:
             samples = r["eval_samples"]
             print(f"{r['pairs']:>9} {samples:>9} {r['points_bytes'] / 1e6:>8.1f} {1e3 * r['points_s']:>9.2f} "
                   f"{1e3 * r['points_copy_s']:>8.2f} {r['ratio_points_copy']:>6.2f} "
                   f"{1e3 * r['points_copy_warm_s']:>8.2f} {r['ratio_points_copy_warm']:>6.1f} "
+                  f"{1e3 * r['points_jit_s']:>8.2f} {r['ratio_points_jit_copy']:>6.2f} "
                   f"{samples * r['body_points'] / r['points_s'] / 1e6:>8.1f} {1e3 * r['scipy_points_s']:>9.1f} "
                   f"{r['ratio_scipy_points']:>6.1f}", flush=True)
 

@@ -764,6 +764,107 @@ void run_signs(const Job<E>& job, int64_t lo, int64_t hi) {
   }
 }
 
+// --- Evaluation (jaxmotion/_motion.py: _locate, _frame, _unit, _points_at) ---------------
+// Per sample k of motion b: segment j = clip(floor(t_k), 0, seg - 1), s = t_k - j, the
+// quadratic q and quartic w of segment j at s (Bernstein sums), and from them the outputs
+// the mode asks for: the position v = w / |q|^2 and the unit quaternion q / |q|, or the
+// body points v + R(q) p̂. A NaN parameter gives NaN outputs (segment 0 read, as XLA's
+// saturating conversion and take(mode="clip") do).
+//   in:  quat_control (B, seg, 3, 4), numerator_control (B, seg, 5, 3), t (S) shared by the
+//        motions, body (P, 3) (points mode only)
+//   out: position (B, S, 3), quaternion (B, S, 4) (each empty where not asked for), or
+//        points (B, S, P, 3)
+enum EvalMode : int64_t { kPosition = 1, kQuaternion = 2, kPose = 3, kPoints = 4 };
+
+template <typename E>
+struct EvalJob {
+  const E *qc = nullptr, *wc = nullptr, *t = nullptr, *body = nullptr;
+  int64_t seg = 0, samples = 0, points = 0;
+  E *position = nullptr, *quaternion = nullptr, *out_points = nullptr;
+};
+
+template <typename E, int64_t kMode>
+JM_INLINE void run_eval_body(const EvalJob<E>& job, int64_t lo, int64_t hi) {
+  using L = Lanes<E>;
+  using P = typename L::P;
+  constexpr int W = L::W;
+  constexpr bool kFrame = (kMode & kPosition) || kMode == kPoints;  // v needed
+  const E last = E(job.seg - 1);
+  E spare[W > 1 ? 3 * W : 3];  // where the lanes past hi write (and read their control points)
+  alignas(64) E spare_rows[16] = {};
+  int64_t b = lo / job.samples, k = lo - b * job.samples;  // sample i = b * samples + k
+  for (int64_t i0 = lo; i0 < hi; i0 += W) {
+    // per lane: its parameter, segment and rows (lanes past hi repeat nothing: spare rows)
+    const E* qrow[W];
+    const E* wrow[W];
+    int64_t at[W];  // sample index, or -1 past hi
+    P s;
+    for (int l = 0; l < W; ++l) {
+      if (i0 + l < hi) {
+        const E t = job.t[k];
+        E j = std::floor(t);
+        j = j > last ? last : (j < E(0) ? E(0) : j);  // clip; NaN stays NaN
+        const int64_t seg = j >= E(0) && j <= last ? int64_t(j) : 0;
+        s[l] = t - j;
+        qrow[l] = job.qc + (b * job.seg + seg) * 12, wrow[l] = job.wc + (b * job.seg + seg) * 15;
+        at[l] = i0 + l;
+        if (++k == job.samples) k = 0, ++b;
+      } else {
+        s[l] = E(0), qrow[l] = spare_rows, wrow[l] = spare_rows, at[l] = -1;
+      }
+    }
+    const P one = L::splat(E(1)), o = one - s;
+    P Q[12];
+    L::template load_rows<12>(qrow, Q);
+    const P b0 = o * o, b1 = L::splat(E(2)) * s * o, b2 = s * s;
+    P q[4];
+    for (int c = 0; c < 4; ++c) q[c] = b0 * Q[c] + b1 * Q[4 + c] + b2 * Q[8 + c];
+    const P r = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
+    const P inv = one / L::sqrt(r);
+    E* rows[W];
+    auto point_rows = [&](E* base, int64_t stride, int64_t offset) {
+      for (int l = 0; l < W; ++l) rows[l] = at[l] >= 0 ? base + at[l] * stride + offset : spare;
+    };
+    if constexpr (kMode & kQuaternion) {
+      P out[4];
+      for (int c = 0; c < 4; ++c) out[c] = q[c] * inv;
+      point_rows(job.quaternion, 4, 0);
+      L::template store_rows<4>(out, rows);
+    }
+    if constexpr (kFrame) {
+      P Wc[15];
+      L::template load_rows<15>(wrow, Wc);
+      const P o2 = o * o, s2 = s * s, four = L::splat(E(4));
+      const P c0 = o2 * o2, c1 = four * s * o2 * o, c2 = L::splat(E(6)) * s2 * o2, c3 = four * s2 * s * o,
+              c4 = s2 * s2;
+      const P inv2 = inv * inv;
+      P v[3];
+      for (int c = 0; c < 3; ++c)
+        v[c] = (c0 * Wc[c] + c1 * Wc[3 + c] + c2 * Wc[6 + c] + c3 * Wc[9 + c] + c4 * Wc[12 + c]) * inv2;
+      if constexpr (kMode & kPosition) {
+        point_rows(job.position, 3, 0);
+        L::template store_rows<3>(v, rows);
+      }
+      if constexpr (kMode == kPoints) {  // _quaternion.rotation_matrix: M(q) / |q|^2
+        const P q0 = q[0], q1 = q[1], q2 = q[2], q3 = q[3], two = L::splat(E(2));
+        const P R[9] = {(q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3) / r, two * (q1 * q2 - q0 * q3) / r,
+                        two * (q1 * q3 + q0 * q2) / r,                two * (q1 * q2 + q0 * q3) / r,
+                        (q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3) / r, two * (q2 * q3 - q0 * q1) / r,
+                        two * (q1 * q3 - q0 * q2) / r,                two * (q2 * q3 + q0 * q1) / r,
+                        (q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3) / r};
+        for (int64_t p = 0; p < job.points; ++p) {
+          const E* x = job.body + p * 3;
+          const P x0 = L::splat(x[0]), x1 = L::splat(x[1]), x2 = L::splat(x[2]);
+          P out[3];
+          for (int c = 0; c < 3; ++c) out[c] = R[3 * c] * x0 + R[3 * c + 1] * x1 + R[3 * c + 2] * x2 + v[c];
+          point_rows(job.out_points, job.points * 3, p * 3);
+          L::template store_rows<3>(out, rows);
+        }
+      }
+    }
+  }
+}
+
 // Fused multiply-adds: XLA contracts a*b + c into one rounding, and the pair step needs it
 // on dense data (h = 0.01: median parameter error 1.1e-9 without, within the precision law's
 // 1.9e-10 with; tests/test_precision.py). x86-64 has FMA from x86-64-v3 (AVX2 + FMA,
@@ -778,6 +879,11 @@ __attribute__((target("avx2,fma"))) void run_pairs_fma(const Job<E>& job, int64_
 template <typename E>
 __attribute__((target("avx2,fma"))) void run_unit_fma(const Job<E>& job, int64_t lo, int64_t hi) {
   run_unit_body(job, lo, hi);
+}
+
+template <typename E, int64_t kMode>
+__attribute__((target("avx2,fma"))) void run_eval_fma(const EvalJob<E>& job, int64_t lo, int64_t hi) {
+  run_eval_body<E, kMode>(job, lo, hi);
 }
 #endif
 
@@ -804,6 +910,14 @@ void run_unit(const Job<E>& job, int64_t lo, int64_t hi) {
   if (has_fma()) return run_unit_fma(job, lo, hi);
 #endif
   run_unit_body(job, lo, hi);
+}
+
+template <typename E, int64_t kMode>
+void run_eval(const EvalJob<E>& job, int64_t lo, int64_t hi) {
+#ifdef JM_X86_DISPATCH
+  if (has_fma()) return run_eval_fma<E, kMode>(job, lo, hi);
+#endif
+  run_eval_body<E, kMode>(job, lo, hi);
 }
 
 // Ask the kernel to back a fresh output buffer with transparent huge pages, as NumPy does
@@ -934,6 +1048,44 @@ ffi::Error construct_estimated(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Bu
   return ffi::Error::Success();
 }
 
+// Evaluation: see run_eval_body for the layouts. mode is an EvalMode.
+template <ffi::DataType D>
+ffi::Error evaluate(ffi::ThreadPool pool, ffi::Buffer<D> quat_control, ffi::Buffer<D> numerator_control,
+                    ffi::Buffer<D> t, ffi::Buffer<D> body, int64_t mode, Out<D> position, Out<D> quaternion,
+                    Out<D> points) {
+  using T = ffi::NativeType<D>;
+  const auto dims = quat_control.dimensions();
+  if (dims.size() < 3) return ffi::Error::InvalidArgument("quat_control: expected shape (..., seg, 3, 4)");
+  EvalJob<T> job;
+  job.seg = dims[dims.size() - 3], job.samples = t.element_count(), job.points = body.element_count() / 3;
+  if (job.seg == 0) return ffi::Error::InvalidArgument("jaxmotion evaluate: no segments");
+  const int64_t motions = quat_control.element_count() / (job.seg * 12), total = motions * job.samples;
+  if (numerator_control.element_count() != motions * job.seg * 15)
+    return ffi::Error::InvalidArgument("jaxmotion evaluate: inconsistent control sizes");
+  const bool pos = mode & kPosition, quat = mode & kQuaternion, pts = mode == kPoints;
+  if (position->element_count() != (pos ? total * 3 : 0) || quaternion->element_count() != (quat ? total * 4 : 0) ||
+      points->element_count() != (pts ? total * job.points * 3 : 0))
+    return ffi::Error::InvalidArgument("jaxmotion evaluate: inconsistent output sizes");
+  if (total == 0 || (pts && job.points == 0)) return ffi::Error::Success();
+  job.qc = quat_control.typed_data(), job.wc = numerator_control.typed_data(), job.t = t.typed_data();
+  job.body = body.typed_data();
+  job.position = position->typed_data(), job.quaternion = quaternion->typed_data();
+  job.out_points = points->typed_data();
+  advise_huge_pages(job.position, size_t(position->element_count()) * sizeof(T));
+  advise_huge_pages(job.quaternion, size_t(quaternion->element_count()) * sizeof(T));
+  advise_huge_pages(job.out_points, size_t(points->element_count()) * sizeof(T));
+  const int64_t share = pts ? std::max<int64_t>(256, 4096 / std::max<int64_t>(1, job.points)) : 4096;
+  auto go = [&](auto run) { parallel_for(total, share, pool, run); };
+  switch (mode) {
+    case kPosition: go([&](int64_t lo, int64_t hi) { run_eval<T, kPosition>(job, lo, hi); }); break;
+    case kQuaternion: go([&](int64_t lo, int64_t hi) { run_eval<T, kQuaternion>(job, lo, hi); }); break;
+    case kPose: go([&](int64_t lo, int64_t hi) { run_eval<T, kPose>(job, lo, hi); }); break;
+    case kPoints: go([&](int64_t lo, int64_t hi) { run_eval<T, kPoints>(job, lo, hi); }); break;
+    default: return ffi::Error::InvalidArgument("jaxmotion evaluate: unknown mode");
+  }
+  return ffi::Error::Success();
+}
+
 }  // namespace
 
 #define JM_BIND_OUTPUTS(D)          \
@@ -974,6 +1126,21 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxmotion_construct_estimated_f64, construct_estim
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxmotion_construct_estimated_f32, construct_estimated<ffi::F32>,
                               JM_BIND_ESTIMATED(ffi::F32));
 
+#define JM_BIND_EVALUATE(D)       \
+  ffi::Ffi::Bind()                \
+      .Ctx<ffi::ThreadPool>()     \
+      .Arg<ffi::Buffer<D>>()      \
+      .Arg<ffi::Buffer<D>>()      \
+      .Arg<ffi::Buffer<D>>()      \
+      .Arg<ffi::Buffer<D>>()      \
+      .Attr<int64_t>("mode")      \
+      .Ret<ffi::Buffer<D>>()      \
+      .Ret<ffi::Buffer<D>>()      \
+      .Ret<ffi::Buffer<D>>()
+
+XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxmotion_evaluate_f64, evaluate<ffi::F64>, JM_BIND_EVALUATE(ffi::F64));
+XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxmotion_evaluate_f32, evaluate<ffi::F32>, JM_BIND_EVALUATE(ffi::F32));
+
 // The Python module: one PyCapsule per handler, for jax.ffi.register_ffi_target.
 static PyModuleDef kernel_module = {PyModuleDef_HEAD_INIT, "_kernel",
                                     "XLA FFI handlers of the construction's CPU kernel (see _kernel.cc).", -1,
@@ -988,7 +1155,9 @@ PyMODINIT_FUNC PyInit__kernel(void) {
   } handlers[] = {{"construct_f64", reinterpret_cast<void*>(jaxmotion_construct_f64)},
                   {"construct_f32", reinterpret_cast<void*>(jaxmotion_construct_f32)},
                   {"construct_estimated_f64", reinterpret_cast<void*>(jaxmotion_construct_estimated_f64)},
-                  {"construct_estimated_f32", reinterpret_cast<void*>(jaxmotion_construct_estimated_f32)}};
+                  {"construct_estimated_f32", reinterpret_cast<void*>(jaxmotion_construct_estimated_f32)},
+                  {"evaluate_f64", reinterpret_cast<void*>(jaxmotion_evaluate_f64)},
+                  {"evaluate_f32", reinterpret_cast<void*>(jaxmotion_evaluate_f32)}};
   for (const auto& h : handlers) {
     PyObject* capsule = PyCapsule_New(h.handler, nullptr, nullptr);
     if (capsule == nullptr || PyModule_AddObject(module, h.name, capsule) < 0) {

@@ -13,6 +13,7 @@ from jax import lax
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from . import _bernstein as bz
+from . import _native  # its evaluation kernel, for eager calls (it imports Motion from here)
 from ._quaternion import conjugate, multiply, rotation_matrix
 from ._small import dot
 
@@ -74,10 +75,15 @@ class Motion(eqx.Module):
     # Each method runs one module-level jitted program (compiled once per shape and dtype):
     # called eagerly, the ~50-100 small operations were dispatched one by one (position at
     # 101 parameters on 8 segments: 4.4 ms, against 0.19 ms now). Under an outer jit, vmap
-    # or grad the program is traced into the caller's.
+    # or grad the program is traced into the caller's. Called eagerly on a motion on one
+    # CPU device, position, quaternion, pose and points run the compiled kernel instead
+    # (jaxmotion._native.evaluate: one pass, the same formulas, equal to rounding).
     def quaternion(self, t: ArrayLike) -> Float[Array, "*batch *t 4"]:
         """Unit quaternion (scalar first) at parameter(s) t."""
-        return _quaternion_at(self.quat_control, _as_array(t))
+        t = _as_array(t)
+        if (kernel_t := _kernel_parameters(self.quat_control, self.numerator_control, t)) is not None:
+            return _native.evaluate(self.quat_control, self.numerator_control, kernel_t, "quaternion")
+        return _quaternion_at(self.quat_control, t)
 
     def rotation(self, t: ArrayLike) -> Float[Array, "*batch *t 3 3"]:
         """Rotation matrix R(t)."""
@@ -85,7 +91,17 @@ class Motion(eqx.Module):
 
     def position(self, t: ArrayLike) -> Float[Array, "*batch *t 3"]:
         """Position v(t) of the origin of the moving frame."""
-        return _position_at(self.quat_control, self.numerator_control, _as_array(t))
+        t = _as_array(t)
+        if (kernel_t := _kernel_parameters(self.quat_control, self.numerator_control, t)) is not None:
+            return _native.evaluate(self.quat_control, self.numerator_control, kernel_t, "position")
+        return _position_at(self.quat_control, self.numerator_control, t)
+
+    def pose(self, t: ArrayLike) -> tuple[Float[Array, "*batch *t 3"], Float[Array, "*batch *t 4"]]:
+        """``(position(t), quaternion(t))`` in one pass (the segment looked up once)."""
+        t = _as_array(t)
+        if (kernel_t := _kernel_parameters(self.quat_control, self.numerator_control, t)) is not None:
+            return _native.evaluate(self.quat_control, self.numerator_control, kernel_t, "pose")
+        return _pose_at(self.quat_control, self.numerator_control, t)
 
     def velocity(self, t: ArrayLike) -> Float[Array, "*batch *t 3"]:
         """Linear velocity v'(t) of the origin, per unit of the knot parameter."""
@@ -103,7 +119,14 @@ class Motion(eqx.Module):
         in its final layout (a batched 3 x 3 product followed by the translation was 2-3x
         slower; benchmarks/bench_speed.py measures it against a memory copy).
         """
-        return _points_at(self.quat_control, self.numerator_control, _as_array(t), _as_array(body_points))
+        t, body_points = _as_array(t), _as_array(body_points)
+        if jnp.ndim(body_points) < 1 or jnp.shape(body_points)[-1] != 3:
+            raise ValueError(f"body_points: expected shape (..., 3), got {jnp.shape(body_points)}")
+        if (kernel_t := _kernel_parameters(self.quat_control, self.numerator_control, t)) is not None:
+            body = _cast(body_points, kernel_t.dtype)
+            out = _native.evaluate(self.quat_control, self.numerator_control, kernel_t, "points", body.reshape(-1, 3))
+            return out.reshape(out.shape[:-2] + body.shape[:-1] + (3,))
+        return _points_at(self.quat_control, self.numerator_control, t, body_points)
 
     # --- exact rational forms -------------------------------------------------------------
     def weight_control(self) -> Float[Array, "*batch segments 5"]:
@@ -147,6 +170,23 @@ def _image_derivative(q: Array, dq: Array, w: Array, dw: Array) -> Array:
 def _as_array(x: ArrayLike) -> Array | np.ndarray:
     """Arrays and scalars pass to jit as they are; lists and tuples become one array."""
     return x if isinstance(x, (jax.Array, np.ndarray, numbers.Number)) else np.asarray(x)
+
+
+def _kernel_parameters(qc: Array, wc: Array, t: ArrayLike) -> Array | None:
+    """``t`` as an array of the motion's dtype where the evaluation kernel applies (called
+    eagerly, the control arrays and ``t`` on one CPU device), else None. (A function, not
+    a method: each access to an equinox method builds a bound-method module, ~60 us.)"""
+    if isinstance(t, jax.core.Tracer) or qc.shape[-3] == 0 or not _native.usable(qc, wc):
+        return None
+    if isinstance(t, (np.ndarray, numbers.Number)):  # host data: the jitted call puts it beside qc
+        return _cast(t, qc.dtype)
+    t = jnp.asarray(t, dtype=qc.dtype)
+    return t if _native.usable(qc, t) else None
+
+
+def _cast(x: Array | np.ndarray, dtype) -> Array | np.ndarray:
+    """``x`` in ``dtype``, a NumPy array where it is host data (no device transfer here)."""
+    return np.asarray(x, dtype=dtype) if isinstance(x, (np.ndarray, numbers.Number)) else jnp.asarray(x, dtype=dtype)
 
 
 def _locate(qc: Array, t: Array) -> tuple[Array, Array]:
@@ -211,6 +251,12 @@ def _rotation_at(qc: Array, t: Array) -> Array:
 @jax.jit
 def _position_at(qc: Array, wc: Array, t: Array) -> Array:
     return _frame(qc, wc, t)[1]
+
+
+@jax.jit
+def _pose_at(qc: Array, wc: Array, t: Array) -> tuple[Array, Array]:
+    q, v = _frame(qc, wc, t)
+    return v, _unit(q)
 
 
 @jax.jit

@@ -1,5 +1,5 @@
-"""The construction's compiled CPU kernel (``_kernel.cc``): the pair step and the motion in
-one pass over the pairs, called through XLA FFI.
+"""The compiled CPU kernels (``_kernel.cc``), called through XLA FFI: the construction (the
+pair step and the motion in one pass over the pairs) and the evaluation of a motion.
 
 :func:`jaxmotion.interpolate` called eagerly uses it for float32/float64 inputs that live on
 one CPU device: :func:`construct_estimated` for poses alone with the default estimators
@@ -8,6 +8,10 @@ Elsewhere (traced code, GPU, inputs sharded over several devices, the extension 
 or ``JAXMOTION_NATIVE=0`` in the environment) it runs its pure-JAX stages. The kernel
 transcribes :func:`jaxmotion._pair.pair_fields`, the motion stage and the default
 estimates operation for operation; they agree to rounding (tests/test_native.py).
+
+The :class:`Motion` methods ``position``, ``quaternion``, ``pose`` and ``points`` called
+eagerly on a motion on one CPU device use :func:`evaluate`, under the same conditions
+(:func:`usable`); traced, they run their jitted JAX programs (``_motion``).
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-from ._motion import Motion
+from . import _motion  # Motion; _motion calls evaluate here (each uses the other at call time only)
 from ._quaternion import ZERO_QUATERNION_NORM
 
 try:
@@ -41,6 +45,13 @@ _TARGETS_ESTIMATED = {
 }
 
 
+_TARGETS_EVALUATE = {
+    jnp.dtype(jnp.float64): ("jaxmotion_evaluate_f64", "evaluate_f64"),
+    jnp.dtype(jnp.float32): ("jaxmotion_evaluate_f32", "evaluate_f32"),
+}
+_MODES = {"position": 1, "quaternion": 2, "pose": 3, "points": 4}
+"""The evaluation kernel's modes (``EvalMode`` in _kernel.cc)."""
+
 _FIELDS = ("quat_control", "numerator_control", "rho1", "sigma0", "sigma2", "lam1", "admissible", "status")
 """The kernel's outputs, in order: the fields of :class:`Motion`."""
 
@@ -53,16 +64,18 @@ def _registered() -> bool:
     if _kernel is None:
         return False
     try:
-        for target, capsule in (*_TARGETS.values(), *_TARGETS_ESTIMATED.values()):
+        for target, capsule in (*_TARGETS.values(), *_TARGETS_ESTIMATED.values(), *_TARGETS_EVALUATE.values()):
             jax.ffi.register_ffi_target(target, getattr(_kernel, capsule), platform="cpu")
         cpu = jax.devices("cpu")[0]
         pos, quat, t_even, u_even, t_est, u_est = (
             jax.device_put(jnp.zeros(shape), cpu) for shape in ((3, 3), (3, 4), (2, 3), (2, 4), (1, 3), (1, 4)))
         jax.block_until_ready(_construct(pos, quat, t_even, u_even, None, t_est, u_est))
-        jax.block_until_ready(_construct_estimated(pos, quat + 1.0))
+        motion = _construct_estimated(pos, quat + 1.0)
+        jax.block_until_ready(_evaluate(motion[0], motion[1], jnp.zeros(1), jnp.zeros((1, 3)), "points"))
     except Exception as err:  # any failure means: do not use the kernel
         warnings.warn(f"jaxmotion: the compiled CPU kernel could not be used ({type(err).__name__}: {err}); "
-                      "interpolate runs its pure-JAX stages instead", RuntimeWarning, stacklevel=2)
+                      "interpolate runs its pure-JAX stages and Motion its jitted evaluation instead",
+                      RuntimeWarning, stacklevel=2)
         return False
     return True
 
@@ -89,7 +102,7 @@ def usable(*arrays: Array | None) -> bool:
 
 
 def construct(pos: Array, quat: Array, t_even: Array, u_even: Array, t_mid: Array | None,
-              t_mid_estimate: Array | None = None, u_mid_estimate: Array | None = None) -> Motion:
+              t_mid_estimate: Array | None = None, u_mid_estimate: Array | None = None) -> _motion.Motion:
     """The :class:`Motion` from complete inputs, as the inputs stage returns them: ``pos
     (*b, n, 3)``, unit sign-aligned ``quat (*b, n, 4)``, ``t_even (*b, m+1, 3)``, ``u_even
     (*b, m+1, 4)``, and ``t_mid (*b, m, 3)`` given, or None with the odd-pose estimates
@@ -98,10 +111,10 @@ def construct(pos: Array, quat: Array, t_even: Array, u_even: Array, t_mid: Arra
     if not _registered():
         raise RuntimeError("jaxmotion's compiled kernel is not built (see README, 'Speed')")
     fields = _construct(pos, quat, t_even, u_even, t_mid, t_mid_estimate, u_mid_estimate)
-    return Motion(**dict(zip(_FIELDS, fields)))
+    return _motion.Motion(**dict(zip(_FIELDS, fields)))
 
 
-def construct_estimated(pos: Array, quat: Array) -> Motion:
+def construct_estimated(pos: Array, quat: Array) -> _motion.Motion:
     """The :class:`Motion` from validated raw poses (``pos (*b, n, 3)``, ``quat (*b, n, 4)``
     of any norm and sign, one dtype) with the default estimates and no tangent data: what
     the inputs stage with :class:`~jaxmotion.BesselPositions` and
@@ -109,7 +122,7 @@ def construct_estimated(pos: Array, quat: Array) -> Motion:
     if not _registered():
         raise RuntimeError("jaxmotion's compiled kernel is not built (see README, 'Speed')")
     fields = _construct_estimated(pos, quat)
-    return Motion(**dict(zip(_FIELDS, fields)))
+    return _motion.Motion(**dict(zip(_FIELDS, fields)))
 
 
 def _field_shapes(batch: tuple, m: int, dtype) -> tuple:
@@ -144,3 +157,34 @@ def _construct(pos, quat, t_even, u_even, t_mid, t_mid_estimate, u_mid_estimate)
     mid, u_mid = (t_mid, jnp.zeros((0,), dtype)) if given else (t_mid_estimate, u_mid_estimate)
     call = jax.ffi.ffi_call(_TARGETS[jnp.dtype(dtype)][0], shapes)
     return call(pos, quat, t_even, u_even, mid, u_mid, given_mid=given)
+
+
+def evaluate(quat_control: Array, numerator_control: Array, t: Array, mode: str,
+             body_points: Array | None = None) -> tuple[Array, Array] | Array:
+    """The evaluation kernel: ``mode`` "position" (*b, *t, 3), "quaternion" (*b, *t, 4),
+    "pose" (both, one pass) or "points" (*b, *t, P, 3) of ``body_points (P, 3)``, from the
+    control arrays of a :class:`Motion` and parameters ``t`` of its dtype; what
+    ``_motion._position_at``, ``_quaternion_at`` and ``_points_at`` compute, to rounding."""
+    if not _registered():
+        raise RuntimeError("jaxmotion's compiled kernel is not built (see README, 'Speed')")
+    body = _no_points(quat_control.dtype) if body_points is None else body_points
+    position, quaternion, points = _evaluate(quat_control, numerator_control, t, body, mode)
+    return {"position": position, "quaternion": quaternion, "pose": (position, quaternion), "points": points}[mode]
+
+
+@functools.cache
+def _no_points(dtype) -> Array:
+    return jnp.zeros((0, 3), dtype)
+
+
+@functools.partial(jax.jit, static_argnames="mode")
+def _evaluate(qc, wc, t, body, mode) -> tuple:
+    lead, dtype = qc.shape[:-3] + t.shape, qc.dtype
+    code = _MODES[mode]
+    sizes = (3 if code & 1 else 0, 4 if code & 2 else 0)
+    shapes = (
+        *(jax.ShapeDtypeStruct(lead + (d,) if d else (0,), dtype) for d in sizes),
+        jax.ShapeDtypeStruct(lead + (body.shape[0], 3) if mode == "points" else (0,), dtype),
+    )
+    call = jax.ffi.ffi_call(_TARGETS_EVALUATE[jnp.dtype(dtype)][0], shapes)
+    return call(qc, wc, t.reshape(-1), body, mode=np.int64(code))

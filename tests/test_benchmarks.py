@@ -32,6 +32,7 @@ def test_bench_speed_prints_its_tables_and_writes_json_and_a_plot(tmp_path, nati
     out = _run(tmp_path, "bench_speed.py", "--sizes", "100", "--out", "speed.json", "--plot", "speed.png",
                env={"JAXMOTION_NATIVE": native})
     assert out.startswith("device: cpu (cpu)") and "pairs N" in out and "trajectories of 8 body points" in out
+    assert "evaluation: positions + quaternions (motion.pose)" in out and "PrecisionWarning:" not in out
     data = json.loads((tmp_path / "speed.json").read_text())
     assert data["device"] == "cpu (cpu)"
     assert data["kernel"].startswith("compiled CPU kernel used" if native == "1" else
@@ -41,14 +42,16 @@ def test_bench_speed_prints_its_tables_and_writes_json_and_a_plot(tmp_path, nati
     assert [(r["dtype"], r["pairs"]) for r in rows] == [("float64", 100), ("float32", 100)]
     for r in rows:
         for key in ("build_s", "copy_s", "copy_warm_s", "checked_s", "tangents_s", "stages_s", "one_program_s",
-                    "numpy_qr_s", "scipy_build_s", "build_beside_scipy_s", "eval_s", "scipy_eval_s", "points_s",
-                    "scipy_points_s", "ratio_copy", "ratio_scipy_build_per_key", "ratio_scipy_eval"):
+                    "numpy_qr_s", "scipy_build_s", "build_beside_scipy_s", "eval_s", "eval_jit_s", "eval_copy_s",
+                    "eval_copy_warm_s", "scipy_eval_s", "points_s", "points_jit_s", "scipy_points_s", "ratio_copy",
+                    "ratio_scipy_build_per_key", "ratio_scipy_eval", "ratio_eval_copy"):
             assert np.isfinite(r[key]) and r[key] > 0, (r["dtype"], key, r[key])
         assert r["eval_samples"] == 200 and r["body_points"] == 8
         # the copy baseline's bytes: 2N+1 poses of 7 numbers in; per pair 2 segments of 12 + 15
         # control points, 4 parameters, a flag and a status byte out
         size = np.dtype(r["dtype"]).itemsize
         assert r["bytes"] == size * (7 * 201 + (24 + 30 + 4) * 100) + 2 * 100
+        assert r["eval_bytes"] == size * (1 + 3 + 4) * 200  # parameters in, positions and quaternions out
     assert (tmp_path / "speed.png").stat().st_size > 10_000
 
 

@@ -1,9 +1,11 @@
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 from helpers import SmoothMotion
 
 import jaxmotion as jm
+from jaxmotion import _native
 
 
 def _motion(seed=0, n=9, h=0.2):
@@ -129,10 +131,19 @@ def test_eager_evaluation_takes_lists_and_compiles_once_per_shape():
     np.testing.assert_array_equal(np.asarray(motion.points((0.5, 1.5), [[1.0, 0.0, 0.0]])),
                                   np.asarray(motion.points(jnp.asarray([0.5, 1.5]), jnp.asarray([[1.0, 0.0, 0.0]]))))
     np.testing.assert_array_equal(np.asarray(motion.velocity(2.5)), np.asarray(motion.velocity(jnp.asarray(2.5))))
-    for method, kernel, args in [(motion.position, kernels._position_at, ()),
-                                 (motion.points, kernels._points_at, (np.ones((2, 3)),))]:
+    # eagerly on CPU the compiled evaluation kernel's program runs (_native._evaluate)
+    programs = [kernels._position_at, kernels._points_at, kernels._pose_at, _native._evaluate]
+    for method, args in [(motion.position, ()), (motion.points, (np.ones((2, 3)),)), (motion.pose, ())]:
         method(jnp.zeros((3, 4)), *args)
-        size = kernel._cache_size()
+        sizes = [p._cache_size() for p in programs]
         for value in (0.25, 3.5, 7.0):
             method(jnp.zeros((3, 4)) + value, *args)
-        assert kernel._cache_size() == size
+        assert [p._cache_size() for p in programs] == sizes
+
+
+@pytest.mark.parametrize("shape", [(4,), (2, 2), ()])
+def test_body_points_of_the_wrong_shape_are_an_error_naming_them(shape):
+    motion, _, _ = _motion()
+    for call in (motion.points, jax.jit(lambda t, b: motion.points(t, b))):
+        with pytest.raises(ValueError, match=r"body_points: expected shape \(\.\.\., 3\)"):
+            call(jnp.asarray([0.5]), jnp.zeros(shape))

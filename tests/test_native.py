@@ -311,3 +311,82 @@ def test_a_kernel_that_the_runtime_rejects_falls_back_with_a_warning(monkeypatch
         monkeypatch.undo()
         _native._registered.cache_clear()
     assert _native.available()
+
+
+def _evaluations(t, body):
+    """Each method the evaluation kernel serves, on (t, body), with its reference: the same
+    from the jitted JAX programs (traced, so the kernel is not used), body points as
+    v + R p̂ from the traced position and rotation (one NaN coordinate of v stays in its
+    coordinate; the traced points' matrix product spreads it over all three)."""
+    def ref_points(points):
+        def f(m):
+            v, rot = m.position(t), m.rotation(t)
+            flat = points.reshape(-1, 3)
+            out = v[..., None, :] + jnp.einsum("...ij,pj->...pi", rot, flat, precision="highest")
+            return out.reshape(out.shape[:-2] + points.shape[:-1] + (3,))
+        return f
+
+    cases = {"position": lambda m: m.position(t), "quaternion": lambda m: m.quaternion(t), "pose": lambda m: m.pose(t)}
+    cases = {k: (f, f) for k, f in cases.items()}
+    for name, points in (("points", body), ("one point", body[0, 0]), ("no points", body[:, :0])):
+        cases[name] = (lambda m, p=points: m.points(t, p), ref_points(points))
+    return cases
+
+
+@pytest.mark.skipif(not _native.available(), reason="kernel not built")
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("samples", [1, 7, 9, 2501])
+def test_the_evaluation_kernel_matches_the_jitted_programs(dtype, samples, monkeypatch):
+    """Eager position, quaternion, pose and points run the kernel; traced, the jitted JAX
+    programs. They agree to rounding everywhere: inside segments, on the knots and the
+    ends, outside [0, 2m] (extrapolated), at NaN and inf parameters (NaN rows), on motions
+    with inadmissible and non-finite pairs, with packs of samples that cross motions and a
+    batch split over threads (3 x 2 motions x 2501 samples)."""
+    pos, quats, _ = _every_kind()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jm.PrecisionWarning)
+        motion = jm.interpolate(pos[:6].reshape(3, 2, 9, 3).astype(dtype), quats[:6].reshape(3, 2, 9, 4).astype(dtype),
+                                throw=False)
+    special = np.array([0.0, 1.0, 8.0, -0.7, 8.6, np.nan, np.inf, -np.inf, 3.5])
+    t = np.concatenate([special, np.linspace(-0.2, 8.2, samples)])[:samples].astype(dtype)
+    body = np.random.default_rng(5).normal(size=(2, 3, 3)).astype(dtype)
+    calls = []
+    original = _native.evaluate
+    monkeypatch.setattr(_native, "evaluate", lambda *a: calls.append(a[3]) or original(*a))
+    tol = 1e-13 if dtype == np.float64 else 2e-6
+    for name, (method, reference) in _evaluations(t, body).items():
+        eager = jax.tree.leaves(method(motion))
+        expected = jax.tree.leaves(jax.jit(reference)(motion))
+        for a, b in zip(eager, expected, strict=True):
+            assert a.shape == b.shape and a.dtype == b.dtype == dtype, name
+            a, b = np.asarray(a), np.asarray(b)
+            np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=name)
+            scale = np.abs(b[np.isfinite(b)]).max(initial=1.0)
+            np.testing.assert_allclose(a, b, rtol=0, atol=tol * scale, equal_nan=True, err_msg=name)
+    assert calls == ["position", "quaternion", "pose", "points", "points", "points"]
+    traced = np.asarray(jax.jit(lambda m: m.points(t, body))(motion))  # the traced points, where finite
+    eager = np.asarray(motion.points(t, body))
+    both = np.isfinite(traced)
+    assert both.any()
+    np.testing.assert_allclose(eager[both], traced[both], rtol=0, atol=tol * np.abs(traced[both]).max())
+    position, quaternion = motion.pose(t)  # one pass, the same numbers as the two calls
+    np.testing.assert_array_equal(np.asarray(position), np.asarray(motion.position(t)))
+    np.testing.assert_array_equal(np.asarray(quaternion), np.asarray(motion.quaternion(t)))
+
+
+@pytest.mark.skipif(not _native.available(), reason="kernel not built")
+def test_evaluation_uses_the_kernel_only_eagerly_and_the_switch_turns_it_off(monkeypatch):
+    motion = jm.interpolate(*SmoothMotion(np.random.default_rng(6)).samples(0.2, 9)[:2])
+    calls = []
+    original = _native.evaluate
+    monkeypatch.setattr(_native, "evaluate", lambda *a: calls.append(a[3]) or original(*a))
+    t = np.linspace(0.0, 8.0, 5)
+    eager = motion.position(t)
+    assert calls == ["position"]
+    jax.jit(lambda m: m.position(t))(motion)
+    jax.vmap(lambda s: motion.position(s))(jnp.asarray(t))
+    jax.grad(lambda s: motion.position(s).sum())(2.5)
+    assert calls == ["position"]
+    monkeypatch.setenv("JAXMOTION_NATIVE", "0")
+    np.testing.assert_allclose(np.asarray(motion.position(t)), np.asarray(eager), rtol=1e-13, atol=1e-13)
+    assert calls == ["position"]
