@@ -175,13 +175,14 @@ def _as_array(x: ArrayLike) -> Array | np.ndarray:
 def _kernel_parameters(qc: Array, wc: Array, t: ArrayLike) -> Array | None:
     """``t`` as an array of the motion's dtype where the evaluation kernel applies (called
     eagerly, the control arrays and ``t`` on one CPU device), else None. (A function, not
-    a method: each access to an equinox method builds a bound-method module, ~60 us.)"""
-    if isinstance(t, jax.core.Tracer) or qc.shape[-3] == 0 or not _native.usable(qc, wc):
+    a method: each access to an equinox method builds a bound-method module, ~30 us.)"""
+    if isinstance(t, jax.core.Tracer) or qc.shape[-3] == 0:
         return None
     if isinstance(t, (np.ndarray, numbers.Number)):  # host data: the jitted call puts it beside qc
-        return _cast(t, qc.dtype)
-    t = jnp.asarray(t, dtype=qc.dtype)
-    return t if _native.usable(qc, t) else None
+        return _cast(t, qc.dtype) if _native.usable(qc, wc) else None
+    if not (isinstance(t, jax.Array) and t.dtype == qc.dtype):
+        t = jnp.asarray(t, dtype=qc.dtype)
+    return t if _native.usable(qc, wc, t) else None
 
 
 def _cast(x: Array | np.ndarray, dtype) -> Array | np.ndarray:

@@ -169,7 +169,9 @@ def evaluate(quat_control: Array, numerator_control: Array, t: Array, mode: str,
         raise RuntimeError("jaxmotion's compiled kernel is not built (see README, 'Speed')")
     body = _no_points(quat_control.dtype) if body_points is None else body_points
     position, quaternion, points = _evaluate(quat_control, numerator_control, t, body, mode)
-    return {"position": position, "quaternion": quaternion, "pose": (position, quaternion), "points": points}[mode]
+    if mode == "pose":
+        return position, quaternion
+    return position if mode == "position" else quaternion if mode == "quaternion" else points
 
 
 @functools.cache
