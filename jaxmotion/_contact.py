@@ -14,6 +14,8 @@ Parameters t are knot parameters in [0, 2m]; segment j reports its roots in (j, 
 
 from __future__ import annotations
 
+import dataclasses
+
 from functools import partial
 from typing import NamedTuple
 
@@ -101,12 +103,14 @@ def _first(coeffs: Array, segments: int) -> Array:
     return jnp.where(first_bad < first, jnp.nan, first)
 
 
-def _checked(motion: Motion, points, normal, offset) -> tuple[Array, Array, Array]:
-    """The eager checks of every query: (points, normal, offset) in the motion's dtype."""
+def _checked(motion: Motion, points, normal, offset) -> tuple[Motion, Array, Array, Array]:
+    """The eager checks of every query: (motion, points, normal, offset), the last three in
+    the motion's dtype, the motion without its tuning report (which the query does not
+    read: a tuned and an untuned motion of one shape then share one compiled query)."""
     check_motion(motion)
     dtype = motion.quat_control.dtype
     normal, offset = _plane(normal, offset, dtype)
-    return _points(points, dtype), normal, offset
+    return dataclasses.replace(motion, tuning=None), _points(points, dtype), normal, offset
 
 
 def _point_plane_coefficients(motion: Motion, points: Array, normal: Array, offset: Array) -> Array:
@@ -128,7 +132,7 @@ def crossings(motion: Motion, points: Float[ArrayLike, "P 3"], normal: Float[Arr
     """Every parameter at which a body point ``points (P, 3)`` moving with ``motion`` meets
     the fixed plane ``normal · x = offset`` (normal need not be unit), per segment, with
     its direction; see :class:`Crossings`. Roots are exact to ~1e-15 in the parameter."""
-    return _query(_point_plane_coefficients, _crossings, motion, *_checked(motion, points, normal, offset))
+    return _query(_point_plane_coefficients, _crossings, *_checked(motion, points, normal, offset))
 
 
 def first_contact(motion: Motion, points: Float[ArrayLike, "P 3"], normal: Float[ArrayLike, "3"],
@@ -138,7 +142,7 @@ def first_contact(motion: Motion, points: Float[ArrayLike, "P 3"], normal: Float
     non-finite (``NONFINITE_INPUT``) segment before any contact. Shape ``(*batch, P)``.
     Differentiable in every input (the implicit-function rule at the root,
     :func:`._roots.roots_unit_interval`); 0 where there is no contact or it is tangential."""
-    return _query(_point_plane_coefficients, _first, motion, *_checked(motion, points, normal, offset))
+    return _query(_point_plane_coefficients, _first, *_checked(motion, points, normal, offset))
 
 
 def _quartic_product(a: Array, b: Array) -> Array:
@@ -173,7 +177,7 @@ def crossings_moving_plane(motion: Motion, normal: Float[ArrayLike, "3"], offset
     (body coordinates x̂), passes through the fixed points ``points (P, 3)`` (world
     coordinates), per segment: roots of a degree-8 polynomial (module docstring). Direction
     is the sign change of the point's signed distance to the moving plane."""
-    return _query(_plane_point_coefficients, _crossings, motion, *_checked(motion, points, normal, offset))
+    return _query(_plane_point_coefficients, _crossings, *_checked(motion, points, normal, offset))
 
 
 def first_contact_moving_plane(motion: Motion, normal: Float[ArrayLike, "3"], offset: Float[ArrayLike, ""],
@@ -181,4 +185,4 @@ def first_contact_moving_plane(motion: Motion, normal: Float[ArrayLike, "3"], of
     """First parameter t in [0, 2m] at which the body-fixed plane ``normal · x̂ = offset``
     reaches each fixed point; +inf where it never does, NaN where the motion has a
     non-finite segment before any contact. Shape ``(*batch, P)``."""
-    return _query(_plane_point_coefficients, _first, motion, *_checked(motion, points, normal, offset))
+    return _query(_plane_point_coefficients, _first, *_checked(motion, points, normal, offset))

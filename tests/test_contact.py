@@ -1,6 +1,7 @@
 """Collision queries against dense sampling of the signed distance, exact roots, tangential
 contacts, contacts at knots, batching, and the root finder itself."""
 
+import dataclasses
 from math import comb
 
 import jax
@@ -185,6 +186,20 @@ def test_batched_equals_unbatched_and_jit():
                                rtol=0, atol=1e-12)  # jit fuses differently: equal to rounding
     planes = jax.vmap(jm.first_contact, in_axes=(None, None, 0, 0))(motion, points, np.eye(3), np.zeros(3))
     assert planes.shape == (3, 3, 5)
+
+
+def test_a_tuned_motion_shares_the_compiled_query_of_its_shape():
+    """The query does not read the tuning report, so a motion that carries one (here a
+    stand-in pytree of arrays) reuses the program compiled for the bare motion."""
+    from jaxmotion import _contact
+
+    motion = _random_motion(5)
+    points, normal = np.random.default_rng(2).normal(size=(3, 3)), np.array([0.0, 0.0, 1.0])
+    bare = jm.first_contact(motion, points, normal, 0.1)
+    size = _contact._query._cache_size()
+    tuned = dataclasses.replace(motion, tuning={"objective": jnp.ones(4), "tangents": jnp.zeros((2, 3))})
+    np.testing.assert_array_equal(np.asarray(jm.first_contact(tuned, points, normal, 0.1)), np.asarray(bare))
+    assert _contact._query._cache_size() == size
 
 
 def test_bad_inputs_name_the_argument():
