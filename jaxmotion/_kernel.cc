@@ -790,11 +790,13 @@ JM_INLINE void run_eval_body(const EvalJob<E>& job, int64_t lo, int64_t hi) {
   constexpr int W = L::W;
   constexpr bool kFrame = (kMode & kPosition) || kMode == kPoints;  // v needed
   const E last = E(job.seg - 1);
-  E spare[W > 1 ? 3 * W : 3];  // where the lanes past hi write (and read their control points)
+  // The lanes past hi (the last pack of a task) read zero control points from spare_rows
+  // and write their (NaN) outputs to spare, so that every sample goes through the same code.
   alignas(64) E spare_rows[16] = {};
+  E spare[4];
   int64_t b = lo / job.samples, k = lo - b * job.samples;  // sample i = b * samples + k
   for (int64_t i0 = lo; i0 < hi; i0 += W) {
-    // per lane: its parameter, segment and rows (lanes past hi repeat nothing: spare rows)
+    // per lane: its parameter, its segment's control points and its sample index
     const E* qrow[W];
     const E* wrow[W];
     int64_t at[W];  // sample index, or -1 past hi
@@ -1048,7 +1050,8 @@ ffi::Error construct_estimated(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Bu
   return ffi::Error::Success();
 }
 
-// Evaluation: see run_eval_body for the layouts. mode is an EvalMode.
+// Evaluation: see EvalMode for the layouts; mode is an EvalMode. Samples split over XLA's
+// intra-op threads, at least 4096 a task (256 with many body points).
 template <ffi::DataType D>
 ffi::Error evaluate(ffi::ThreadPool pool, ffi::Buffer<D> quat_control, ffi::Buffer<D> numerator_control,
                     ffi::Buffer<D> t, ffi::Buffer<D> body, int64_t mode, Out<D> position, Out<D> quaternion,

@@ -86,8 +86,9 @@ def available() -> bool:
 
 
 def usable(*arrays: Array | None) -> bool:
-    """True where :func:`construct` applies: the kernel is available and not switched off
-    (``JAXMOTION_NATIVE=0``), and every array is a float32/float64 array on one CPU device."""
+    """True where :func:`construct` and :func:`evaluate` apply: the kernel is available and
+    not switched off (``JAXMOTION_NATIVE=0``), and every array is a float32/float64 array on
+    one CPU device."""
     if os.environ.get("JAXMOTION_NATIVE", "1") == "0" or not available():
         return False
     present = [a for a in arrays if a is not None]
