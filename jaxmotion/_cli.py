@@ -280,7 +280,8 @@ def cmd_interpolate(args, reporter: Reporter) -> int:
         else:
             t = np.linspace(0.0, motion.num_segments, args.samples)
             source = motion
-        write_csv(args.samples_out, Poses(t, np.asarray(source.position(t)), np.asarray(source.quaternion(t))))
+        position, quaternion = source.pose(t)
+        write_csv(args.samples_out, Poses(t, np.asarray(position), np.asarray(quaternion)))
     if args.plot is not None:
         with reporter.stage(f"plotting {args.plot}"):
             plot_overview(motion, poses, args.plot, title=os.path.basename(args.input),

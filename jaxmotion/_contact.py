@@ -15,7 +15,6 @@ Parameters t are knot parameters in [0, 2m]; segment j reports its roots in (j, 
 from __future__ import annotations
 
 import dataclasses
-
 from functools import partial
 from typing import NamedTuple
 

@@ -199,6 +199,10 @@ class TimedMotion(eqx.Module):
         """Unit quaternion (scalar first) at time(s) τ."""
         return _evaluate(self, _as_array(tau), "quaternion")
 
+    def pose(self, tau: ArrayLike) -> tuple[Float[Array, "*batch *t 3"], Float[Array, "*batch *t 4"]]:
+        """``(position(τ), quaternion(τ))`` in one pass."""
+        return _evaluate(self, _as_array(tau), "pose")
+
     def rotation(self, tau: ArrayLike) -> Float[Array, "*batch *t 3 3"]:
         """Rotation matrix R(τ)."""
         return _evaluate(self, _as_array(tau), "rotation")

@@ -36,6 +36,10 @@ def test_through_every_pose_at_its_timestamp_and_c1_at_every_knot():
     assert _angle(np.asarray(timed.quaternion(times)), quat).max() <= 1e-7  # arccos: sqrt(eps) floor
     np.testing.assert_allclose(np.asarray(timed.rotation(times)),
                                np.asarray(jm.rotation_matrix(jnp.asarray(quat))), atol=1e-12)
+    tau = np.linspace(times[0] - 0.1, times[-1] + 0.1, 37)
+    position, quaternion = timed.pose(tau)  # one pass, the same numbers as the two calls
+    np.testing.assert_array_equal(np.asarray(position), np.asarray(timed.position(tau)))
+    np.testing.assert_array_equal(np.asarray(quaternion), np.asarray(timed.quaternion(tau)))
     left, right = (np.asarray(x) for x in timed.knot_velocities())
     rel = np.linalg.norm(left - right, axis=-1) / np.linalg.norm(right, axis=-1)
     assert rel.max() <= 1e-9
