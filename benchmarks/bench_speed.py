@@ -307,27 +307,25 @@ def run(sizes, dtypes, results):
                   flush=True)
         rows = [r for r in results if r["dtype"] == np.dtype(dtype).name]
         print(f"\n{np.dtype(dtype).name}, evaluation: positions + quaternions (motion.pose) at 2N parameters")
-        print(f"{'pairs N':>9} {'samples':>9} {'MB':>7} {'eager ms':>8} {'copy ms':>8} {'/copy':>6} "
-              f"{'warm ms':>8} {'/warm':>6} {'jit ms':>8} {'/copy':>6} {'Ms/s':>7} {'scipy':>7} {'x':>6}")
-        for r in rows:
-            samples = r["eval_samples"]
-            print(f"{r['pairs']:>9} {samples:>9} {r['eval_bytes'] / 1e6:>7.1f} {1e3 * r['eval_s']:>8.2f} "
-                  f"{1e3 * r['eval_copy_s']:>8.2f} {r['ratio_eval_copy']:>6.2f} "
-                  f"{1e3 * r['eval_copy_warm_s']:>8.2f} {r['ratio_eval_copy_warm']:>6.2f} "
-                  f"{1e3 * r['eval_jit_s']:>8.2f} {r['ratio_eval_jit_copy']:>6.2f} "
-                  f"{samples / r['eval_s'] / 1e6:>7.1f} {samples / r['scipy_eval_s'] / 1e6:>7.2f} "
-                  f"{r['ratio_scipy_eval']:>6.1f}", flush=True)
+        print_timed_table(rows, "eval", "MB", lambda r: r["eval_samples"], "Ms/s")
         print(f"\n{np.dtype(dtype).name}, trajectories of {len(BODY)} body points at 2N parameters")
-        print(f"{'pairs N':>9} {'samples':>9} {'MB out':>8} {'points ms':>9} {'copy ms':>8} {'/copy':>6} "
-              f"{'warm ms':>8} {'/warm':>6} {'jit ms':>8} {'/copy':>6} {'Mpts/s':>8} {'scipy ms':>9} {'x':>6}")
-        for r in rows:
-            samples = r["eval_samples"]
-            print(f"{r['pairs']:>9} {samples:>9} {r['points_bytes'] / 1e6:>8.1f} {1e3 * r['points_s']:>9.2f} "
-                  f"{1e3 * r['points_copy_s']:>8.2f} {r['ratio_points_copy']:>6.2f} "
-                  f"{1e3 * r['points_copy_warm_s']:>8.2f} {r['ratio_points_copy_warm']:>6.1f} "
-                  f"{1e3 * r['points_jit_s']:>8.2f} {r['ratio_points_jit_copy']:>6.2f} "
-                  f"{samples * r['body_points'] / r['points_s'] / 1e6:>8.1f} {1e3 * r['scipy_points_s']:>9.1f} "
-                  f"{r['ratio_scipy_points']:>6.1f}", flush=True)
+        print_timed_table(rows, "points", "MB out", lambda r: r["eval_samples"] * r["body_points"], "Mpts/s")
+
+
+def print_timed_table(rows, key, bytes_label, count, rate_label) -> None:
+    """One line per row of ``rows`` for the eager and jitted call ``key`` ("eval", "points"):
+    bytes, eager ms against the fresh and the warm copy, jitted ms against the fresh copy,
+    the eager rate (``count(row)`` results per second) and scipy's time and ratio."""
+    print(f"{'pairs N':>9} {'samples':>9} {bytes_label:>8} {'eager ms':>9} {'copy ms':>8} {'/copy':>6} "
+          f"{'warm ms':>8} {'/warm':>6} {'jit ms':>8} {'/copy':>6} {rate_label:>8} {'scipy ms':>9} {'x':>6}")
+    for r in rows:
+        eager = r[f"{key}_s"]
+        print(f"{r['pairs']:>9} {r['eval_samples']:>9} {r[f'{key}_bytes'] / 1e6:>8.1f} {1e3 * eager:>9.2f} "
+              f"{1e3 * r[f'{key}_copy_s']:>8.2f} {r[f'ratio_{key}_copy']:>6.2f} "
+              f"{1e3 * r[f'{key}_copy_warm_s']:>8.2f} {r[f'ratio_{key}_copy_warm']:>6.2f} "
+              f"{1e3 * r[f'{key}_jit_s']:>8.2f} {r[f'ratio_{key}_jit_copy']:>6.2f} "
+              f"{count(r) / eager / 1e6:>8.1f} {1e3 * r[f'scipy_{key}_s']:>9.1f} {r[f'ratio_scipy_{key}']:>6.1f}",
+              flush=True)
 
 
 def plot(results, path):

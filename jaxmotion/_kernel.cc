@@ -1091,36 +1091,18 @@ ffi::Error evaluate(ffi::ThreadPool pool, ffi::Buffer<D> quat_control, ffi::Buff
 
 }  // namespace
 
-#define JM_BIND_OUTPUTS(D)          \
-  .Ret<ffi::Buffer<D>>()            \
-      .Ret<ffi::Buffer<D>>()        \
-      .Ret<ffi::Buffer<D>>()        \
-      .Ret<ffi::Buffer<D>>()        \
-      .Ret<ffi::Buffer<D>>()        \
-      .Ret<ffi::Buffer<D>>()        \
-      .Ret<ffi::Buffer<ffi::PRED>>() \
-      .Ret<ffi::Buffer<ffi::S8>>()
-
-#define JM_BIND(D)                                                                                                  \
-  ffi::Ffi::Bind()                                                                                                  \
-      .Ctx<ffi::ThreadPool>()                                                                                       \
-      .Arg<ffi::Buffer<D>>()                                                                                        \
-      .Arg<ffi::Buffer<D>>()                                                                                        \
-      .Arg<ffi::Buffer<D>>()                                                                                        \
-      .Arg<ffi::Buffer<D>>()                                                                                        \
-      .Arg<ffi::Buffer<D>>()                                                                                        \
-      .Arg<ffi::Buffer<D>>()                                                                                        \
-      .Attr<bool>("given_mid") JM_BIND_OUTPUTS(D)
-
-#define JM_BIND_ESTIMATED(D)                                                                                        \
-  ffi::Ffi::Bind()                                                                                                  \
-      .Ctx<ffi::ThreadPool>()                                                                                       \
-      .Arg<ffi::Buffer<D>>()                                                                                        \
-      .Arg<ffi::Buffer<D>>()                                                                                        \
-      .Attr<double>("zero_norm") JM_BIND_OUTPUTS(D)                                                                 \
-      .Ret<ffi::Buffer<D>>()                                                                                        \
-      .Ret<ffi::Buffer<D>>()                                                                                        \
-      .Ret<ffi::Buffer<D>>()
+// The handlers' signatures: the thread pool, then buffers and attributes in the order of
+// the functions above (construct: 6 inputs, given_mid, the 8 Motion fields; estimated: 2
+// inputs, zero_norm, the fields and 3 scratch buffers; evaluate: 4 inputs, mode, 3 outputs).
+#define JM_ARGS2(D) .Arg<ffi::Buffer<D>>().Arg<ffi::Buffer<D>>()
+#define JM_RETS3(D) .Ret<ffi::Buffer<D>>().Ret<ffi::Buffer<D>>().Ret<ffi::Buffer<D>>()
+#define JM_FIELDS(D) JM_RETS3(D) JM_RETS3(D).Ret<ffi::Buffer<ffi::PRED>>().Ret<ffi::Buffer<ffi::S8>>()
+#define JM_BIND(D) \
+  ffi::Ffi::Bind().Ctx<ffi::ThreadPool>() JM_ARGS2(D) JM_ARGS2(D) JM_ARGS2(D).Attr<bool>("given_mid") JM_FIELDS(D)
+#define JM_BIND_ESTIMATED(D) \
+  ffi::Ffi::Bind().Ctx<ffi::ThreadPool>() JM_ARGS2(D).Attr<double>("zero_norm") JM_FIELDS(D) JM_RETS3(D)
+#define JM_BIND_EVALUATE(D) \
+  ffi::Ffi::Bind().Ctx<ffi::ThreadPool>() JM_ARGS2(D) JM_ARGS2(D).Attr<int64_t>("mode") JM_RETS3(D)
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxmotion_construct_f64, construct<ffi::F64>, JM_BIND(ffi::F64));
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxmotion_construct_f32, construct<ffi::F32>, JM_BIND(ffi::F32));
@@ -1128,19 +1110,6 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxmotion_construct_estimated_f64, construct_estim
                               JM_BIND_ESTIMATED(ffi::F64));
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxmotion_construct_estimated_f32, construct_estimated<ffi::F32>,
                               JM_BIND_ESTIMATED(ffi::F32));
-
-#define JM_BIND_EVALUATE(D)       \
-  ffi::Ffi::Bind()                \
-      .Ctx<ffi::ThreadPool>()     \
-      .Arg<ffi::Buffer<D>>()      \
-      .Arg<ffi::Buffer<D>>()      \
-      .Arg<ffi::Buffer<D>>()      \
-      .Arg<ffi::Buffer<D>>()      \
-      .Attr<int64_t>("mode")      \
-      .Ret<ffi::Buffer<D>>()      \
-      .Ret<ffi::Buffer<D>>()      \
-      .Ret<ffi::Buffer<D>>()
-
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxmotion_evaluate_f64, evaluate<ffi::F64>, JM_BIND_EVALUATE(ffi::F64));
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxmotion_evaluate_f32, evaluate<ffi::F32>, JM_BIND_EVALUATE(ffi::F32));
 
