@@ -847,13 +847,13 @@ JM_INLINE void run_eval_body(const EvalJob<E>& job, int64_t lo, int64_t hi) {
         point_rows(job.position, 3, 0);
         L::template store_rows<3>(v, rows);
       }
-      if constexpr (kMode == kPoints) {  // _quaternion.rotation_matrix: M(q) / |q|^2
+      if constexpr (kMode == kPoints) {  // _quaternion.rotation_matrix: M(q) / |q|^2, by inv2 = 1 / |q|^2
         const P q0 = q[0], q1 = q[1], q2 = q[2], q3 = q[3], two = L::splat(E(2));
-        const P R[9] = {(q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3) / r, two * (q1 * q2 - q0 * q3) / r,
-                        two * (q1 * q3 + q0 * q2) / r,                two * (q1 * q2 + q0 * q3) / r,
-                        (q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3) / r, two * (q2 * q3 - q0 * q1) / r,
-                        two * (q1 * q3 - q0 * q2) / r,                two * (q2 * q3 + q0 * q1) / r,
-                        (q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3) / r};
+        const P R[9] = {(q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3) * inv2, two * (q1 * q2 - q0 * q3) * inv2,
+                        two * (q1 * q3 + q0 * q2) * inv2,                two * (q1 * q2 + q0 * q3) * inv2,
+                        (q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3) * inv2, two * (q2 * q3 - q0 * q1) * inv2,
+                        two * (q1 * q3 - q0 * q2) * inv2,                two * (q2 * q3 + q0 * q1) * inv2,
+                        (q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3) * inv2};
         for (int64_t p = 0; p < job.points; ++p) {
           const E* x = job.body + p * 3;
           const P x0 = L::splat(x[0]), x1 = L::splat(x[1]), x2 = L::splat(x[2]);
