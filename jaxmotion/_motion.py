@@ -80,10 +80,7 @@ class Motion(eqx.Module):
     # (jaxmotion._native.evaluate: one pass, the same formulas, equal to rounding).
     def quaternion(self, t: ArrayLike) -> Float[Array, "*batch *t 4"]:
         """Unit quaternion (scalar first) at parameter(s) t."""
-        t = _as_array(t)
-        if (kernel_t := _kernel_parameters(self.quat_control, self.numerator_control, t)) is not None:
-            return _native.evaluate(self.quat_control, self.numerator_control, kernel_t, "quaternion")
-        return _quaternion_at(self.quat_control, t)
+        return _frame_quantity(self.quat_control, self.numerator_control, _as_array(t), "quaternion")
 
     def rotation(self, t: ArrayLike) -> Float[Array, "*batch *t 3 3"]:
         """Rotation matrix R(t)."""
@@ -91,17 +88,11 @@ class Motion(eqx.Module):
 
     def position(self, t: ArrayLike) -> Float[Array, "*batch *t 3"]:
         """Position v(t) of the origin of the moving frame."""
-        t = _as_array(t)
-        if (kernel_t := _kernel_parameters(self.quat_control, self.numerator_control, t)) is not None:
-            return _native.evaluate(self.quat_control, self.numerator_control, kernel_t, "position")
-        return _position_at(self.quat_control, self.numerator_control, t)
+        return _frame_quantity(self.quat_control, self.numerator_control, _as_array(t), "position")
 
     def pose(self, t: ArrayLike) -> tuple[Float[Array, "*batch *t 3"], Float[Array, "*batch *t 4"]]:
         """``(position(t), quaternion(t))`` in one pass (the segment looked up once)."""
-        t = _as_array(t)
-        if (kernel_t := _kernel_parameters(self.quat_control, self.numerator_control, t)) is not None:
-            return _native.evaluate(self.quat_control, self.numerator_control, kernel_t, "pose")
-        return _pose_at(self.quat_control, self.numerator_control, t)
+        return _frame_quantity(self.quat_control, self.numerator_control, _as_array(t), "pose")
 
     def velocity(self, t: ArrayLike) -> Float[Array, "*batch *t 3"]:
         """Linear velocity v'(t) of the origin, per unit of the knot parameter."""
@@ -183,6 +174,16 @@ def _kernel_parameters(qc: Array, wc: Array, t: ArrayLike) -> Array | None:
     if not (isinstance(t, jax.Array) and t.dtype == qc.dtype):
         t = jnp.asarray(t, dtype=qc.dtype)
     return t if _native.usable(qc, wc, t) else None
+
+
+def _frame_quantity(qc: Array, wc: Array, t: ArrayLike, quantity: str):
+    """Motion.position, quaternion or pose (``quantity``) at t: the evaluation kernel where
+    it applies (:func:`_kernel_parameters`), else the jitted program."""
+    if (kernel_t := _kernel_parameters(qc, wc, t)) is not None:
+        return _native.evaluate(qc, wc, kernel_t, quantity)
+    if quantity == "quaternion":
+        return _quaternion_at(qc, t)
+    return (_position_at if quantity == "position" else _pose_at)(qc, wc, t)
 
 
 def _cast(x: Array | np.ndarray, dtype) -> Array | np.ndarray:
