@@ -10,7 +10,7 @@ from jaxtyping import Array, ArrayLike, Float
 from . import _bernstein as bz
 from . import _native
 from ._estimate import BesselPositions, PositionEstimator, ProjectedBessel, QuaternionEstimator
-from ._motion import Motion
+from ._motion import Motion, from_fields
 from ._pair import fence_array, pair_fields, solve_pairs, tolerances
 from ._quaternion import align_quaternions
 from ._small import all_axis, cdot, components, dot
@@ -102,7 +102,7 @@ def _build(
     contracts multiply-adds per fusion): they agree to rounding, each is bit-reproducible.
     """
     args = (pos, quat, t_even, u_even, t_mid)
-    if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(args)):
+    if any(isinstance(x, jax.core.Tracer) for x in args):  # arrays or None, from prepare_inputs
         return _build_fused(*args, position_estimator, quaternion_estimator)
     if (t_even is None and u_even is None and t_mid is None and type(position_estimator) is BesselPositions
             and type(quaternion_estimator) is ProjectedBessel and _native.usable(pos, quat)):
@@ -114,8 +114,7 @@ def _build(
     fields = _stage_pairs(quat, u_even)
     quat_control, numerator_control, admissible, status = _stage_motion(fields, *inputs)
     rho1, sigma0, sigma2, lam1 = fields[12:16]  # the pair stage's own arrays: not copied again
-    return Motion(quat_control=quat_control, numerator_control=numerator_control, rho1=rho1, sigma0=sigma0,
-                  sigma2=sigma2, lam1=lam1, admissible=admissible, status=status)
+    return from_fields((quat_control, numerator_control, rho1, sigma0, sigma2, lam1, admissible, status))
 
 
 def _complete_inputs(

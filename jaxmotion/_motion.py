@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import numbers
 from typing import Any
 
@@ -26,6 +27,21 @@ def _quad_product(a: Array, b: Array, op) -> Array:
         for l in range(3):
             terms[i + l].append(w[i][l] * op(a[..., i, :], b[..., l, :]))
     return jnp.stack([sum(t) for t in terms], axis=-2)
+
+
+class pytree_method:
+    """A method whose bound form is a :class:`jax.tree_util.Partial` of the function and the
+    module: a callable pytree over the module's arrays, as equinox's own ``BoundMethod``
+    (so ``jax.jit(lambda f, t: f(t))(motion.position, t)`` and ``eqx.filter_jit`` work), but
+    built in ~1.5 us instead of ~30-45 us, which was a third of a small eager evaluation
+    (``pose`` at 2000 parameters: 137 us)."""
+
+    def __init__(self, fn):
+        self.fn = fn
+        functools.update_wrapper(self, fn)
+
+    def __get__(self, obj, objtype=None):
+        return self.fn if obj is None else jax.tree_util.Partial(self.fn, obj)
 
 
 class Motion(eqx.Module):
@@ -78,30 +94,37 @@ class Motion(eqx.Module):
     # or grad the program is traced into the caller's. Called eagerly on a motion on one
     # CPU device, position, quaternion, pose and points run the compiled kernel instead
     # (jaxmotion._native.evaluate: one pass, the same formulas, equal to rounding).
+    @pytree_method
     def quaternion(self, t: ArrayLike) -> Float[Array, "*batch *t 4"]:
         """Unit quaternion (scalar first) at parameter(s) t."""
         return _frame_quantity(self.quat_control, self.numerator_control, _as_array(t), "quaternion")
 
+    @pytree_method
     def rotation(self, t: ArrayLike) -> Float[Array, "*batch *t 3 3"]:
         """Rotation matrix R(t)."""
         return _rotation_at(self.quat_control, _as_array(t))
 
+    @pytree_method
     def position(self, t: ArrayLike) -> Float[Array, "*batch *t 3"]:
         """Position v(t) of the origin of the moving frame."""
         return _frame_quantity(self.quat_control, self.numerator_control, _as_array(t), "position")
 
+    @pytree_method
     def pose(self, t: ArrayLike) -> tuple[Float[Array, "*batch *t 3"], Float[Array, "*batch *t 4"]]:
         """``(position(t), quaternion(t))`` in one pass (the segment looked up once)."""
         return _frame_quantity(self.quat_control, self.numerator_control, _as_array(t), "pose")
 
+    @pytree_method
     def velocity(self, t: ArrayLike) -> Float[Array, "*batch *t 3"]:
         """Linear velocity v'(t) of the origin, per unit of the knot parameter."""
         return _velocity_at(self.quat_control, self.numerator_control, _as_array(t))
 
+    @pytree_method
     def angular_velocity(self, t: ArrayLike) -> Float[Array, "*batch *t 3"]:
         """Angular velocity ω = 2 vec(q' q̄) / |q|^2 in the fixed (world) frame, per unit t."""
         return _angular_velocity_at(self.quat_control, self.numerator_control, _as_array(t))
 
+    @pytree_method
     def points(self, t: ArrayLike, body_points: ArrayLike) -> Float[Array, "*batch *t *p 3"]:
         """Trajectories p(t) = v(t) + R(t) p̂ of body points p̂ ``(*p, 3)``.
 
@@ -120,10 +143,12 @@ class Motion(eqx.Module):
         return _points_at(self.quat_control, self.numerator_control, t, body_points)
 
     # --- exact rational forms -------------------------------------------------------------
+    @pytree_method
     def weight_control(self) -> Float[Array, "*batch segments 5"]:
         """Quartic Bernstein coefficients of r_j = |q_j|^2, the common denominator."""
         return _weight_control_at(self.quat_control)
 
+    @pytree_method
     def point_bezier(self, body_points: ArrayLike) -> Float[Array, "*batch *p segments 5 4"]:
         """Homogeneous Bézier control points (x, y, z, weight) of body-point trajectories.
 
@@ -134,10 +159,25 @@ class Motion(eqx.Module):
         return _point_bezier_at(self.quat_control, self.numerator_control, _as_array(body_points))
 
     # --- one-sided derivatives at the knots -----------------------------------------------
+    @pytree_method
     def knot_derivatives(self) -> tuple[Array, Array]:
         """Derivatives of the 12-D image X = (v, vec R) at the interior knots 1..2m-1,
         from the left and from the right: two arrays ``(*batch, 2m-1, 12)``."""
         return _knot_derivatives_at(self.quat_control, self.numerator_control)
+
+
+@functools.cache
+def _motion_treedef() -> jax.tree_util.PyTreeDef:
+    zero = np.zeros(0)
+    return jax.tree_util.tree_structure(Motion(*[zero] * 8))
+
+
+def from_fields(fields: tuple[Array, ...]) -> Motion:
+    """The untuned :class:`Motion` of its eight arrays, in field order (``quat_control``
+    ... ``status``), as the construction made them: unflattened (~2 us) instead of built by
+    ``Motion(...)`` (~30 us of equinox's checked ``__init__``, a fifth of a small eager
+    ``interpolate``)."""
+    return jax.tree_util.tree_unflatten(_motion_treedef(), fields)
 
 
 def _velocity(q: Array, dq: Array, w: Array, dw: Array) -> Array:
@@ -165,8 +205,7 @@ def _as_array(x: ArrayLike) -> Array | np.ndarray:
 
 def _kernel_parameters(qc: Array, wc: Array, t: ArrayLike) -> Array | None:
     """``t`` as an array of the motion's dtype where the evaluation kernel applies (called
-    eagerly, the control arrays and ``t`` on one CPU device), else None. (A function, not
-    a method: each access to an equinox method builds a bound-method module, ~30 us.)"""
+    eagerly, the control arrays and ``t`` on one CPU device), else None."""
     if isinstance(t, jax.core.Tracer) or qc.shape[-3] == 0:
         return None
     if isinstance(t, (np.ndarray, numbers.Number)):  # host data: the jitted call puts it beside qc

@@ -111,8 +111,7 @@ def construct(pos: Array, quat: Array, t_even: Array, u_even: Array, t_mid: Arra
     κ T_mid as in :func:`jaxmotion._interpolate.assemble`."""
     if not _registered():
         raise RuntimeError("jaxmotion's compiled kernel is not built (see README, 'Speed')")
-    fields = _construct(pos, quat, t_even, u_even, t_mid, t_mid_estimate, u_mid_estimate)
-    return _motion.Motion(**dict(zip(_FIELDS, fields)))
+    return _motion.from_fields(_construct(pos, quat, t_even, u_even, t_mid, t_mid_estimate, u_mid_estimate))
 
 
 def construct_estimated(pos: Array, quat: Array) -> _motion.Motion:
@@ -122,8 +121,7 @@ def construct_estimated(pos: Array, quat: Array) -> _motion.Motion:
     :class:`~jaxmotion.ProjectedBessel` and then :func:`construct` give, in one call."""
     if not _registered():
         raise RuntimeError("jaxmotion's compiled kernel is not built (see README, 'Speed')")
-    fields = _construct_estimated(pos, quat)
-    return _motion.Motion(**dict(zip(_FIELDS, fields)))
+    return _motion.from_fields(_construct_estimated(pos, quat))
 
 
 def _field_shapes(batch: tuple, m: int, dtype) -> tuple:

@@ -40,7 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float
 
-from ._motion import Motion, _angular_velocity, _as_array, _knot_pieces, _velocity
+from ._motion import Motion, _angular_velocity, _as_array, _knot_pieces, _velocity, pytree_method
 from ._status import PairStatus
 from ._validate import as_float_array, check_motion, is_concrete
 
@@ -191,30 +191,37 @@ class TimedMotion(eqx.Module):
 
         return go(self.motion, t, len(self.batch_shape))
 
+    @pytree_method
     def position(self, tau: ArrayLike) -> Float[Array, "*batch *t 3"]:
         """Position v(τ) of the origin of the moving frame."""
         return _evaluate(self, _as_array(tau), "position")
 
+    @pytree_method
     def quaternion(self, tau: ArrayLike) -> Float[Array, "*batch *t 4"]:
         """Unit quaternion (scalar first) at time(s) τ."""
         return _evaluate(self, _as_array(tau), "quaternion")
 
+    @pytree_method
     def pose(self, tau: ArrayLike) -> tuple[Float[Array, "*batch *t 3"], Float[Array, "*batch *t 4"]]:
         """``(position(τ), quaternion(τ))`` in one pass."""
         return _evaluate(self, _as_array(tau), "pose")
 
+    @pytree_method
     def rotation(self, tau: ArrayLike) -> Float[Array, "*batch *t 3 3"]:
         """Rotation matrix R(τ)."""
         return _evaluate(self, _as_array(tau), "rotation")
 
+    @pytree_method
     def velocity(self, tau: ArrayLike) -> Float[Array, "*batch *t 3"]:
         """Linear velocity dv/dτ of the origin, per unit of τ."""
         return _evaluate(self, _as_array(tau), "velocity")
 
+    @pytree_method
     def angular_velocity(self, tau: ArrayLike) -> Float[Array, "*batch *t 3"]:
         """Angular velocity ω(τ) in the fixed (world) frame, per unit of τ."""
         return _evaluate(self, _as_array(tau), "angular_velocity")
 
+    @pytree_method
     def knot_velocities(self) -> tuple[Float[Array, "*batch knots 6"], Float[Array, "*batch knots 6"]]:
         """(v', ω) per unit τ at the interior knots from the left and from the right: two
         arrays ``(*batch, 2m-1, 6)``; equal where :attr:`c1` holds."""

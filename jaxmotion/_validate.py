@@ -96,8 +96,9 @@ def prepare_inputs(positions, quaternions, tangents, quat_tangents, mid_tangents
         optional[name] = arr
 
     arrays = [pos, quat] + [a for a in optional.values() if a is not None]
+    batches = {a.shape[:-2] for a in arrays}
     try:
-        batch = jnp.broadcast_shapes(*(a.shape[:-2] for a in arrays))
+        batch = batches.pop() if len(batches) == 1 else jnp.broadcast_shapes(*batches)
     except ValueError:
         shapes = ", ".join(str(a.shape) for a in arrays)
         raise ValueError(f"positions, quaternions and tangent data: batch axes do not broadcast ({shapes})") from None

@@ -147,3 +147,43 @@ def test_body_points_of_the_wrong_shape_are_an_error_naming_them(shape):
     for call in (motion.points, jax.jit(lambda t, b: motion.points(t, b))):
         with pytest.raises(ValueError, match=r"body_points: expected shape \(\.\.\., 3\)"):
             call(jnp.asarray([0.5]), jnp.zeros(shape))
+
+
+def test_from_fields_is_the_untuned_motion_of_its_arrays_in_field_order():
+    """The kernel's eight outputs become a Motion by unflattening (_motion.from_fields):
+    each array lands in the field of its position, as Motion(*arrays) puts it."""
+    import dataclasses
+
+    from jaxmotion._motion import from_fields
+
+    arrays = tuple(jnp.full((1 + i,), float(i)) for i in range(8))
+    motion = from_fields(arrays)
+    names = [f.name for f in dataclasses.fields(jm.Motion)]
+    assert type(motion) is jm.Motion and names[8:] == ["tuning"] and motion.tuning is None
+    for name, array in zip(names, arrays):
+        assert getattr(motion, name) is array, name
+    assert jax.tree_util.tree_structure(motion) == jax.tree_util.tree_structure(jm.Motion(*arrays))
+
+
+def test_methods_bind_as_pytrees_over_the_motion():
+    """motion.position etc. are callable pytrees over the motion's arrays (pytree_method,
+    a jax.tree_util.Partial, as equinox's BoundMethod was): passed into a jitted function
+    they are arguments, so a second motion of the same shape reuses the compiled program.
+    On the class they are the functions, with their docstrings."""
+    motion, p, q = _motion()
+    other = jm.interpolate(p + 1.0, q)
+    call = jax.jit(lambda fn, t: fn(t))
+    for name in ("position", "quaternion", "pose", "velocity", "angular_velocity", "rotation"):
+        bound = getattr(motion, name)
+        leaves = jax.tree_util.tree_leaves(bound)
+        assert len(leaves) == 8 and all(a is b for a, b in zip(leaves, jax.tree_util.tree_leaves(motion))), name
+        jax.tree_util.tree_map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13),
+                               call(bound, T), bound(T))
+        size = call._cache_size()
+        jax.tree_util.tree_map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13),
+                               call(getattr(other, name), T), getattr(other, name)(T))
+        assert call._cache_size() == size, name
+        assert getattr(jm.Motion, name).__doc__ and getattr(jm.Motion, name).__name__ == name
+    np.testing.assert_allclose(jax.vmap(motion.position)(T), motion.position(T), rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(
+        other.position(T) - motion.position(T), np.ones((T.shape[0], 3)), rtol=0, atol=1e-12)

@@ -157,6 +157,12 @@ def test_batched_equals_unbatched():
     long_times = np.cumsum(np.random.default_rng(10).uniform(0.05, 0.2, 151))
     timed = jm.retime(jm.interpolate(long_pos, long_quat), long_times, warn=False)
     np.testing.assert_allclose(np.asarray(timed.position(long_times)), long_pos, atol=1e-12)
+    # methods are callable pytrees over the timed motion (pytree_method): jit arguments
+    call = jax.jit(lambda fn, t: fn(t))
+    for name in ("position", "quaternion", "velocity"):
+        bound = getattr(batched, name)
+        assert all(a is b for a, b in zip(jax.tree_util.tree_leaves(bound), jax.tree_util.tree_leaves(batched)))
+        np.testing.assert_allclose(np.asarray(call(bound, tau)), np.asarray(bound(tau)), atol=1e-12)
 
 
 def test_gradients_are_finite_and_match_finite_differences():
