@@ -168,18 +168,22 @@ class TimedMotion(eqx.Module):
 
     def _local(self, tau: ArrayLike) -> tuple[Array, Array, Array]:
         """(knot parameter t = j + u of the retimed motion, step h_j, segment j), each
-        (*batch, *τ.shape)."""
+        (*batch, *τ.shape). Memory O(batch · (n + τ.size)): the knot times are searched
+        and gathered per batch row, never broadcast against τ."""
         tau = jnp.asarray(tau, dtype=self.times.dtype)
-        nb = len(self.batch_shape)
-        times = self.times.reshape(self.batch_shape + (1,) * tau.ndim + self.times.shape[-1:])
-        tau = tau.reshape((1,) * nb + tau.shape)
-        inner = times[..., 1:-1]
-        j = jnp.sum(inner <= tau[..., None], axis=-1) if inner.shape[-1] < 64 else _search(inner, tau)
-        j = jnp.broadcast_to(j, self.batch_shape + tau.shape[nb:])
-        start = jnp.take_along_axis(jnp.broadcast_to(times, j.shape + times.shape[-1:]), j[..., None], axis=-1)[..., 0]
-        steps = self._steps().reshape(times.shape[:-1] + (-1,))
-        h = jnp.take_along_axis(jnp.broadcast_to(steps, j.shape + steps.shape[-1:]), j[..., None], axis=-1)[..., 0]
-        return j + (tau - start) / h, h, j
+        n = self.times.shape[-1]
+        times = self.times.reshape(-1, n)  # (B, n)
+        steps = self._steps().reshape(-1, n - 1)
+        flat = tau.reshape(-1)  # (T,)
+        inner = times[:, 1:-1]
+        if inner.shape[-1] <= 32:  # few knots: count them, in one fused pass (XLA CPU stops fusing it near 64)
+            j = jnp.sum(inner[:, None, :] <= flat[None, :, None], axis=-1)
+        else:
+            j = jax.vmap(lambda row: jnp.searchsorted(row, flat, side="right"))(inner)
+        start = jnp.take_along_axis(times, j, axis=-1)
+        h = jnp.take_along_axis(steps, j, axis=-1)
+        shape = self.batch_shape + tau.shape
+        return (j + (flat[None, :] - start) / h).reshape(shape), h.reshape(shape), j.reshape(shape)
 
     def _per_batch(self, fn, t: Array):
         """fn(motion, t) with a different t (*t) for every batch element."""
@@ -226,13 +230,6 @@ class TimedMotion(eqx.Module):
         """(v', ω) per unit τ at the interior knots from the left and from the right: two
         arrays ``(*batch, 2m-1, 6)``; equal where :attr:`c1` holds."""
         return _knot_velocities(self)
-
-
-def _search(inner: Array, tau: Array) -> Array:
-    """Segment index by binary search (long time axes), broadcasting batch and τ axes."""
-    flat_t = jnp.broadcast_to(tau, jnp.broadcast_shapes(inner.shape[:-1], tau.shape))
-    search = jnp.vectorize(lambda row, x: jnp.searchsorted(row, x, side="right"), signature="(k),()->()")
-    return search(jnp.broadcast_to(inner, flat_t.shape + inner.shape[-1:]), flat_t)
 
 
 def _check_times(times: Array, n: int) -> None:

@@ -227,3 +227,26 @@ def test_whole_real_file_c1_wherever_claimed():
     rel = np.linalg.norm(left - right, axis=-1) / np.linalg.norm(right, axis=-1)
     assert c1.mean() > 0.5 and rel[c1].max() <= 1e-9
     np.testing.assert_allclose(np.asarray(timed.position(poses.times[:n])), poses.positions[:n], atol=1e-12)
+
+
+@pytest.mark.parametrize("batch", [(), (3,)])
+def test_evaluation_memory_grows_linearly_in_knots_and_samples(batch):
+    """TimedMotion evaluation searches and gathers the knot times per batch row: XLA's
+    temporaries grow like n + T. (Broadcasting the knot times against the T parameters,
+    as before, took n · T: 128 MB for 4001 poses and 4000 samples, 320 GB at 2·10^5.)"""
+    from jaxmotion import _retime
+
+    def temp(n, quantity, samples=None):
+        s = lambda *shape: jax.ShapeDtypeStruct(batch + shape, jnp.float64)  # noqa: E731
+        timed = jax.eval_shape(lambda p, q, t: _retime._retime(jm.interpolate(p, q, throw=False), t),
+                               s(n, 3), s(n, 4), s(n))
+        tau = jax.ShapeDtypeStruct((n - 1 if samples is None else samples,), jnp.float64)
+        return _retime._evaluate.lower(timed, tau, quantity).compile().memory_analysis().temp_size_in_bytes
+
+    rows = int(np.prod(batch))
+    for quantity in ("pose", "velocity"):
+        small, large = temp(2001, quantity), temp(4001, quantity)  # the binary search
+        assert large < 2.5 * small, (quantity, small, large)
+        assert large < 100 * rows * (4001 + 4000), (quantity, large)
+    for n in (33, 65):  # few knots (counted) and just past that (searched): 50 MB at n = 65 before
+        assert temp(n, "pose", 100_000) < 100 * rows * (n + 100_000), n
