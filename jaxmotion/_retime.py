@@ -42,7 +42,7 @@ from jaxtyping import Array, ArrayLike, Bool, Float
 
 from ._motion import Motion, _angular_velocity, _as_array, _knot_pieces, _velocity, pytree_method
 from ._status import PairStatus
-from ._validate import as_float_array, check_motion, is_concrete
+from ._validate import as_float_array, check_motion, first_hit, host_blocks, is_concrete
 
 
 def knot_factors(motion: Motion) -> Float[Array, "*batch knots"]:
@@ -237,18 +237,18 @@ def _check_times(times: Array, n: int) -> None:
         raise ValueError(f"times: expected {n} timestamps (one per pose, shape (..., {n})), got shape {times.shape}")
     if not is_concrete(times):
         return
-    values = np.asarray(times)
-    bad = ~np.isfinite(values)
-    if bad.any():
-        idx = tuple(int(i) for i in np.argwhere(bad)[0])
-        raise ValueError(f"times: expected finite timestamps, got {values[idx]} at index {idx}")
-    step = np.diff(values, axis=-1)
-    if (step <= 0).any():
-        idx = tuple(int(i) for i in np.argwhere(step <= 0)[0])
-        k = idx[-1]
+    blocks = host_blocks(times, "times", whole=1)  # this process's rows, spread over processes
+    hit = first_hit(blocks, lambda v: ~np.isfinite(v))
+    if hit is not None:
+        idx, block, local = hit
+        raise ValueError(f"times: expected finite timestamps, got {block[local]} at index {idx}")
+    hit = first_hit(blocks, lambda v: np.diff(v, axis=-1) <= 0)
+    if hit is not None:
+        idx, block, local = hit
+        k, row = idx[-1], local[:-1]
         raise ValueError(
-            f"times: expected strictly increasing timestamps, got times[{k}] = {values[idx[:-1] + (k,)]!r} and "
-            f"times[{k + 1}] = {values[idx[:-1] + (k + 1,)]!r} (index {idx[:-1] + (k + 1,)}); "
+            f"times: expected strictly increasing timestamps, got times[{k}] = {block[row + (k,)]!r} and "
+            f"times[{k + 1}] = {block[row + (k + 1,)]!r} (index {idx[:-1] + (k + 1,)}); "
             "drop or merge repeated poses first"
         )
 
@@ -269,8 +269,10 @@ def retime(motion: Motion, times: Float[ArrayLike, "*batch n"], *, warn: bool = 
     _check_times(times, n)
     timed = _retime(dataclasses.replace(motion, tuning=None), times)
     ok = timed.c1
-    if warn and is_concrete(ok) and not bool(np.all(np.asarray(ok))):
-        knots = np.argwhere(~np.asarray(ok))
+    blocks = host_blocks(ok, "times") if warn and is_concrete(ok) else []  # this process's rows
+    knots = np.concatenate([np.argwhere(~b) + np.asarray(offset, np.intp) for offset, b in blocks] or [[]])
+    if len(knots):
+        knots = knots[np.lexsort(knots.T[::-1])]
         shown = ", ".join(str(tuple(int(i) for i in k[:-1]) + (int(k[-1]) + 1,)) for k in knots[:10])
         warnings.warn(
             f"retime: {len(knots)} knot(s) cannot be C1 (G1 factor not positive or unusable, next to an "

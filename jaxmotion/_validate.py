@@ -46,13 +46,47 @@ def check_motion(motion, name: str = "motion") -> None:
         raise TypeError(f"{name}: expected a jaxmotion.Motion (from interpolate or tune), got {type(motion).__name__}")
 
 
+def host_blocks(x, name: str, whole: int = 0) -> list[tuple[tuple[int, ...], np.ndarray]]:
+    """The values of concrete ``x`` that this process holds, as ``[(offset, block)]``: the
+    whole array, unless ``x`` is a jax.Array spread over several processes
+    (``jax.distributed``), whose addressable shards are then the blocks, each with the global
+    index of its first element. The last ``whole`` axes must be whole in every block (else
+    ``ValueError`` naming ``name``): the checks that read along them see whole rows."""
+    if not isinstance(x, jax.Array) or x.is_fully_addressable or x.is_fully_replicated:
+        return [((0,) * np.ndim(x), np.asarray(x))]
+    blocks = []
+    for shard in x.addressable_shards:
+        block = np.asarray(shard.data)
+        if whole and block.shape[block.ndim - whole:] != x.shape[x.ndim - whole:]:
+            axes = "its last axis" if whole == 1 else f"its last {whole} axes"
+            raise ValueError(f"{name}: {axes} split across processes ({x.sharding.spec}); the input checks need "
+                             "whole rows on each process: shard over the batch axes only, or pass throw=False")
+        blocks.append((tuple(s.start or 0 for s in shard.index), block))
+    return blocks
+
+
+def first_hit(blocks: list[tuple[tuple[int, ...], np.ndarray]], mask_of) -> tuple | None:
+    """``(global index, block, index in the block)`` of the first True (C order) of
+    ``mask_of(block)`` over the blocks of :func:`host_blocks`, or None. The mask may drop
+    trailing axes that are whole in each block (a norm over the last axis)."""
+    best = None
+    for offset, block in blocks:
+        mask = mask_of(block)
+        if mask.any():
+            local = tuple(int(i) for i in np.argwhere(mask)[0])
+            index = tuple(o + i for o, i in zip(offset, local))
+            if best is None or index < best[0]:
+                best = (index, block, local)
+    return best
+
+
 def _check_finite(arr, name: str, axis_names: str) -> None:
     if not is_concrete(arr):
         return
-    bad = ~np.isfinite(np.asarray(arr))
-    if bad.any():
-        idx = tuple(int(i) for i in np.argwhere(bad)[0])
-        raise ValueError(f"{name}: non-finite value {np.asarray(arr)[idx]} at index {idx} ({axis_names}); "
+    hit = first_hit(host_blocks(arr, name), lambda a: ~np.isfinite(a))
+    if hit is not None:
+        idx, block, local = hit
+        raise ValueError(f"{name}: non-finite value {block[local]} at index {idx} ({axis_names}); "
                          "all values must be finite (pass throw=False to get a per-pair status instead)")
 
 
@@ -121,28 +155,29 @@ def prepare_inputs(positions, quaternions, tangents, quat_tangents, mid_tangents
     unit = None  # unit, sign-aligned quaternions, computed once for the checks that need them
     if throw:
         if is_concrete(quat):
-            _check_norms(np.asarray(quat), quat_norm_tolerance)
+            _check_norms(host_blocks(quat, "quaternions", whole=1), quat_norm_tolerance)
         if is_concrete(pos) and is_concrete(quat):
             unit = _aligned(quat)
-            _check_repeats(np.asarray(_repeats(pos, unit)), lengths)
+            _check_repeats(_repeats(pos, unit), lengths)
     if is_concrete(quat) and quat.dtype == jnp.float32:
         warn_float32(quat, stacklevel=4)
     return pos, quat, optional["tangents"], optional["quat_tangents"], optional["mid_tangents"]
 
 
-def _check_norms(quat: np.ndarray, tolerance: float | None) -> None:
-    norms = np.linalg.norm(quat.astype(np.float64), axis=-1)
-    small = norms < ZERO_QUATERNION_NORM
-    if small.any():
-        idx = tuple(int(i) for i in np.argwhere(small)[0])
-        raise ValueError(f"quaternions: zero quaternion (norm {norms[idx]:.3g}) at index {idx} "
+def _check_norms(blocks: list[tuple[tuple[int, ...], np.ndarray]], tolerance: float | None) -> None:
+    """Zero quaternions, then norms off by more than ``tolerance``, over :func:`host_blocks`."""
+    norms = [(offset, np.linalg.norm(block.astype(np.float64), axis=-1)) for offset, block in blocks]
+    hit = first_hit(norms, lambda n: n < ZERO_QUATERNION_NORM)
+    if hit is not None:
+        idx, block, local = hit
+        raise ValueError(f"quaternions: zero quaternion (norm {block[local]:.3g}) at index {idx} "
                          "(batch..., pose); every pose needs an orientation")
     if tolerance is not None:
-        off = np.abs(norms - 1.0) > tolerance
-        if off.any():
-            idx = tuple(int(i) for i in np.argwhere(off)[0])
+        hit = first_hit(norms, lambda n: np.abs(n - 1.0) > tolerance)
+        if hit is not None:
+            idx, block, local = hit
             raise ValueError(
-                f"quaternions: norm {norms[idx]:.6g} at index {idx} (batch..., pose), expected unit quaternions "
+                f"quaternions: norm {block[local]:.6g} at index {idx} (batch..., pose), expected unit quaternions "
                 f"within quat_norm_tolerance = {tolerance:g}; check the columns (scalar first: w, x, y, z), or "
                 "pass quat_norm_tolerance=None to normalise any non-zero norm"
             )
@@ -161,12 +196,14 @@ _aligned = jax.jit(lambda quat: align_quaternions(quat)[0])
 _repeats = jax.jit(repeated_neighbours)
 
 
-def _check_repeats(repeats: np.ndarray, lengths=None) -> None:
-    """ValueError at the first True of ``repeats (..., n-1)`` (from :func:`repeated_neighbours`)."""
-    if lengths is not None:  # pose j + 1 < length
-        repeats = repeats & (np.arange(1, repeats.shape[-1] + 1) < np.asarray(lengths)[..., None])
-    if repeats.any():
-        idx = tuple(int(i) for i in np.argwhere(repeats)[0])
+def _check_repeats(repeats: Array, lengths=None) -> None:
+    """ValueError at the first True of ``repeats (..., n-1)`` (from :func:`repeated_neighbours`;
+    on an array spread over processes, of this process's shards)."""
+    if lengths is not None:  # pose j + 1 < length (tune's padded batches, on one process)
+        repeats = np.asarray(repeats) & (np.arange(1, repeats.shape[-1] + 1) < np.asarray(lengths)[..., None])
+    hit = first_hit(host_blocks(repeats, "positions, quaternions"), lambda r: r)
+    if hit is not None:
+        idx = hit[0]
         j = idx[-1]
         raise ValueError(
             f"positions, quaternions: pose {j + 1} repeats pose {j} (index {idx[:-1] + (j + 1,)}, batch..., pose): "

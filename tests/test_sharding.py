@@ -65,3 +65,105 @@ def test_batched_calls_keep_the_sharding_and_match_one_device():
     proc = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-4000:]
     assert proc.stdout.strip().endswith("OK 4"), proc.stdout
+
+
+WORKER = textwrap.dedent(
+    """
+    import os, sys, warnings
+    pid, port = int(sys.argv[1]), sys.argv[2]
+    import jax
+    jax.config.update("jax_enable_x64", True)
+    jax.distributed.initialize(coordinator_address=f"127.0.0.1:{port}", num_processes=2, process_id=pid)
+    import numpy as np
+    import jax.numpy as jnp
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+    import jaxmotion as jm
+    from helpers import SmoothMotion
+
+    assert (jax.process_count(), jax.device_count(), jax.local_device_count()) == (2, 4, 2)
+    rng = np.random.default_rng(0)
+    data = [SmoothMotion(rng).samples(0.2, 21) for _ in range(8)]
+    pos = np.stack([d[0] for d in data]); quat = np.stack([d[1] for d in data])
+    times = 100.0 + np.cumsum(rng.uniform(0.05, 0.3, size=(8, 21)), axis=-1)
+    mine = slice(4 * pid, 4 * pid + 4)  # each process loads its own motions, as on several hosts
+    shard = NamedSharding(Mesh(np.array(jax.devices()), ("motions",)), P("motions"))
+    glob = lambda x: jax.make_array_from_process_local_data(shard, x[mine], x.shape)
+
+    def rows(a, b, name, **tol):  # the global array a's shards here against b of this process's rows
+        assert a.sharding.is_equivalent_to(shard, a.ndim), (name, a.sharding)
+        for s in a.addressable_shards:
+            k = s.index[0]
+            want = np.asarray(b)[k.start - 4 * pid: k.stop - 4 * pid]
+            np.testing.assert_allclose(np.asarray(s.data), want, err_msg=name, **tol)
+
+    # eagerly (the input checks read this process's shards; then the compiled stages) and jitted,
+    # each against the same call on this process's rows on one device
+    os.environ["JAXMOTION_NATIVE"] = "0"
+    runs = [(jm.interpolate(glob(pos), glob(quat)), jm.interpolate(pos[mine], quat[mine])),
+            (jax.jit(jm.interpolate)(glob(pos), glob(quat)), jax.jit(jm.interpolate)(pos[mine], quat[mine]))]
+    del os.environ["JAXMOTION_NATIVE"]
+    t = np.linspace(0.0, 20.0, 33)
+    for motion, alone in runs:
+        for name in ("quat_control", "numerator_control", "rho1", "lam1", "status"):
+            rows(getattr(motion, name), getattr(alone, name), name, rtol=1e-13, atol=1e-15)
+        rows(motion.position(t), alone.position(t), "position", rtol=1e-13, atol=1e-14)
+        with warnings.catch_warnings(record=True) as caught:  # C0 knots, named by their global index
+            warnings.simplefilter("always")
+            timed, timed_alone = jm.retime(motion, glob(times)), jm.retime(alone, times[mine], warn=False)
+        c0 = [f"({b + 4 * pid}, {k + 1})" for b, k in np.argwhere(~np.asarray(timed_alone.c1))]
+        assert c0 and len(caught) == 1 and f"{len(c0)} knot(s)" in str(caught[0].message), caught
+        assert all(k in str(caught[0].message) for k in c0[:10]), (c0, str(caught[0].message))
+        tau = np.linspace(100.5, 101.5, 17)
+        rows(timed.quaternion(tau), timed_alone.quaternion(tau), "retimed", rtol=1e-12, atol=1e-13)
+
+    # a bad value on process 1 only: the error there names its global index; process 0 goes on
+    bad = pos.copy(); bad[6, 3, 1] = np.nan
+    bad_times = times.copy(); bad_times[5, 9] = bad_times[5, 8]
+    cases = ((lambda: jm.interpolate(glob(bad), glob(quat)), "positions: non-finite value nan at index (6, 3, 1)"),
+             (lambda: jm.retime(runs[1][0], glob(bad_times), warn=False), "(index (5, 9))"))
+    for call, match in cases:
+        try:
+            call()
+            assert pid == 0, "no error on process 1"
+        except ValueError as err:
+            assert pid == 1 and match in str(err), (pid, str(err))
+    # quaternions split along their components: a clear error on both processes, not wrong norms
+    split = NamedSharding(shard.mesh, P(None, None, "motions"))
+    by_component = jax.make_array_from_process_local_data(split, quat[..., 2 * pid: 2 * pid + 2], quat.shape)
+    try:
+        jm.interpolate(glob(pos), by_component)
+        raise AssertionError("no error for quaternions split along their components")
+    except ValueError as err:
+        assert "quaternions: its last axis split across processes" in str(err), str(err)
+    jax.distributed.shutdown()
+    print("OK", pid)
+    """
+)
+
+
+def test_two_processes_through_jax_distributed():
+    """The multi-host path of README "Sharding", as two processes on this host (2 forced CPU
+    devices each, jax.distributed on a local port): each loads its own motions into global
+    arrays sharded over 4 devices; interpolate (eager, with its input checks on the
+    process's shards, and jitted), evaluation and retime keep the sharding and equal the
+    same calls on the process's rows alone; a bad value is an error on the process that
+    holds it, naming its global index."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = str(s.getsockname()[1])
+    env = dict(os.environ)
+    env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2").strip()
+    env["JAX_PLATFORMS"] = "cpu"
+    tests = Path(__file__).resolve().parent
+    env["PYTHONPATH"] = os.pathsep.join([str(tests), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    procs = [subprocess.Popen([sys.executable, "-c", WORKER, str(pid), port], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for pid in (0, 1)]
+    try:
+        outs = [p.communicate(timeout=600) for p in procs]
+    finally:
+        for p in procs:
+            p.kill()
+    for pid, (p, (out, err)) in enumerate(zip(procs, outs)):
+        assert p.returncode == 0 and out.strip().endswith(f"OK {pid}"), (pid, out, err[-4000:])
