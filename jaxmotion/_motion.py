@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import numbers
 from typing import Any
@@ -166,15 +167,19 @@ class Motion(eqx.Module):
         return _knot_derivatives_at(self.quat_control, self.numerator_control)
 
 
+FIELDS = tuple(f.name for f in dataclasses.fields(Motion) if f.name != "tuning")
+"""The array fields of :class:`Motion`, in order: what the construction (and the compiled
+kernel, in this order) returns."""
+
+
 @functools.cache
 def _motion_treedef() -> jax.tree_util.PyTreeDef:
-    zero = np.zeros(0)
-    return jax.tree_util.tree_structure(Motion(*[zero] * 8))
+    return jax.tree_util.tree_structure(Motion(*[np.zeros(0)] * len(FIELDS)))
 
 
 def from_fields(fields: tuple[Array, ...]) -> Motion:
-    """The untuned :class:`Motion` of its eight arrays, in field order (``quat_control``
-    ... ``status``), as the construction made them: unflattened (~2 us) instead of built by
+    """The untuned :class:`Motion` of its arrays in :data:`FIELDS` order, as the
+    construction made them: unflattened (~2 us) instead of built by
     ``Motion(...)`` (~30 us of equinox's checked ``__init__``, a fifth of a small eager
     ``interpolate``)."""
     return jax.tree_util.tree_unflatten(_motion_treedef(), fields)

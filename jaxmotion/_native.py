@@ -52,9 +52,6 @@ _TARGETS_EVALUATE = {
 _MODES = {"position": 1, "quaternion": 2, "pose": 3, "points": 4}
 """The evaluation kernel's modes (``EvalMode`` in _kernel.cc)."""
 
-_FIELDS = ("quat_control", "numerator_control", "rho1", "sigma0", "sigma2", "lam1", "admissible", "status")
-"""The kernel's outputs, in order: the fields of :class:`Motion`."""
-
 
 @functools.cache
 def _registered() -> bool:
@@ -145,7 +142,8 @@ def _construct_estimated(pos, quat) -> tuple:
     )
     shapes = _field_shapes(batch, (n - 1) // 2, dtype) + scratch
     call = jax.ffi.ffi_call(_TARGETS_ESTIMATED[jnp.dtype(dtype)][0], shapes)
-    return call(pos, quat, zero_norm=np.float64(ZERO_QUATERNION_NORM))[: len(_FIELDS)]
+    fields_then_scratch = call(pos, quat, zero_norm=np.float64(ZERO_QUATERNION_NORM))
+    return fields_then_scratch[: len(_motion.FIELDS)]
 
 
 @jax.jit

@@ -10,7 +10,7 @@ import pytest
 from helpers import SmoothMotion, exact_pair, qexp, stage_inputs
 
 import jaxmotion as jm
-from jaxmotion import PairStatus, _interpolate, _native
+from jaxmotion import PairStatus, _interpolate, _motion, _native
 
 
 def test_the_kernel_is_built():
@@ -191,7 +191,7 @@ def test_each_even_pose_estimate_is_the_same_number_wherever_the_kernel_makes_it
     batch = _native.construct_estimated(jnp.asarray(pos), jnp.asarray(quat))
     for i in range(len(pos)):
         alone = _native.construct_estimated(jnp.asarray(pos[i]), jnp.asarray(quat[i]))
-        for name in _native._FIELDS:
+        for name in _motion.FIELDS:
             np.testing.assert_array_equal(np.asarray(getattr(batch, name))[i], np.asarray(getattr(alone, name)),
                                           err_msg=f"motion {i}, {name}")
 
