@@ -210,6 +210,48 @@ def test_repeated_pose_is_an_error_or_a_status():
     jm.interpolate(p, q)
 
 
+def _repeats_by_hand(p, q):
+    """The repeat rule written out: unit quaternions sign-aligned along each motion by a
+    loop, then equal positions and components within 4 eps (NumPy, float64)."""
+    unit = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    for j in range(1, unit.shape[-2]):
+        flip = np.sum(unit[..., j, :] * unit[..., j - 1, :], axis=-1) < 0
+        unit[..., j, :] = np.where(flip[..., None], -unit[..., j, :], unit[..., j, :])
+    same_q = (np.abs(unit[..., 1:, :] - unit[..., :-1, :]) <= 4 * np.finfo(float).eps).all(-1)
+    return (p[..., 1:, :] == p[..., :-1, :]).all(-1) & same_q
+
+
+def test_repeat_check_on_random_signs_and_rotations_in_place():
+    # The check takes no running product of signs (a flip changes the sign of both
+    # neighbours of a difference): it must agree with the rule written out, after any number
+    # of flips, in any row of a batch; equal positions alone (a rotation in place) are fine.
+    rng = np.random.default_rng(3)
+    p, q = _poses(9)
+    p, q = np.repeat(p[None], 3, 0), np.repeat(q[None], 3, 0)
+    q = q * rng.choice([-1.0, 1.0], size=(3, 9, 1))
+    p[1, 7], q[1, 7] = p[1, 6], -3.0 * q[1, 6]  # a repeat of pose 6 after several flips
+    p[2, 3] = p[2, 2]  # row 2: the body turns in place
+    mask = np.asarray(jm.repeated_poses(p, q))
+    np.testing.assert_array_equal(mask[:, 1:], _repeats_by_hand(p, q))
+    np.testing.assert_array_equal(np.argwhere(mask), [[1, 7]])
+    with pytest.raises(ValueError, match=r"pose 7 repeats pose 6 \(index \(1, 7\)"):
+        jm.interpolate(p, q, quat_norm_tolerance=None)
+    jm.interpolate(p[[0, 2]], q[[0, 2]], quat_norm_tolerance=None)
+    assert jm.interpolate(p, q, quat_norm_tolerance=None, throw=False).status[1, 3] == jm.PairStatus.REPEATED_POSE
+
+
+def test_norm_check_takes_numpys_norm():
+    from jaxmotion import _validate
+
+    rng = np.random.default_rng(4)
+    for scale in (1e-7, 1.0, 1e150):
+        q = scale * rng.normal(size=(5, 33, 4))
+        np.testing.assert_array_equal(_validate._norms(q), np.linalg.norm(q, axis=-1))
+        if scale < 1e30:
+            q32 = q.astype(np.float32)
+            np.testing.assert_array_equal(_validate._norms(q32), np.linalg.norm(q32.astype(np.float64), axis=-1))
+
+
 def test_retime_and_contact_name_a_wrong_motion_argument():
     with pytest.raises(TypeError, match="motion: expected a jaxmotion.Motion"):
         jm.retime(np.zeros((3, 3)), [0.0, 1.0, 2.0])
