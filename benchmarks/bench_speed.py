@@ -33,7 +33,10 @@ medians; compile time reported apart, never included):
   points) into a fresh and into a warm buffer, and vs scipy (a ``CubicSpline`` of the
   positions plus ``RotationSpline(t).as_matrix()`` applied with ``np.einsum``);
 - peak memory: XLA's buffer assignment (temporaries) of the largest stage and of the
-  one-program construction, which should grow linearly in N.
+  one-program construction, which should grow linearly in N;
+- construction on a batch of motions (float64): B motions of n = 3, 5, 21, 201 poses,
+  N = B·m pairs in all (10^5, and 10^6 in the full run), eagerly with and without the input
+  checks and with the pure-JAX stages, vs the fresh and the warm copy of its bytes.
 
 Writes ``bench_speed.json`` and ``bench_speed.png`` (throughput vs N). Says which device
 ran it and whether the construction ran the compiled CPU kernel; runs unchanged on a GPU
@@ -312,6 +315,49 @@ def run(sizes, dtypes, results):
         print_timed_table(rows, "points", "MB out", lambda r: r["eval_samples"] * r["body_points"], "Mpts/s")
 
 
+BATCH_POSES = (3, 5, 21, 201)
+"""Motion lengths n of the batch table: B motions of n poses, m = (n-1)/2 pairs each."""
+
+
+def run_batches(totals, results) -> None:
+    """Construction on a batch of B motions of n poses (B·m = N pairs in all, float64): the
+    eager call, with and without the input checks, and the pure-JAX stages, against a copy
+    of its bytes into a fresh and into a warm buffer, interleaved."""
+    copy = jax.jit(lambda x: x * 1)
+    print("\nfloat64, construction on a batch of motions (B motions of n poses, N = B·m pairs in all)")
+    print(f"{'pairs N':>9} {'motions B':>9} {'poses n':>7} {'MB':>7} {'build ms':>9} {'copy ms':>8} {'/copy':>6} "
+          f"{'warm ms':>8} {'/warm':>6} {'checked':>7} {'stages':>7} {'Mpairs/s':>8}")
+    for total in totals:
+        for n_poses in BATCH_POSES:
+            m = (n_poses - 1) // 2
+            motions = max(total // m, 1)
+            pos_np, quat_np = poses((motions * n_poses) // 2, np.float64)  # one helix, cut into motions
+            pos = jnp.asarray(pos_np[: motions * n_poses].reshape(motions, n_poses, 3))
+            quat = jnp.asarray(quat_np[: motions * n_poses].reshape(motions, n_poses, 4))
+            motion = jax.block_until_ready(jm.interpolate(pos, quat, throw=False))
+            jax.block_until_ready(stages_only(pos, quat))
+            nbytes = pos.nbytes + quat.nbytes + sum(x.nbytes for x in jax.tree_util.tree_leaves(motion))
+            buf = jnp.zeros(nbytes // 8)
+            times = side_by_side({
+                "build": lambda: jm.interpolate(pos, quat, throw=False),
+                "copy": lambda: copy(buf),
+                "warm": copier_into_warm(buf),
+                "checked": lambda: jm.interpolate(pos, quat),
+                "stages": lambda: stages_only(pos, quat),
+            }, rounds=3 if total >= 10**6 else 5)
+            t_build, t_copy = times["build"], times["copy"]
+            row = {"pairs": motions * m, "motions": motions, "poses": n_poses, "bytes": int(nbytes),
+                   "build_s": t_build, "copy_s": t_copy, "copy_warm_s": times["warm"],
+                   "checked_s": times["checked"], "stages_s": times["stages"],
+                   "ratio_copy": t_build / t_copy, "ratio_copy_warm": t_build / times["warm"],
+                   "ratio_copy_checked": times["checked"] / t_copy, "ratio_copy_stages": times["stages"] / t_copy}
+            results.append(row)
+            print(f"{row['pairs']:>9} {motions:>9} {n_poses:>7} {nbytes / 1e6:>7.1f} {1e3 * t_build:>9.2f} "
+                  f"{1e3 * t_copy:>8.2f} {row['ratio_copy']:>6.2f} {1e3 * times['warm']:>8.2f} "
+                  f"{row['ratio_copy_warm']:>6.2f} {row['ratio_copy_checked']:>7.2f} {row['ratio_copy_stages']:>7.2f} "
+                  f"{row['pairs'] / t_build / 1e6:>8.2f}", flush=True)
+
+
 def print_timed_table(rows, key, bytes_label, count, rate_label) -> None:
     """One line per row of ``rows`` for the eager and jitted call ``key`` ("eval", "points"):
     bytes, eager ms against the fresh and the warm copy, jitted ms against the fresh copy,
@@ -369,9 +415,11 @@ def main() -> None:
     sizes = args.sizes or [10**3, 10**4, 10**5] + ([] if args.quick else [10**6])
     results: list[dict] = []
     run(sizes, [np.float64, np.float32], results)
+    batches: list[dict] = []
+    run_batches(args.sizes or [10**5] + ([] if args.quick else [10**6]), batches)
     with open(args.out, "w") as fh:
         json.dump({"device": f"{device.device_kind} ({device.platform})", "jax": jax.__version__,
-                   "kernel": kernel, "results": results}, fh, indent=1)
+                   "kernel": kernel, "results": results, "batches": batches}, fh, indent=1)
     plot(results, args.plot)
     print(f"\nwrote {args.out}, {args.plot}")
 

@@ -52,6 +52,14 @@ def test_bench_speed_prints_its_tables_and_writes_json_and_a_plot(tmp_path, nati
         size = np.dtype(r["dtype"]).itemsize
         assert r["bytes"] == size * (7 * 201 + (24 + 30 + 4) * 100) + 2 * 100
         assert r["eval_bytes"] == size * (1 + 3 + 4) * 200  # parameters in, positions and quaternions out
+    assert "construction on a batch of motions" in out
+    batches = data["batches"]  # B motions of n poses, B·m = 100 pairs in all
+    assert [(b["motions"], b["poses"], b["pairs"]) for b in batches] == [(100, 3, 100), (50, 5, 100), (10, 21, 100),
+                                                                         (1, 201, 100)]
+    for b in batches:
+        for key in ("build_s", "copy_s", "copy_warm_s", "checked_s", "stages_s", "ratio_copy", "ratio_copy_checked"):
+            assert np.isfinite(b[key]) and b[key] > 0, (b["poses"], key, b[key])
+        assert b["bytes"] == 8 * (7 * b["motions"] * b["poses"] + (24 + 30 + 4) * 100) + 2 * 100
     assert (tmp_path / "speed.png").stat().st_size > 10_000
 
 
