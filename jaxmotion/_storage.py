@@ -29,6 +29,7 @@ import os
 import zipfile
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -60,8 +61,10 @@ def write_motion(path: str | os.PathLike, motion: Motion, poses: Poses | None = 
     """Write ``motion`` (any batch shape) and optionally its input ``poses`` to ``path``
     (``.npz`` or ``.json``, chosen by the extension), atomically. Schema: module docstring."""
     kind = _kind(path)
+    _check_local(motion, "motion")
     arrays = {name: np.asarray(getattr(motion, name)) for name in _FIELDS}
     if poses is not None:
+        _check_local(poses, "poses")
         n = motion.num_segments + 1
         for name in _POSE_FIELDS:
             value = np.asarray(getattr(poses, name))
@@ -79,6 +82,17 @@ def write_motion(path: str | os.PathLike, motion: Motion, poses: Poses | None = 
         text = json.dumps(doc, allow_nan=False, separators=(",", ":"))
         with atomic_write(path, "w") as fh:
             fh.write(text)
+
+
+def _check_local(tree, name: str) -> None:
+    """ValueError naming ``name`` if an array of ``tree`` spans several processes
+    (``jax.distributed``): this process cannot read it whole, and one file per process
+    would hold only part of it."""
+    for leaf in jax.tree_util.tree_leaves(tree):
+        if isinstance(leaf, jax.Array) and not leaf.is_fully_addressable:
+            raise ValueError(f"{name}: its arrays span several processes (jax.distributed); gather them first, "
+                             f"e.g. jax.experimental.multihost_utils.process_allgather({name}, tiled=True), and "
+                             "write the file on one process")
 
 
 def read_motion(path: str | os.PathLike) -> StoredMotion:

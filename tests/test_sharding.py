@@ -119,8 +119,10 @@ WORKER = textwrap.dedent(
     # a bad value on process 1 only: the error there names its global index; process 0 goes on
     bad = pos.copy(); bad[6, 3, 1] = np.nan
     bad_times = times.copy(); bad_times[5, 9] = bad_times[5, 8]
+    rep_pos, rep_quat = pos.copy(), quat.copy(); rep_pos[5, 8], rep_quat[5, 8] = pos[5, 7], -quat[5, 7]
     cases = ((lambda: jm.interpolate(glob(bad), glob(quat)), "positions: non-finite value nan at index (6, 3, 1)"),
-             (lambda: jm.retime(runs[1][0], glob(bad_times), warn=False), "(index (5, 9))"))
+             (lambda: jm.retime(runs[1][0], glob(bad_times), warn=False), "(index (5, 9))"),
+             (lambda: jm.interpolate(glob(rep_pos), glob(rep_quat)), "pose 8 repeats pose 7 (index (5, 8)"))
     for call, match in cases:
         try:
             call()
@@ -135,13 +137,26 @@ WORKER = textwrap.dedent(
         raise AssertionError("no error for quaternions split along their components")
     except ValueError as err:
         assert "quaternions: its last axis split across processes" in str(err), str(err)
+    # a motion file needs the whole motion: a clear error, then the gathered motion round-trips
+    path = os.path.join(sys.argv[3], "motion.npz")
+    try:
+        jm.write_motion(path, runs[1][0])
+        raise AssertionError("no error for a motion spread over processes")
+    except ValueError as err:
+        assert str(err).startswith("motion: its arrays span several processes"), str(err)
+    from jax.experimental import multihost_utils
+    whole = multihost_utils.process_allgather(runs[1][0], tiled=True)
+    if pid == 0:
+        jm.write_motion(path, whole)
+        np.testing.assert_array_equal(np.asarray(jm.read_motion(path).motion.rho1), np.asarray(whole.rho1))
+        np.testing.assert_allclose(np.asarray(whole.rho1)[:4], np.asarray(runs[1][1].rho1), rtol=1e-13)
     jax.distributed.shutdown()
     print("OK", pid)
     """
 )
 
 
-def test_two_processes_through_jax_distributed():
+def test_two_processes_through_jax_distributed(tmp_path):
     """The multi-host path of README "Sharding", as two processes on this host (2 forced CPU
     devices each, jax.distributed on a local port): each loads its own motions into global
     arrays sharded over 4 devices; interpolate (eager, with its input checks on the
@@ -158,7 +173,8 @@ def test_two_processes_through_jax_distributed():
     env["JAX_PLATFORMS"] = "cpu"
     tests = Path(__file__).resolve().parent
     env["PYTHONPATH"] = os.pathsep.join([str(tests), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
-    procs = [subprocess.Popen([sys.executable, "-c", WORKER, str(pid), port], env=env, stdout=subprocess.PIPE,
+    procs = [subprocess.Popen([sys.executable, "-c", WORKER, str(pid), port, str(tmp_path)], env=env,
+                              stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True) for pid in (0, 1)]
     try:
         outs = [p.communicate(timeout=600) for p in procs]
