@@ -1,8 +1,10 @@
 """Builds the construction's CPU kernel, jaxmotion/_kernel.cc, against the XLA FFI headers
-that jaxlib ships (the rest of the project is in pyproject.toml).
+that jaxlib ships, and the CSV number formatter jaxmotion/_text.cc (the rest of the project
+is in pyproject.toml).
 
-The extension is optional: without a C++17 compiler the build goes on without it and
-``jaxmotion.interpolate`` uses its pure-JAX stages (README, "Speed").
+Both extensions are optional: without a C++17 compiler the build goes on without them,
+``jaxmotion.interpolate`` uses its pure-JAX stages (README, "Speed") and ``write_csv``
+formats numbers in Python (the same text, slower).
 """
 
 import importlib.util
@@ -32,6 +34,15 @@ setup(
             extra_compile_args=["-std=c++17", "-O3", "-ffp-contract=fast", "-fno-math-errno", "-fvisibility=hidden",
                                 "-Wno-attributes", "-Wno-psabi"],
             optional=True,
-        )
+        ),
+        # CSV text of float64 rows, each number as repr() writes it (write_csv; Python does the
+        # same where this is not built)
+        Extension(
+            "jaxmotion._text",
+            sources=["jaxmotion/_text.cc"],
+            language="c++",
+            extra_compile_args=["-std=c++17", "-O2", "-fvisibility=hidden"],
+            optional=True,
+        ),
     ]
 )

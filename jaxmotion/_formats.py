@@ -17,6 +17,11 @@ from ._atomic import atomic_write
 from ._quaternion import ZERO_QUATERNION_NORM
 from ._validate import QUAT_NORM_TOLERANCE
 
+try:
+    from . import _text  # compiled CSV number formatting (_text.cc): repr()'s text, ~25x faster
+except ImportError:  # built without a C++ compiler: the same text from Python
+    _text = None
+
 Progress = Callable[[float], None]
 """Called with the fraction (0..1) of the file read so far."""
 
@@ -155,5 +160,18 @@ def write_csv(path: str | os.PathLike, poses: Poses) -> None:
     data = np.hstack([times, np.asarray(poses.positions, np.float64), np.asarray(poses.quaternions, np.float64)])
     with atomic_write(path, "w") as fh:
         fh.write(CSV_HEADER + "\n")
-        for row in data.tolist():
-            fh.write(",".join(map(repr, row)) + "\n")
+        for start in range(0, len(data), _CSV_CHUNK):
+            fh.write(csv_rows(data[start : start + _CSV_CHUNK]))
+
+
+_CSV_CHUNK = 1 << 16
+"""Rows formatted at a time by :func:`write_csv` (a few MB of text)."""
+
+
+def csv_rows(data: np.ndarray) -> str:
+    """Rows of a float64 array ``(rows, k)`` as CSV lines, each number as ``repr`` writes
+    it (the shortest text that reads back exactly): the compiled formatter where built,
+    else Python; the same text either way (tests/test_formats.py)."""
+    if _text is not None:
+        return _text.format_rows(np.ascontiguousarray(data, dtype=np.float64))
+    return "".join(",".join(map(repr, row)) + "\n" for row in data.tolist())

@@ -85,6 +85,43 @@ def test_csv_writer_round_trips_exactly(tmp_path):
         np.testing.assert_array_equal(a, b)
 
 
+def _numbers_of_every_kind(rng, count):
+    """float64 (count, 2): random bit patterns (every exponent, subnormals, NaN payloads),
+    values at repr's notation boundaries (decimal point position -4 and 16), integers near
+    2^53 and the special values."""
+    bits = rng.integers(0, 2**64, size=count, dtype=np.uint64).view(np.float64)
+    scaled = rng.normal(size=count) * 10.0 ** rng.integers(-8, 20, size=count)
+    edges = np.array([0.0, -0.0, 1.0, 0.1, 1e15, 1e16, 9999999999999998.0, 2e16 + 8, 1e-4, 1e-5, 0.00012345,
+                      1.2345e-5, 5e-324, -5e-324, 2.2250738585072014e-308, 1.7976931348623157e308, np.nan, -np.nan,
+                      np.inf, -np.inf, 1234567890123456.7, 2.0**53, 2.0**53 + 2, 1e22, 1e23, -0.5])
+    ints = rng.integers(-(2**54), 2**54, size=count).astype(np.float64)
+    return np.concatenate([bits, scaled, np.tile(edges, 2), ints]).reshape(-1, 2)
+
+
+def test_csv_numbers_are_pythons_repr_with_or_without_the_compiled_formatter(tmp_path, monkeypatch):
+    from jaxmotion import _formats
+
+    data = _numbers_of_every_kind(np.random.default_rng(5), 50_000)
+    by_python = "".join(",".join(map(repr, row)) + "\n" for row in data.tolist())
+    if _formats._text is None:
+        pytest.skip("the compiled formatter is not built")
+    assert _formats.csv_rows(data) == by_python
+    assert _formats.csv_rows(np.asfortranarray(data[:7])) == "".join(by_python.splitlines(True)[:7])
+    assert _formats.csv_rows(data[:0]) == ""
+    with pytest.raises(TypeError, match="float64 array of shape"):
+        _formats._text.format_rows(np.zeros(3))
+    # the whole file is the same text either way, across the writer's chunks of rows
+    rng = np.random.default_rng(6)
+    n = _formats._CSV_CHUNK + 3
+    q = rng.normal(size=(n, 4))
+    poses = jm.Poses(np.arange(n) * 0.01, rng.normal(size=(n, 3)), q / np.linalg.norm(q, axis=-1, keepdims=True))
+    jm.write_csv(tmp_path / "c.csv", poses)
+    monkeypatch.setattr(_formats, "_text", None)
+    jm.write_csv(tmp_path / "p.csv", poses)
+    assert (tmp_path / "c.csv").read_bytes() == (tmp_path / "p.csv").read_bytes()
+    assert len((tmp_path / "c.csv").read_text().splitlines()) == n + 1
+
+
 def test_progress_reaches_one(tmp_path):
     seen = []
     jm.read_tum(jm._examples.example_path(), progress=seen.append)
