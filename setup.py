@@ -1,10 +1,10 @@
 """Builds the construction's CPU kernel, jaxmotion/_kernel.cc, against the XLA FFI headers
-that jaxlib ships, and the CSV number formatter jaxmotion/_text.cc (the rest of the project
-is in pyproject.toml).
+that jaxlib ships, and jaxmotion/_host.cc, helpers on host buffers (CSV text, the scan of
+the input checks); the rest of the project is in pyproject.toml.
 
 Both extensions are optional: without a C++17 compiler the build goes on without them,
-``jaxmotion.interpolate`` uses its pure-JAX stages (README, "Speed") and ``write_csv``
-formats numbers in Python (the same text, slower).
+``jaxmotion.interpolate`` uses its pure-JAX stages (README, "Speed"), and ``write_csv`` and
+the input checks do the same work in Python (the same results, slower).
 """
 
 import importlib.util
@@ -35,13 +35,13 @@ setup(
                                 "-Wno-attributes", "-Wno-psabi"],
             optional=True,
         ),
-        # CSV text of float64 rows, each number as repr() writes it (write_csv; Python does the
-        # same where this is not built)
+        # CSV text of float64 rows, each number as repr() writes it (write_csv), and the scan of
+        # the eager input checks; Python does the same where this is not built
         Extension(
-            "jaxmotion._text",
-            sources=["jaxmotion/_text.cc"],
+            "jaxmotion._host",
+            sources=["jaxmotion/_host.cc"],
             language="c++",
-            extra_compile_args=["-std=c++17", "-O2", "-fvisibility=hidden"],
+            extra_compile_args=["-std=c++17", "-O3", "-fvisibility=hidden"],
             optional=True,
         ),
     ]

@@ -18,9 +18,9 @@ from ._quaternion import ZERO_QUATERNION_NORM
 from ._validate import QUAT_NORM_TOLERANCE
 
 try:
-    from . import _text  # compiled CSV number formatting (_text.cc): repr()'s text, ~25x faster
+    from . import _host  # compiled CSV number formatting (_host.cc): repr()'s text, ~25x faster
 except ImportError:  # built without a C++ compiler: the same text from Python
-    _text = None
+    _host = None
 
 Progress = Callable[[float], None]
 """Called with the fraction (0..1) of the file read so far."""
@@ -172,6 +172,6 @@ def csv_rows(data: np.ndarray) -> str:
     """Rows of a float64 array ``(rows, k)`` as CSV lines, each number as ``repr`` writes
     it (the shortest text that reads back exactly): the compiled formatter where built,
     else Python; the same text either way (tests/test_formats.py)."""
-    if _text is not None:
-        return _text.format_rows(np.ascontiguousarray(data, dtype=np.float64))
+    if _host is not None:
+        return _host.format_rows(np.ascontiguousarray(data, dtype=np.float64))
     return "".join(",".join(map(repr, row)) + "\n" for row in data.tolist())

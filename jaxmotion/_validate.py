@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -11,6 +13,11 @@ from ._motion import Motion
 from ._precision import warn_float32
 from ._quaternion import ZERO_QUATERNION_NORM, unit_quaternions
 from ._small import all_axis
+
+try:
+    from . import _host  # the one-pass scan behind the checks (_host.cc, scan_poses)
+except ImportError:  # built without a C++ compiler: every check runs in NumPy
+    _host = None
 
 QUAT_NORM_TOLERANCE = 1e-2
 """Default ``quat_norm_tolerance``: quaternions are normalised; with concrete inputs a
@@ -147,19 +154,50 @@ def prepare_inputs(positions, quaternions, tangents, quat_tangents, mid_tangents
     optional = {k: fit(v) for k, v in optional.items()}
 
     if throw:
-        _check_finite(pos, "positions", "batch..., pose, coordinate")
-        _check_finite(quat, "quaternions", "batch..., pose, component")
+        # the checks in this order (the first error is the one raised); with the scan, only
+        # those it flags, the rest having nothing to find
+        flags = scan_poses(pos, quat, quat_norm_tolerance) if is_concrete(pos) and is_concrete(quat) else None
+        due = ~0 if flags is None else flags
+        if due & POSITIONS_NONFINITE:
+            _check_finite(pos, "positions", "batch..., pose, coordinate")
+        if due & QUATERNIONS_NONFINITE:
+            _check_finite(quat, "quaternions", "batch..., pose, component")
         for name, arr in optional.items():
             if arr is not None:
                 _check_finite(arr, name, "batch..., index, coordinate")
-    if throw:
-        if is_concrete(quat):
+        if is_concrete(quat) and due & NORM_OUTSIDE:
             _check_norms(host_blocks(quat, "quaternions", whole=1), quat_norm_tolerance)
-        if is_concrete(pos) and is_concrete(quat) and _positions_may_repeat(pos):
+        if is_concrete(pos) and is_concrete(quat) and due & POSITION_REPEATS and (
+                flags is not None or _positions_may_repeat(pos)):
             _check_repeats(_repeats(pos, quat), lengths)
     if is_concrete(quat) and quat.dtype == jnp.float32:
         warn_float32(quat, stacklevel=4)
     return pos, quat, optional["tangents"], optional["quat_tangents"], optional["mid_tangents"]
+
+
+POSITIONS_NONFINITE, QUATERNIONS_NONFINITE, NORM_OUTSIDE, POSITION_REPEATS = 1, 2, 4, 8
+"""The flags of :func:`scan_poses` (``ScanFlag`` in _host.cc)."""
+
+_NORM_MARGIN = 1e-9
+"""The scan's band of squared norms is narrower than the check's by this relative margin,
+far above the rounding of either sum of squares, so that it flags every norm the check
+rejects (and some on the edge, which the check then accepts)."""
+
+
+def scan_poses(pos, quat, tolerance: float | None) -> int | None:
+    """One pass over concrete ``pos (..., n, 3)`` and ``quat (..., n, 4)`` (compiled,
+    _host.cc): the flags of the checks that can find anything (``POSITIONS_NONFINITE``, ...;
+    a norm below ``ZERO_QUATERNION_NORM`` or, with ``tolerance``, off 1 by more, each with a
+    margin; a position equal to the one before it, which a repeat needs). None where it does
+    not apply: not built, ``JAXMOTION_NATIVE=0``, or arrays spread over processes."""
+    if _host is None or os.environ.get("JAXMOTION_NATIVE", "1") == "0":
+        return None
+    if any(isinstance(a, jax.Array) and not a.is_fully_addressable for a in (pos, quat)):
+        return None
+    lo, hi = ZERO_QUATERNION_NORM * (1 + _NORM_MARGIN), np.inf
+    if tolerance is not None:
+        lo, hi = max(lo, (1 - tolerance) * (1 + _NORM_MARGIN)), (1 + tolerance) * (1 - _NORM_MARGIN)
+    return _host.scan_poses(np.ascontiguousarray(pos), np.ascontiguousarray(quat), lo * lo, hi * hi)
 
 
 def _check_norms(blocks: list[tuple[tuple[int, ...], np.ndarray]], tolerance: float | None) -> None:
@@ -184,10 +222,20 @@ def _check_norms(blocks: list[tuple[tuple[int, ...], np.ndarray]], tolerance: fl
 def _norms(block: np.ndarray) -> np.ndarray:
     """|q| (…,) of quaternions (…, 4) in float64: ``np.linalg.norm(axis=-1)`` bit for bit
     (the same sum of squares in the same order), without its slow reduction over a short axis
-    (10^5 poses: 7.7 -> 2.9 ms)."""
+    (10^5 poses: 7.7 -> 2.9 ms); where the squares overflow or underflow (components beyond
+    ~1e154 or below ~1e-146), after scaling by the largest component, as the construction
+    normalises (``np.linalg.norm`` says inf or 0 there, with a RuntimeWarning)."""
     q = block.astype(np.float64, copy=False)
     x0, x1, x2, x3 = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.sqrt(x0 * x0 + x1 * x1 + x2 * x2 + x3 * x3)
+    with np.errstate(over="ignore", under="ignore"):
+        norm = np.sqrt(x0 * x0 + x1 * x1 + x2 * x2 + x3 * x3)
+    extreme = (norm == np.inf) | (norm < 1e-145)
+    if extreme.any():
+        extreme &= np.isfinite(q).all(axis=-1)  # NaN and inf stay as np.linalg.norm has them
+        big = np.abs(q[extreme]).max(axis=-1, keepdims=True)
+        scaled = q[extreme] / np.where(big > 0, big, 1.0)
+        norm[extreme] = big[..., 0] * np.sqrt((scaled * scaled).sum(axis=-1))
+    return norm
 
 
 def repeated_neighbours(pos: Array, quat: Array, flips: Array | None = None) -> Array:

@@ -103,20 +103,20 @@ def test_csv_numbers_are_pythons_repr_with_or_without_the_compiled_formatter(tmp
 
     data = _numbers_of_every_kind(np.random.default_rng(5), 50_000)
     by_python = "".join(",".join(map(repr, row)) + "\n" for row in data.tolist())
-    if _formats._text is None:
+    if _formats._host is None:
         pytest.skip("the compiled formatter is not built")
     assert _formats.csv_rows(data) == by_python
     assert _formats.csv_rows(np.asfortranarray(data[:7])) == "".join(by_python.splitlines(True)[:7])
     assert _formats.csv_rows(data[:0]) == ""
     with pytest.raises(TypeError, match="float64 array of shape"):
-        _formats._text.format_rows(np.zeros(3))
+        _formats._host.format_rows(np.zeros(3))
     # the whole file is the same text either way, across the writer's chunks of rows
     rng = np.random.default_rng(6)
     n = _formats._CSV_CHUNK + 3
     q = rng.normal(size=(n, 4))
     poses = jm.Poses(np.arange(n) * 0.01, rng.normal(size=(n, 3)), q / np.linalg.norm(q, axis=-1, keepdims=True))
     jm.write_csv(tmp_path / "c.csv", poses)
-    monkeypatch.setattr(_formats, "_text", None)
+    monkeypatch.setattr(_formats, "_host", None)
     jm.write_csv(tmp_path / "p.csv", poses)
     assert (tmp_path / "c.csv").read_bytes() == (tmp_path / "p.csv").read_bytes()
     assert len((tmp_path / "c.csv").read_text().splitlines()) == n + 1

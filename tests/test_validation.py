@@ -250,6 +250,89 @@ def test_norm_check_takes_numpys_norm():
         if scale < 1e30:
             q32 = q.astype(np.float32)
             np.testing.assert_array_equal(_validate._norms(q32), np.linalg.norm(q32.astype(np.float64), axis=-1))
+    for scale in (1e-300, 1e-160, 1e160, 1e300):  # where the squares overflow or underflow: scaled first
+        q = rng.normal(size=(5, 33, 4))
+        np.testing.assert_allclose(_validate._norms(scale * q), scale * np.linalg.norm(q, axis=-1), rtol=1e-14)
+    assert _validate._norms(np.zeros((2, 4))).tolist() == [0.0, 0.0]
+
+
+def _bad_inputs(dtype):
+    """(name, positions (3, 9, 3), quaternions (3, 9, 4)) of every kind the eager checks
+    reject, and of kinds on their edges that they accept, in ``dtype``."""
+    p, q = _poses(9)
+    p, q = np.repeat(p[None], 3, 0).astype(dtype), np.repeat(q[None], 3, 0).astype(dtype)
+    cases = [("clean", p, q)]
+
+    def case(name, where, value, target="q"):
+        pp, qq = p.copy(), q.copy()
+        (qq if target == "q" else pp)[where] = value
+        cases.append((name, pp, qq))
+
+    for v in (np.nan, np.inf, -np.inf):
+        case(f"position {v}", (2, 8, 2), v, "p")
+        case(f"first position {v}", (1, 0, 0), v, "p")
+        case(f"quaternion {v}", (1, 4, 3), v)
+    case("zero quaternion", (2, 3), 0.0)
+    case("tiny quaternion", (0, 5), 1e-7 * q[0, 5])
+    huge = 1e200 if dtype == np.float64 else 1e30
+    case("huge quaternion", (1, 6), huge * q[1, 6])
+    case("subnormal-sized quaternion", (1, 6), (1e-310 if dtype == np.float64 else 1e-40) * q[1, 6])
+    for scale in (1.01, 0.99, 1.01 * (1 + 1e-12), 1.01 * (1 - 1e-12), 0.99 * (1 + 1e-12), 0.99 * (1 - 1e-12),
+                  1.5, 0.5, 1.0 + 1e-13):
+        case(f"norm x {scale!r}", (0, 7), scale * q[0, 7])
+    case("repeat", (2, 5), p[2, 4], "p")
+    cases[-1][2][2, 5] = -q[2, 4]
+    case("rotation in place", (1, 2), p[1, 1], "p")
+    case("first poses equal in row 2", (2, 1), p[2, 0], "p")
+    cases[-1][2][2, 1] = q[2, 0]
+    return cases
+
+
+def _first_error(p, q, tolerance):
+    try:
+        jm.interpolate(p, q, quat_norm_tolerance=tolerance)
+    except ValueError as err:
+        return str(err)
+    return None
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_scan_flags_what_the_checks_reject_and_keeps_their_errors(dtype, monkeypatch):
+    # The compiled scan (_host.scan_poses) decides which exact checks run: it must flag
+    # every input that one of them rejects, flag nothing on clean data, and leave every
+    # error as it was (each case through interpolate with the scan and without it).
+    from jaxmotion import _validate
+
+    if _validate._host is None:
+        pytest.skip("the compiled scan is not built")
+    checks = {
+        _validate.POSITIONS_NONFINITE: lambda p, q, tol: _validate._check_finite(jnp.asarray(p), "positions", ""),
+        _validate.QUATERNIONS_NONFINITE: lambda p, q, tol: _validate._check_finite(jnp.asarray(q), "quaternions", ""),
+        _validate.NORM_OUTSIDE: lambda p, q, tol: _validate._check_norms([((0, 0), q)], tol),
+        _validate.POSITION_REPEATS: lambda p, q, tol: _validate._check_repeats(_validate._repeats(p, q)),
+    }
+    flagged_by = {}
+    warnings = pytest.warns(jm.PrecisionWarning) if dtype == np.float32 else None
+    for name, p, q in _bad_inputs(dtype):
+        for tol in (1e-2, None, 0.5, 2.0, 0.0):
+            flags = _validate.scan_poses(p, q, tol)
+            for bit, check in checks.items():
+                try:
+                    check(p, q, tol)
+                except ValueError:
+                    assert flags & bit, (name, tol, bit, flags)
+            flagged_by[name, tol] = flags
+            if tol in (1e-2, None):
+                with monkeypatch.context() as patch:
+                    if warnings is not None:
+                        patch.setattr(_validate, "warn_float32", lambda *a, **k: None)
+                    with_scan = _first_error(p, q, tol)
+                    patch.setattr(_validate, "_host", None)
+                    assert _validate.scan_poses(p, q, tol) is None
+                    assert _first_error(p, q, tol) == with_scan, (name, tol)
+    assert flagged_by["clean", 1e-2] == flagged_by["clean", None] == 0
+    assert flagged_by["rotation in place", 1e-2] == _validate.POSITION_REPEATS
+    assert flagged_by["norm x 1.0000000000001", 1e-2] == 0  # well inside the band
 
 
 def test_retime_and_contact_name_a_wrong_motion_argument():
