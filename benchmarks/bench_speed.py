@@ -34,9 +34,10 @@ medians; compile time reported apart, never included):
   positions plus ``RotationSpline(t).as_matrix()`` applied with ``np.einsum``);
 - peak memory: XLA's buffer assignment (temporaries) of the largest stage and of the
   one-program construction, which should grow linearly in N;
-- construction on a batch of motions (float64): B motions of n = 3, 5, 21, 201 poses,
-  N = B·m pairs in all (10^5, and 10^6 in the full run), eagerly with and without the input
-  checks and with the pure-JAX stages, vs the fresh and the warm copy of its bytes.
+- construction on a batch of motions (float64): B motions of n = 3, 5, 21, 201 poses
+  (``--batch-poses``: other lengths), N = B·m pairs in all (10^5, and 10^6 in the full run),
+  eagerly with and without the input checks and with the pure-JAX stages, vs the fresh and
+  the warm copy of its bytes.
 
 Writes ``bench_speed.json`` and ``bench_speed.png`` (throughput vs N). Says which device
 ran it and whether the construction ran the compiled CPU kernel; runs unchanged on a GPU
@@ -319,7 +320,7 @@ BATCH_POSES = (3, 5, 21, 201)
 """Motion lengths n of the batch table: B motions of n poses, m = (n-1)/2 pairs each."""
 
 
-def run_batches(totals, results) -> None:
+def run_batches(totals, results, motion_poses=BATCH_POSES) -> None:
     """Construction on a batch of B motions of n poses (B·m = N pairs in all, float64): the
     eager call, with and without the input checks, and the pure-JAX stages, against a copy
     of its bytes into a fresh and into a warm buffer, interleaved."""
@@ -328,7 +329,7 @@ def run_batches(totals, results) -> None:
     print(f"{'pairs N':>9} {'motions B':>9} {'poses n':>7} {'MB':>7} {'build ms':>9} {'copy ms':>8} {'/copy':>6} "
           f"{'warm ms':>8} {'/warm':>6} {'checked':>7} {'stages':>7} {'Mpairs/s':>8}")
     for total in totals:
-        for n_poses in BATCH_POSES:
+        for n_poses in motion_poses:
             m = (n_poses - 1) // 2
             motions = max(total // m, 1)
             pos_np, quat_np = poses((motions * n_poses) // 2, np.float64)  # one helix, cut into motions
@@ -406,6 +407,8 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true", help="N <= 10^5")
     parser.add_argument("--sizes", type=int, nargs="+", help="these pairs N instead (the test suite's smoke run)")
+    parser.add_argument("--batch-poses", type=int, nargs="+", default=list(BATCH_POSES),
+                        help="motion lengths n (odd) of the batch table (default: %(default)s)")
     parser.add_argument("--out", default="bench_speed.json")
     parser.add_argument("--plot", default="bench_speed.png")
     args = parser.parse_args()
@@ -416,7 +419,9 @@ def main() -> None:
     results: list[dict] = []
     run(sizes, [np.float64, np.float32], results)
     batches: list[dict] = []
-    run_batches(args.sizes or [10**5] + ([] if args.quick else [10**6]), batches)
+    if any(n < 3 or n % 2 == 0 for n in args.batch_poses):
+        parser.error(f"--batch-poses: expected odd motion lengths n >= 3, got {args.batch_poses}")
+    run_batches(args.sizes or [10**5] + ([] if args.quick else [10**6]), batches, args.batch_poses)
     with open(args.out, "w") as fh:
         json.dump({"device": f"{device.device_kind} ({device.platform})", "jax": jax.__version__,
                    "kernel": kernel, "results": results, "batches": batches}, fh, indent=1)

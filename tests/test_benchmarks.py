@@ -29,8 +29,8 @@ def test_bench_speed_prints_its_tables_and_writes_json_and_a_plot(tmp_path, nati
     """With the compiled kernel, and without it (the path a GPU takes: pure-JAX stages)."""
     if native == "1" and not _native.available():
         pytest.skip("kernel not built")
-    out = _run(tmp_path, "bench_speed.py", "--sizes", "100", "--out", "speed.json", "--plot", "speed.png",
-               env={"JAXMOTION_NATIVE": native})
+    out = _run(tmp_path, "bench_speed.py", "--sizes", "100", "--batch-poses", "3", "201", "--out", "speed.json",
+               "--plot", "speed.png", env={"JAXMOTION_NATIVE": native})
     assert out.startswith("device: cpu (cpu)") and "pairs N" in out and "trajectories of 8 body points" in out
     assert "evaluation: positions + quaternions (motion.pose)" in out and "PrecisionWarning:" not in out
     data = json.loads((tmp_path / "speed.json").read_text())
@@ -54,8 +54,7 @@ def test_bench_speed_prints_its_tables_and_writes_json_and_a_plot(tmp_path, nati
         assert r["eval_bytes"] == size * (1 + 3 + 4) * 200  # parameters in, positions and quaternions out
     assert "construction on a batch of motions" in out
     batches = data["batches"]  # B motions of n poses, B·m = 100 pairs in all
-    assert [(b["motions"], b["poses"], b["pairs"]) for b in batches] == [(100, 3, 100), (50, 5, 100), (10, 21, 100),
-                                                                         (1, 201, 100)]
+    assert [(b["motions"], b["poses"], b["pairs"]) for b in batches] == [(100, 3, 100), (1, 201, 100)]
     for b in batches:
         for key in ("build_s", "copy_s", "copy_warm_s", "checked_s", "stages_s", "ratio_copy", "ratio_copy_checked"):
             assert np.isfinite(b[key]) and b[key] > 0, (b["poses"], key, b[key])
