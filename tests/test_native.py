@@ -14,11 +14,15 @@ from jaxmotion import PairStatus, _interpolate, _motion, _native
 
 
 def test_the_kernel_is_built():
-    """CI builds the extension; a build without a C++ compiler falls back to the stages
-    (README, "Speed"), and must say so by setting JAXMOTION_NATIVE=0 to run this suite."""
+    """CI builds the extensions; a build without a C++ compiler falls back to the stages
+    (README, "Speed") and to Python for the host helpers, and must say so by setting
+    JAXMOTION_NATIVE=0 to run this suite (the tests of the helpers would skip otherwise)."""
     if os.environ.get("JAXMOTION_NATIVE") == "0":
         pytest.skip("JAXMOTION_NATIVE=0: the pure-JAX stages are tested instead")
+    from jaxmotion import _formats, _validate
+
     assert _native.available()
+    assert _validate._host is not None and _formats._host is not None  # jaxmotion/_host.cc
 
 
 def _every_kind(n=9, seed=0):
