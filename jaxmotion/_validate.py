@@ -167,9 +167,10 @@ def prepare_inputs(positions, quaternions, tangents, quat_tangents, mid_tangents
                 _check_finite(arr, name, "batch..., index, coordinate")
         if is_concrete(quat) and due & NORM_OUTSIDE:
             _check_norms(host_blocks(quat, "quaternions", whole=1), quat_norm_tolerance)
-        if is_concrete(pos) and is_concrete(quat) and due & POSITION_REPEATS and (
-                flags is not None or _positions_may_repeat(pos)):
-            _check_repeats(_repeats(pos, quat), lengths)
+        if is_concrete(pos) and is_concrete(quat):
+            may_repeat = flags & POSITION_REPEATS if flags is not None else _positions_may_repeat(pos)
+            if may_repeat:
+                _check_repeats(_repeats(pos, quat), lengths)
     if is_concrete(quat) and quat.dtype == jnp.float32:
         warn_float32(quat, stacklevel=4)
     return pos, quat, optional["tangents"], optional["quat_tangents"], optional["mid_tangents"]
