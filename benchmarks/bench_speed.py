@@ -88,6 +88,9 @@ def side_by_side(fns: dict, rounds: int = 5, repeat: int = 3) -> dict:
     return {k: float(np.median(v)) for k, v in samples.items()}
 
 
+_copy = jax.jit(lambda x: x * 1)
+"""The memory-copy baseline into a fresh buffer."""
+
 # writes into the donated buffer (kept as an argument so that XLA can alias the output to it)
 _copy_warm = jax.jit(lambda x, into: x * 1, donate_argnums=1, keep_unused=True)
 
@@ -184,7 +187,7 @@ def run(sizes, dtypes, results):
     from scipy.spatial.transform import Rotation, RotationSpline
 
     build = jax.jit(jm.interpolate)
-    copy = jax.jit(lambda x: x * 1)
+    copy = _copy
 
     evaluate_jit = jax.jit(lambda motion, t: motion.pose(t))
     points_jit = jax.jit(lambda motion, t, body: motion.points(t, body))
@@ -324,7 +327,7 @@ def run_batches(totals, results, motion_poses=BATCH_POSES) -> None:
     """Construction on a batch of B motions of n poses (B·m = N pairs in all, float64): the
     eager call, with and without the input checks, and the pure-JAX stages, against a copy
     of its bytes into a fresh and into a warm buffer, interleaved."""
-    copy = jax.jit(lambda x: x * 1)
+    copy = _copy
     print("\nfloat64, construction on a batch of motions (B motions of n poses, N = B·m pairs in all)")
     print(f"{'pairs N':>9} {'motions B':>9} {'poses n':>7} {'MB':>7} {'build ms':>9} {'copy ms':>8} {'/copy':>6} "
           f"{'warm ms':>8} {'/warm':>6} {'checked':>7} {'stages':>7} {'Mpairs/s':>8}")
