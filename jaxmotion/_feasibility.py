@@ -75,23 +75,27 @@ def sweep_quat_tangents(
     if pair_mask is None:
         pair_mask = jnp.ones(quat.shape[:-2] + (m,), bool)
     move = lambda x: jnp.moveaxis(x, -2, 0)  # noqa: E731
-    q0s, q1s, q2s = move(quat[..., 0:-1:2, :]), move(quat[..., 1::2, :]), move(quat[..., 2::2, :])
-    u2s = move(u_even[..., 1:, :])
-    masks = jnp.moveaxis(pair_mask, -1, 0)
+    # Steps 0 .. m-1 sweep the pairs forwards. The first pair's start tangent belongs to no
+    # other pair: step m repairs it backwards in time (poses Q2, Q1, Q0 with tangents -u2,
+    # -u0, u2 the end tangent that step 0 chose). One scan body for both: the closed form
+    # (two solves of a pair) is compiled once, not twice.
+    first = lambda x, k: x[..., k, :][None]  # noqa: E731
+    q0s = jnp.concatenate([move(quat[..., 0:-1:2, :]), first(quat, 2)])
+    q1s = jnp.concatenate([move(quat[..., 1::2, :]), first(quat, 1)])
+    q2s = jnp.concatenate([move(quat[..., 2::2, :]), first(quat, 0)])
+    u2s = jnp.concatenate([move(u_even[..., 1:, :]), -first(u_even, 0)])
+    masks = jnp.concatenate([jnp.moveaxis(pair_mask, -1, 0), pair_mask[..., 0][None]])
 
-    def step(u0: Array, xs: tuple[Array, ...]) -> tuple[Array, tuple[Array, Array]]:
-        q0, q1, q2, u2, active = xs
+    def step(carry: tuple[Array, Array], xs: tuple[Array, ...]) -> tuple[tuple[Array, Array], tuple[Array, Array]]:
+        u_prev, first_end = carry
+        k, q0, q1, q2, u2, active = xs
+        u0 = jnp.where(k == m, -first_end, u_prev)
         u2_out, replaced = _repaired_end_tangent(q0, q1, q2, u0, u2, active, bound)
-        return u2_out, (u2_out, replaced)
+        return (u2_out, jnp.where(k == 0, u2_out, first_end)), (u2_out, replaced)
 
-    _, (u2_out, changed) = jax.lax.scan(step, u_even[..., 0, :], (q0s, q1s, q2s, u2s, masks))
-    u_ends = jnp.moveaxis(u2_out, 0, -2)
-    # the first pair's start tangent belongs to no other pair: repair it backwards in time
-    # (poses Q2, Q1, Q0 with tangents -u2, -u0)
-    minus_u0, start_replaced = _repaired_end_tangent(
-        quat[..., 2, :], quat[..., 1, :], quat[..., 0, :], -u_ends[..., 0, :], -u_even[..., 0, :],
-        pair_mask[..., 0], bound,
-    )
-    u_out = jnp.concatenate([-minus_u0[..., None, :], u_ends], axis=-2)
-    changed = jnp.moveaxis(changed, 0, -1)
-    return u_out, changed.at[..., 0].set(changed[..., 0] | start_replaced)
+    start = u_even[..., 0, :]
+    xs = (jnp.arange(m + 1), q0s, q1s, q2s, u2s, masks)
+    _, (u2_out, replaced) = jax.lax.scan(step, (start, jnp.zeros_like(start)), xs)
+    u_out = jnp.concatenate([-u2_out[m][..., None, :], jnp.moveaxis(u2_out[:m], 0, -2)], axis=-2)
+    changed = jnp.moveaxis(replaced[:m], 0, -1)
+    return u_out, changed.at[..., 0].set(changed[..., 0] | replaced[m])
