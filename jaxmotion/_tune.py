@@ -271,9 +271,20 @@ class _Solving(eqx.Module):
     max_steps: int = eqx.field(static=True)
 
 
+def _each_motion(f, *args):
+    """``f`` over the leading (motion) axis of ``args``: vmapped, or, for one motion,
+    called on it directly. The unbatched program traces faster and compiles no slower
+    (101 poses, measured interleaved: set-up traced in 1.5 s against 2.7 s, the final check
+    traced in 1.6 s against 2.3-3.2 s and compiled in 6.8 s against 8.1-9.9 s)."""
+    if jax.tree_util.tree_leaves(args)[0].shape[0] != 1:
+        return jax.vmap(f)(*args)
+    out = f(*jax.tree_util.tree_map(lambda x: x[0], args))
+    return jax.tree_util.tree_map(lambda x: x[None], out)
+
+
 @eqx.filter_jit
 def _setup_all(args, estimators: tuple[PositionEstimator, QuaternionEstimator], bound: float) -> _Setup:
-    return jax.vmap(lambda a: _setup(*a, estimators, bound))(args)
+    return _each_motion(lambda a: _setup(*a, estimators, bound), args)
 
 
 @eqx.filter_jit
@@ -284,7 +295,7 @@ def _gather_all(setup: _Setup, t, u, p: int, window: int, passes: int):
     layout = {k: jnp.asarray(v[p % len(v)]) for k, v in layouts.items()}
     # When one window holds the whole motion, a shifted pass would only add a boundary.
     active = (p == 0) | (setup.valid_pairs > min(window, n // 2))
-    windows, places = jax.vmap(_gather_windows, in_axes=(0, 0, 0, None, 0))(setup, t, u, layout, active)
+    windows, places = _each_motion(lambda s, t, u, a: _gather_windows(s, t, u, layout, a), setup, t, u, active)
     return jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), windows), places
 
 
@@ -292,13 +303,13 @@ def _gather_all(setup: _Setup, t, u, p: int, window: int, passes: int):
 def _scatter_all(t, u, solved, places, steps, ok):
     count = places[-1].shape[1]
     solved = jax.tree_util.tree_map(lambda x: x.reshape((-1, count) + x.shape[1:]), solved)
-    t, u, st, good = jax.vmap(_scatter_windows)(t, u, solved, places)
+    t, u, st, good = _each_motion(_scatter_windows, t, u, solved, places)
     return t, u, steps + st.astype(steps.dtype), ok & good
 
 
 @eqx.filter_jit
 def _finish_all(setup: _Setup, t, u, steps, ok, objectives: tuple[Objective, ...]) -> Motion:
-    return jax.vmap(lambda *a: _finish(*a, objectives))(setup, t, u, steps, ok)
+    return _each_motion(lambda *a: _finish(*a, objectives), setup, t, u, steps, ok)
 
 
 def _solve_one(window, solving: _Solving):
@@ -436,28 +447,27 @@ def _finish(setup: _Setup, t, u, steps, ok, objectives: tuple[Objective, ...]) -
     the start (the solver's step shortened if needed), with its report."""
     s = setup
     fractions = jnp.asarray([1.0, 0.5, 0.25, 0.125, 0.0625, 0.0], s.pos.dtype)
-
-    def build(f: Array) -> Motion:
-        tt = s.t_start + f * (t - s.t_start)
-        uu = s.u_start + f * (u - s.u_start)
-        return assemble(s.pos, s.quat, tt[::2], uu, tt[1::2])[0]
-
-    trial = jax.vmap(build)(fractions)
+    # The trial tangents, and the start itself last (its objective is reported): one
+    # vmapped construction for all, compiled once.
+    tt = jnp.concatenate([s.t_start[None] + fractions[:, None, None] * (t - s.t_start)[None], s.t_start[None]])
+    uu = jnp.concatenate([s.u_start[None] + fractions[:, None, None] * (u - s.u_start)[None], s.u_start[None]])
+    trial = jax.vmap(lambda t, u: assemble(s.pos, s.quat, t[::2], u, t[1::2])[0])(tt, uu)
     keeps = jnp.all(trial.admissible | ~s.start_admissible[None] | ~s.pair_mask[None], axis=-1)
-    pick = jnp.argmax(keeps)
+    pick = jnp.argmax(keeps[:-1])
     frac = fractions[pick]
-    t, u = s.t_start + frac * (t - s.t_start), s.u_start + frac * (u - s.u_start)
+    t, u = tt[pick], uu[pick]
     motion = jax.tree_util.tree_map(lambda x: x[pick], trial)
     status = jnp.where(s.pair_mask, motion.status, jnp.int8(PairStatus.PADDING))
     motion = eqx.tree_at(lambda mo: (mo.status, mo.admissible), motion, (status, motion.admissible & s.pair_mask))
     share = jnp.sum(s.estimates_admissible & s.pair_mask) / jnp.maximum(s.valid_pairs, 1)
 
     # The objective at the start and at the end, one evaluation for both.
-    def total(t: Array, u: Array) -> Array:
-        state = _state(s.pos, s.quat, t, u, s.t_ref, s.u_ref, s.scales, s.pair_mask)
+    def total(row: Array) -> Array:
+        built = jax.tree_util.tree_map(lambda x: x[row], trial)
+        state = TuningState(built, s.quat, tt[row], uu[row], s.t_ref, s.u_ref, *s.scales, s.pair_mask)
         return sum(o.value(state) for o in objectives)
 
-    objective = jax.vmap(total)(jnp.stack([s.t_start, t]), jnp.stack([s.u_start, u]))
+    objective = jax.vmap(total)(jnp.stack([fractions.shape[0], pick]))
     report = TuningReport(
         successful=ok,
         steps=steps,
