@@ -138,14 +138,15 @@ def test_the_dense_jacobian_rule_is_the_derivative():
 def test_fixed_derivative_data_is_kept(tum_single):
     p, q, _ = tum_single
     t_fixed = np.asarray(jm.BesselPositions()(jnp.asarray(p)))[::2] * 1.1
-    mo = jm.tune(p, q, tangents=t_fixed, max_steps=5, passes=1)
+    mo = jm.tune(p, q, tangents=t_fixed, passes=1)  # default max_steps: the fixtures' compiled solver
     np.testing.assert_array_equal(np.asarray(mo.tuning.tangents), t_fixed)
 
 
 def test_smooth_data_gets_smoother():
     # noise-free data where the estimates are already admissible: smoothness energy drops
+    # (9 poses: windows of 4 pairs, whose solver the yaw fixture below compiles too)
     rng = np.random.default_rng(3)
-    p, q, _, _ = SmoothMotion(rng).samples(0.2, 11)
+    p, q, _, _ = SmoothMotion(rng).samples(0.2, 9)
     assert np.all(np.asarray(jm.interpolate(p, q).admissible))
     objective = jm.AccelerationEnergy()
     mo = jm.tune(p, q, objectives=(objective, jm.AdmissibilityBarrier(), jm.TangentCloseness()))
