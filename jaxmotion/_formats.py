@@ -170,8 +170,9 @@ _CSV_CHUNK = 1 << 16
 
 def csv_rows(data: np.ndarray) -> str:
     """Rows of a float64 array ``(rows, k)`` as CSV lines, each number as ``repr`` writes
-    it (the shortest text that reads back exactly): the compiled formatter where built,
-    else Python; the same text either way (tests/test_formats.py)."""
-    if _host is not None:
+    it (the shortest text that reads back exactly): the compiled formatter where built and
+    not switched off (``JAXMOTION_NATIVE=0``), else Python; the same text either way
+    (tests/test_formats.py)."""
+    if _host is not None and os.environ.get("JAXMOTION_NATIVE", "1") != "0":
         return _host.format_rows(np.ascontiguousarray(data, dtype=np.float64))
     return "".join(",".join(map(repr, row)) + "\n" for row in data.tolist())

@@ -116,7 +116,9 @@ def test_csv_numbers_are_pythons_repr_with_or_without_the_compiled_formatter(tmp
     q = rng.normal(size=(n, 4))
     poses = jm.Poses(np.arange(n) * 0.01, rng.normal(size=(n, 3)), q / np.linalg.norm(q, axis=-1, keepdims=True))
     jm.write_csv(tmp_path / "c.csv", poses)
-    monkeypatch.setattr(_formats, "_host", None)
+    # JAXMOTION_NATIVE=0 switches the formatter off, as it does the kernel and the scan
+    monkeypatch.setenv("JAXMOTION_NATIVE", "0")
+    monkeypatch.setattr(_formats._host, "format_rows", lambda data: pytest.fail("the formatter was used"))
     jm.write_csv(tmp_path / "p.csv", poses)
     assert (tmp_path / "c.csv").read_bytes() == (tmp_path / "p.csv").read_bytes()
     assert len((tmp_path / "c.csv").read_text().splitlines()) == n + 1
