@@ -262,11 +262,13 @@ def test_barrier_is_finite_with_finite_gradient_across_the_boundary():
         return _total(barrier, pos, quat, t, u + e * direction, t, u)
 
     es = np.linspace(0.0, 8.0, 81)
-    adm = np.array([bool(np.all(np.asarray(along(e)[1].admissible))) for e in es])
+    admissible = jax.jit(jax.vmap(lambda e: jnp.all(along(e)[1].admissible)))  # one program, not 81 eager calls
+    adm = np.asarray(admissible(jnp.asarray(es)))
     assert adm[0] and not adm[-1]
     cross = es[np.argmin(adm)]
+    value_and_grad = jax.jit(jax.value_and_grad(lambda x: along(x)[0]))
     for e in (cross - 0.25, cross, cross + 0.25, es[-1]):
-        val, grad = jax.value_and_grad(lambda x: along(x)[0])(e)
+        val, grad = value_and_grad(e)
         assert np.isfinite(float(val)) and np.isfinite(float(grad)), e
     # near the boundary, inside, the gradient still matches finite differences
     check_grads(lambda x: along(x)[0], (jnp.asarray(cross - 0.5),), rtol=1e-4)
