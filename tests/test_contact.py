@@ -11,7 +11,11 @@ import pytest
 from helpers import SmoothMotion
 
 import jaxmotion as jm
-from jaxmotion._roots import roots_unit_interval
+from jaxmotion._roots import bernstein_to_power, roots_unit_interval
+
+# compiled once per degree and batch shape; called eagerly, each of its operations (the
+# refinement loops included) would be compiled on its own for every new shape
+roots_jit = jax.jit(roots_unit_interval)
 
 
 def _bernstein_from_roots(roots, lead=1.0):
@@ -31,7 +35,7 @@ def _bernstein_from_roots(roots, lead=1.0):
 ])
 def test_roots_of_known_polynomials(roots, expected, direction):
     c = jnp.asarray(_bernstein_from_roots(roots, lead=3.0))
-    r, d = roots_unit_interval(c)
+    r, d = roots_jit(c)
     got = np.asarray(r)[~np.isnan(np.asarray(r))]
     np.testing.assert_allclose(got, expected, atol=1e-7 if direction == [0] or direction == [0, 0] else 1e-12)
     if direction is not None:
@@ -43,10 +47,10 @@ def test_random_polynomials_all_roots_found_and_exclusion_is_sound():
     count, found = 0, 0
     for d in (4, 8):
         c = rng.normal(size=(4000, d + 1))
-        r, _ = roots_unit_interval(jnp.asarray(c))
+        r, _ = roots_jit(jnp.asarray(c))
         r = np.asarray(r)
-        a = np.array([np.polynomial.polynomial.Polynomial(np.asarray(jm._roots.bernstein_to_power(jnp.asarray(ci))))
-                      .roots() for ci in c[:400]])
+        power = np.asarray(bernstein_to_power(jnp.asarray(c[:400])))
+        a = np.array([np.polynomial.polynomial.Polynomial(ai).roots() for ai in power])
         for ci, ai, ri in zip(c[:400], a, r[:400]):
             real = np.sort(ai.real[(np.abs(ai.imag) < 1e-9) & (ai.real >= 0) & (ai.real <= 1)])
             got = np.sort(ri[~np.isnan(ri)])
@@ -221,7 +225,7 @@ def test_a_root_within_rounding_of_an_end_is_not_excluded():
     root at the segment's end (seen on a contact exactly at a knot). The convex-hull
     exclusion must not drop it; a clear one-signed row is still excluded."""
     c = jnp.array([[-0.388, -0.254, -0.14, -0.054, -2.2e-16], [-0.388, -0.254, -0.14, -0.054, -1e-3]])
-    roots, direction = roots_unit_interval(c)
+    roots, direction = roots_jit(c)
     np.testing.assert_allclose(np.asarray(roots[0, 0]), 1.0, atol=1e-15)
     assert np.isnan(np.asarray(roots[1])).all()
 
@@ -265,9 +269,9 @@ def test_a_tangential_root_has_a_finite_zero_derivative():
     vanishes); its derivative is 0, never NaN or inf, and the simple root beside it keeps
     its own (compared with the closed form for p = 3 (s - 0.5)^2 (s - 0.8) (s - 2))."""
     c = jnp.asarray(_bernstein_from_roots([0.5, 0.5, 0.8, 2.0], lead=3.0))
-    r, d = roots_unit_interval(c)
+    r, d = roots_jit(c)
     assert list(np.asarray(d)[:2]) == [0, -1]
-    jac = np.asarray(jax.jacrev(lambda c: roots_unit_interval(c)[0])(c))
+    jac = np.asarray(jax.jit(jax.jacrev(lambda c: roots_unit_interval(c)[0]))(c))
     assert np.all(jac[0] == 0) and np.all(np.isfinite(jac))
     # dx = -B(x) / p'(x) at the simple root x = 0.8: p'(0.8) = 3 (0.3)^2 (0.8 - 2)
     x, deg = 0.8, 4
