@@ -38,10 +38,11 @@ def test_gradients_finite_at_degenerate_inputs():
     in_s = SmoothMotion(np.random.default_rng(5)).samples(0.15, 7)[1]
     in_s[..., 3] = 0.0
     in_s /= np.linalg.norm(in_s, axis=-1, keepdims=True)
+    grad = jax.jit(jax.grad(_objective, argnums=(0, 1)))  # one program for the three cases
     for q, code in ((fixed_axis, jm.PairStatus.FIXED_AXIS), (constant, jm.PairStatus.CONSTANT_ORIENTATION),
                     (in_s, jm.PairStatus.POSES_IN_SUBSPACE)):
         assert np.all(np.asarray(jm.interpolate(p, q).status) == code)
-        gp, gq = jax.grad(_objective, argnums=(0, 1))(jnp.asarray(p), jnp.asarray(q))
+        gp, gq = grad(jnp.asarray(p), jnp.asarray(q))
         assert np.isfinite(np.asarray(gp)).all() and np.isfinite(np.asarray(gq)).all(), code
 
 
