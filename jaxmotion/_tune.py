@@ -47,7 +47,7 @@ from ._objectives import (
 from ._quaternion import align_quaternions
 from ._small import scaled_norm
 from ._status import PairStatus
-from ._validate import QUAT_NORM_TOLERANCE, prepare_inputs
+from ._validate import QUAT_NORM_TOLERANCE, first_hit, host_blocks, prepare_inputs
 
 
 class TuningReport(eqx.Module):
@@ -190,12 +190,12 @@ def _pad_ragged(lengths, positions, quaternions):
         raise TypeError(f"lengths must be integers (poses per motion), got dtype {lengths.dtype}")
     if lengths.shape != positions.shape[:-2]:
         raise ValueError(f"lengths must have the batch shape {positions.shape[:-2]}, got {lengths.shape}")
-    if not isinstance(lengths, jax.core.Tracer):
-        bad = np.flatnonzero((np.asarray(lengths) < 3) | (np.asarray(lengths) > n) | (np.asarray(lengths) % 2 == 0))
-        if bad.size:
-            i = np.unravel_index(bad[0], lengths.shape)
+    if not isinstance(lengths, jax.core.Tracer):  # this process's motions (shards, with jax.distributed)
+        hit = first_hit(host_blocks(lengths, "lengths"), lambda k: (k < 3) | (k > n) | (k % 2 == 0))
+        if hit is not None:
+            index, block, local = hit
             raise ValueError(
-                f"lengths{[int(k) for k in i]} = {int(np.asarray(lengths)[i])}: each motion needs an odd "
+                f"lengths{list(index)} = {int(block[local])}: each motion needs an odd "
                 f"number of poses between 3 and {n} (the padded length)"
             )
     idx = jnp.arange(n).reshape((1,) * lengths.ndim + (n,))

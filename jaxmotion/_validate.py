@@ -273,8 +273,9 @@ def _positions_may_repeat(pos) -> bool:
 def _check_repeats(repeats: Array, lengths=None) -> None:
     """ValueError at the first True of ``repeats (..., n-1)`` (from :func:`repeated_neighbours`;
     on an array spread over processes, of this process's shards)."""
-    if lengths is not None:  # pose j + 1 < length (tune's padded batches, on one process)
-        repeats = np.asarray(repeats) & (np.arange(1, repeats.shape[-1] + 1) < np.asarray(lengths)[..., None])
+    if lengths is not None:  # pose j + 1 < length (tune's padded batches); keeps a global array's sharding
+        pose = jnp.arange(1, repeats.shape[-1] + 1).reshape((1,) * (repeats.ndim - 1) + (-1,))
+        repeats = repeats & (pose < jnp.asarray(lengths)[..., None])
     hit = first_hit(host_blocks(repeats, "positions, quaternions"), lambda r: r)
     if hit is not None:
         idx = hit[0]

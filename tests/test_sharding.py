@@ -129,6 +129,23 @@ WORKER = textwrap.dedent(
             assert pid == 0, "no error on process 1"
         except ValueError as err:
             assert pid == 1 and match in str(err), (pid, str(err))
+    # tune's ragged batches: lengths and repeats are checked on each process's shards, with
+    # global indices (bad on both processes, so that neither goes on into a compiled call alone)
+    lengths = np.array([11, 21, 21, 21, 21, 21, 21, 21])
+    bad_lengths = lengths.copy(); bad_lengths[1], bad_lengths[6] = 8, 23
+    rep_pos, rep_quat = pos.copy(), quat.copy()
+    rep_pos[0, 12], rep_quat[0, 12] = pos[0, 11], quat[0, 11]  # padding: ignored
+    rep_pos[2, 4], rep_quat[2, 4] = pos[2, 3], quat[2, 3]
+    rep_pos[5, 8], rep_quat[5, 8] = pos[5, 7], -quat[5, 7]
+    cases = ((glob(pos), glob(quat), glob(bad_lengths), ("lengths[1] = 8", "lengths[6] = 23")),
+             (glob(rep_pos), glob(rep_quat), glob(lengths), ("pose 4 repeats pose 3 (index (2, 4)",
+                                                               "pose 8 repeats pose 7 (index (5, 8)")))
+    for p_, q_, k_, match in cases:
+        try:
+            jm.tune(p_, q_, lengths=k_)
+            raise AssertionError("no error for bad ragged input")
+        except ValueError as err:
+            assert match[pid] in str(err), (pid, str(err))
     # quaternions split along their components: a clear error on both processes, not wrong norms
     split = NamedSharding(shard.mesh, P(None, None, "motions"))
     by_component = jax.make_array_from_process_local_data(split, quat[..., 2 * pid: 2 * pid + 2], quat.shape)
@@ -162,7 +179,7 @@ def test_two_processes_through_jax_distributed(tmp_path):
     arrays sharded over 4 devices; interpolate (eager, with its input checks on the
     process's shards, and jitted), evaluation and retime keep the sharding and equal the
     same calls on the process's rows alone; a bad value is an error on the process that
-    holds it, naming its global index."""
+    holds it, naming its global index; so are tune's bad lengths and repeats within them."""
     import socket
 
     with socket.socket() as s:
