@@ -622,9 +622,10 @@ def _solve_window(pos, quat, t0, u0, t_ref, u_ref, free_t, free_u, pair_mask, sc
 class _SymmetricAdjoint(optx.ImplicitAdjoint):
     """optimistix's implicit adjoint, told that the matrix of its linear solve, the Hessian
     of the objective (0.5 |residuals|^2 or a minimiser's scalar), is symmetric: lineax then
-    uses it for the transposed solve of reverse mode instead of materialising its
-    transpose. (``optx.least_squares(tags=...)`` would say the same, but Gauss-Newton
-    solvers also put those tags on the non-square jacobian.)"""
+    uses it for the transposed solve of reverse mode instead of building its transpose (a
+    vjp of the gradient: another copy of the construction's derivatives in the program).
+    (``optx.least_squares(tags=...)`` would say the same, but Gauss-Newton solvers also
+    put those tags on the non-square jacobian.)"""
 
     def apply(self, primal_fn, rewrite_fn, inputs, tags):
         return super().apply(primal_fn, rewrite_fn, inputs, tags | frozenset({lx.symmetric_tag}))
