@@ -14,6 +14,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ._atomic import atomic_write
+from ._native import switched_off
 from ._quaternion import ZERO_QUATERNION_NORM
 from ._validate import QUAT_NORM_TOLERANCE
 
@@ -173,6 +174,6 @@ def csv_rows(data: np.ndarray) -> str:
     it (the shortest text that reads back exactly): the compiled formatter where built and
     not switched off (``JAXMOTION_NATIVE=0``), else Python; the same text either way
     (tests/test_formats.py)."""
-    if _host is not None and os.environ.get("JAXMOTION_NATIVE", "1") != "0":
+    if _host is not None and not switched_off():
         return _host.format_rows(np.ascontiguousarray(data, dtype=np.float64))
     return "".join(",".join(map(repr, row)) + "\n" for row in data.tolist())

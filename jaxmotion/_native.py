@@ -77,6 +77,12 @@ def _registered() -> bool:
     return True
 
 
+def switched_off() -> bool:
+    """``JAXMOTION_NATIVE=0`` in the environment: the compiled code is not used (this
+    kernel, and the CSV formatter and the input scan of ``_host.cc``), read at each call."""
+    return os.environ.get("JAXMOTION_NATIVE", "1") == "0"
+
+
 def available() -> bool:
     """Whether the compiled kernel is built and registered with XLA (CPU)."""
     return _registered()
@@ -86,7 +92,7 @@ def usable(*arrays: Array | None) -> bool:
     """True where :func:`construct` and :func:`evaluate` apply: the kernel is available and
     not switched off (``JAXMOTION_NATIVE=0``), and every array is a float32/float64 array on
     one CPU device."""
-    if os.environ.get("JAXMOTION_NATIVE", "1") == "0" or not available():
+    if switched_off() or not available():
         return False
     present = [a for a in arrays if a is not None]
     devices = set()

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import os
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float
 
 from ._motion import Motion
+from ._native import switched_off
 from ._precision import warn_float32
 from ._quaternion import ZERO_QUATERNION_NORM, unit_quaternions
 from ._small import all_axis
@@ -191,7 +190,7 @@ def scan_poses(pos, quat, tolerance: float | None) -> int | None:
     a norm below ``ZERO_QUATERNION_NORM`` or, with ``tolerance``, off 1 by more, each with a
     margin; a position equal to the one before it, which a repeat needs). None where it does
     not apply: not built, ``JAXMOTION_NATIVE=0``, or arrays spread over processes."""
-    if _host is None or os.environ.get("JAXMOTION_NATIVE", "1") == "0":
+    if _host is None or switched_off():
         return None
     if any(isinstance(a, jax.Array) and not a.is_fully_addressable for a in (pos, quat)):
         return None
