@@ -113,7 +113,7 @@ def print_pairs(motion, limit: int | None) -> None:
 def detect_format(path: str) -> str:
     """tum, euroc or csv from the first data line of ``path``: a header naming x,y,z → csv;
     8 whitespace-separated numbers → tum; comma-separated numbers → euroc."""
-    with open(path, encoding="utf-8") as fh:
+    with open(path, encoding="utf-8-sig") as fh:  # as the readers: a byte-order mark is dropped
         for line in fh:
             text = line.strip()
             if not text or text.startswith("#"):

@@ -38,9 +38,10 @@ class Poses(NamedTuple):
 
 
 def _data_lines(path: str | os.PathLike, progress: Progress | None = None) -> Iterator[tuple[int, str]]:
-    """(line number, stripped text) of the lines that are neither blank nor ``#`` comments."""
+    """(line number, stripped text) of the lines that are neither blank nor ``#`` comments.
+    A UTF-8 byte-order mark (spreadsheet exports write one) is dropped."""
     size = max(os.path.getsize(path), 1)
-    with open(path, encoding="utf-8") as fh:
+    with open(path, encoding="utf-8-sig") as fh:
         done = 0
         for lineno, line in enumerate(fh, start=1):
             if progress is not None:
@@ -127,27 +128,37 @@ _TIME_NAMES = ("t", "time", "timestamp")
 def read_csv(path: str | os.PathLike, *, progress: Progress | None = None) -> Poses:
     """Read a CSV file whose first line names its columns: ``x,y,z`` and ``qw,qx,qy,qz`` (any
     order, so scalar-first and scalar-last files both work), optionally a time column ``t``,
-    ``time`` or ``timestamp`` (seconds; else times are 0, 1, 2, ...). Other columns are ignored."""
+    ``time`` or ``timestamp`` (seconds; else times are 0, 1, 2, ...). Names are matched
+    without case and surrounding quotes; numbers may be quoted. Other columns are ignored,
+    whatever they hold (frame names, flags)."""
     lines = _data_lines(path, progress)
     first = next(lines, None)
     if first is None or first[0] != 1:
         raise ValueError(f"{path}:1: expected a header naming the columns, e.g. 'x,y,z,qw,qx,qy,qz'")
     header = first[1]
-    names = [c.strip().lower() for c in header.split(",")]
+    names = [_unquote(c).lower() for c in header.split(",")]
     missing = [c for c in _SCALAR_FIRST if c not in names]
     if missing:
         raise ValueError(f"{path}:1: header {header!r} lacks column(s) {', '.join(missing)}; "
                          f"expected 'x,y,z,qw,qx,qy,qz' or 'x,y,z,qx,qy,qz,qw' (optionally a time column)")
     tcol = next((names.index(c) for c in _TIME_NAMES if c in names), None)
+    used = [names.index(c) for c in _SCALAR_FIRST] + ([] if tcol is None else [tcol])
     rows, linenos = array("d"), array("q")
     for lineno, text in lines:
-        fields = [f.strip() for f in text.split(",")]
+        fields = text.split(",")
         if len(fields) != len(names):
             raise ValueError(f"{path}:{lineno}: expected {len(names)} columns as in the header, got {len(fields)}")
-        rows.extend(_numbers(path, lineno, fields, text))
+        rows.extend(_numbers(path, lineno, [_unquote(fields[i]) for i in used], text))
         linenos.append(lineno)
-    cols = [names.index(c) for c in _SCALAR_FIRST]
-    return _poses(path, rows, len(names), linenos, tcol, cols[:3], cols[3:])
+    return _poses(path, rows, len(used), linenos, None if tcol is None else 7, list(range(3)), list(range(3, 7)))
+
+
+def _unquote(field: str) -> str:
+    """A CSV field without surrounding blanks and one pair of double quotes."""
+    field = field.strip()
+    if len(field) >= 2 and field[0] == field[-1] == '"':
+        field = field[1:-1].strip()
+    return field
 
 
 CSV_HEADER = "t,x,y,z,qw,qx,qy,qz"

@@ -45,6 +45,30 @@ def test_csv_reader_by_header(tmp_path, header, row):
     np.testing.assert_allclose(poses.quaternions, [[0.5, 0.5, -0.5, 0.5]])
 
 
+def test_csv_reader_reads_spreadsheet_and_ros_exports(tmp_path):
+    # a byte-order mark before the header (spreadsheets write one), quoted names and
+    # numbers, and text in a column it does not read (a frame name): read, not an error
+    f = tmp_path / "export.csv"
+    f.write_bytes(b'\xef\xbb\xbf"Time","frame","X","Y","Z","qx","qy","qz","qw"\r\n'
+                  b'"5.5",world,"1","2","3",0,0,0,1\r\n6.5,"world",4,5,6,0.5,0.5,-0.5,0.5\r\n')
+    poses = jm.read_csv(f)
+    np.testing.assert_array_equal(poses.times, [5.5, 6.5])  # not 0, 1: the time column is found
+    np.testing.assert_array_equal(poses.positions, [[1, 2, 3], [4, 5, 6]])
+    np.testing.assert_array_equal(poses.quaternions, [[1, 0, 0, 0], [0.5, 0.5, 0.5, -0.5]])
+    f.write_text("t,x,y,z,qw,qx,qy,qz,frame\n0,1,2,3,1,0,0,zero,world\n")
+    with pytest.raises(ValueError, match=r"export.csv:2: expected numbers"):  # a column it reads
+        jm.read_csv(f)
+
+
+def test_tum_file_with_a_byte_order_mark(tmp_path):
+    from jaxmotion._cli import detect_format
+
+    f = tmp_path / "poses.txt"
+    f.write_bytes(b"\xef\xbb\xbf1305031098.6659 1.3563 0.6305 1.6380 0.6132 0.5962 -0.3311 -0.3986\n")
+    assert detect_format(str(f)) == "tum"
+    np.testing.assert_array_equal(jm.read_tum(f).times, [1305031098.6659])
+
+
 def test_csv_reader_errors(tmp_path):
     f = tmp_path / "bad.csv"
     f.write_text("x,y,z,qx,qy,qz\n1,2,3,0,0,0\n")

@@ -382,16 +382,26 @@ def test_csv_reader_gives_a_line_numbered_error_or_exactly_the_valid_rows(tmp_pa
     text, names = case
     path = tmp_path_factory.mktemp("fuzz") / "poses.csv"
     path.write_text(text)
+    need = ["x", "y", "z", "qw", "qx", "qy", "qz"] + [c for c in ("t", "time") if c in names][:1]
+    col = {c: i for i, c in enumerate(names)}
     try:
         poses = jm.read_csv(path)
     except ValueError as err:
-        assert str(err).startswith(f"{path}:"), err
+        msg = str(err)
+        assert msg.startswith(f"{path}:"), msg
+        lineno = int(msg[len(str(path)) + 1:].split(":")[0])
+        if lineno == 1:
+            assert not set(need[:7]) <= set(names), msg
+        else:  # a short row, something other than a finite number in a column it reads, a bad norm
+            fields = text.splitlines()[lineno - 1].split(",")
+            assert (len(fields) != len(names) or not all(_is_finite_number(fields[col[c]]) for c in need)
+                    or _bad_q([None] * 4 + [fields[col[c]] for c in ("qw", "qx", "qy", "qz")])), msg
         return
-    assert {"x", "y", "z", "qw", "qx", "qy", "qz"} <= set(names)
+    assert set(need[:7]) <= set(names)
     rows = [ln.split(",") for ln in text.splitlines()[1:] if ln.strip() and not ln.strip().startswith("#")]
     assert len(poses.times) == len(rows)
-    col = {c: i for i, c in enumerate(names)}
-    for k, fields in enumerate(rows):
-        f = [float(x) for x in fields]
-        assert list(poses.positions[k]) == [f[col["x"]], f[col["y"]], f[col["z"]]]
-        assert list(poses.quaternions[k]) == [f[col["qw"]], f[col["qx"]], f[col["qy"]], f[col["qz"]]]
+    for k, fields in enumerate(rows):  # text in a column it does not read ("extra") is ignored
+        f = {c: float(fields[col[c]]) for c in need}
+        assert list(poses.positions[k]) == [f["x"], f["y"], f["z"]]
+        assert list(poses.quaternions[k]) == [f["qw"], f["qx"], f["qy"], f["qz"]]
+        assert poses.times[k] == (f[need[7]] if len(need) == 8 else k)
