@@ -166,7 +166,7 @@ def read_poses(path: str, fmt: str | None, stride: int, trim: bool, reporter: Re
         poses = type(poses)(*(a[~repeats] for a in poses))
         sys.stderr.write(f"jaxmotion: dropped {int(repeats.sum())} repeated poses (--drop-repeats)\n")
     n = len(poses.times)
-    where = f"{path}: {n} poses" + (f" after --stride {stride}" if stride > 1 else "")
+    where = f"{path}: {n} pose{'' if n == 1 else 's'}" + (f" after --stride {stride}" if stride > 1 else "")
     if n < 3:
         raise UserError(f"{where}; expected at least 3 (an odd number 2m+1 of poses)")
     if n % 2 == 0:

@@ -247,8 +247,8 @@ def _check_times(times: Array, n: int) -> None:
         idx, block, local = hit
         k, row = idx[-1], local[:-1]
         raise ValueError(
-            f"times: expected strictly increasing timestamps, got times[{k}] = {block[row + (k,)]!r} and "
-            f"times[{k + 1}] = {block[row + (k + 1,)]!r} (index {idx[:-1] + (k + 1,)}); "
+            f"times: expected strictly increasing timestamps, got times[{k}] = {float(block[row + (k,)])!r} and "
+            f"times[{k + 1}] = {float(block[row + (k + 1,)])!r} (index {idx[:-1] + (k + 1,)}); "
             "drop or merge repeated poses first"
         )
 
