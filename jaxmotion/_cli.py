@@ -113,7 +113,7 @@ def print_pairs(motion, limit: int | None) -> None:
 def detect_format(path: str) -> str:
     """tum, euroc or csv from the first data line of ``path``: a header naming x,y,z → csv;
     8 whitespace-separated numbers → tum; comma-separated numbers → euroc."""
-    with open(path, encoding="utf-8-sig") as fh:  # as the readers: a byte-order mark is dropped
+    with open(path, encoding="utf-8-sig", errors="replace") as fh:  # as the readers (_formats._data_lines)
         for line in fh:
             text = line.strip()
             if not text or text.startswith("#"):
@@ -151,7 +151,7 @@ def read_poses(path: str, fmt: str | None, stride: int, trim: bool, reporter: Re
     reader = {"tum": read_tum, "euroc": read_euroc, "csv": read_csv}[fmt]
     try:
         poses = reader(path, progress=reporter.bar(f"reading {os.path.basename(path)} ({fmt})"))
-    except (ValueError, UnicodeDecodeError) as err:
+    except ValueError as err:
         raise UserError(str(err)) from None
     sel = slice(None, None, stride)
     poses = type(poses)(*(a[sel] for a in poses))

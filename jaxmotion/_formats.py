@@ -39,9 +39,11 @@ class Poses(NamedTuple):
 
 def _data_lines(path: str | os.PathLike, progress: Progress | None = None) -> Iterator[tuple[int, str]]:
     """(line number, stripped text) of the lines that are neither blank nor ``#`` comments.
-    A UTF-8 byte-order mark (spreadsheet exports write one) is dropped."""
+    A UTF-8 byte-order mark (spreadsheet exports write one) is dropped; bytes that are not
+    UTF-8 (a comment in Latin-1, a binary file) read as U+FFFD, so that a data line holding
+    them is a line-numbered error and a comment holding them is skipped."""
     size = max(os.path.getsize(path), 1)
-    with open(path, encoding="utf-8-sig") as fh:
+    with open(path, encoding="utf-8-sig", errors="replace") as fh:
         done = 0
         for lineno, line in enumerate(fh, start=1):
             if progress is not None:
@@ -55,13 +57,18 @@ def _data_lines(path: str | os.PathLike, progress: Progress | None = None) -> It
         progress(1.0)
 
 
+def _shown(text: str, limit: int = 100) -> str:
+    """``text`` quoted for an error message, cut at ``limit`` characters (a binary file's "line")."""
+    return repr(text) if len(text) <= limit else repr(text[:limit]) + f" ... ({len(text)} characters)"
+
+
 def _numbers(path, lineno: int, fields: list[str], text: str) -> list[float]:
     try:
         values = [float(f) for f in fields]
     except ValueError:
-        raise ValueError(f"{path}:{lineno}: expected numbers, got {text!r}") from None
+        raise ValueError(f"{path}:{lineno}: expected numbers, got {_shown(text)}") from None
     if not all(np.isfinite(values)):
-        raise ValueError(f"{path}:{lineno}: expected finite numbers, got {text!r} (NaN or inf); "
+        raise ValueError(f"{path}:{lineno}: expected finite numbers, got {_shown(text)} (NaN or inf); "
                          "remove the line or fill in the pose")
     return values
 
@@ -139,8 +146,9 @@ def read_csv(path: str | os.PathLike, *, progress: Progress | None = None) -> Po
     names = [_unquote(c).lower() for c in header.split(",")]
     missing = [c for c in _SCALAR_FIRST if c not in names]
     if missing:
-        raise ValueError(f"{path}:1: header {header!r} lacks column(s) {', '.join(missing)}; "
-                         f"expected 'x,y,z,qw,qx,qy,qz' or 'x,y,z,qx,qy,qz,qw' (optionally a time column)")
+        hint = "; columns are separated by commas" if "," not in header and (";" in header or "\t" in header) else ""
+        raise ValueError(f"{path}:1: header {_shown(header)} lacks column(s) {', '.join(missing)}; "
+                         f"expected 'x,y,z,qw,qx,qy,qz' or 'x,y,z,qx,qy,qz,qw' (optionally a time column){hint}")
     tcol = next((names.index(c) for c in _TIME_NAMES if c in names), None)
     used = [names.index(c) for c in _SCALAR_FIRST] + ([] if tcol is None else [tcol])
     rows, linenos = array("d"), array("q")

@@ -161,6 +161,10 @@ BAD_FILES = {
     "too few poses": ("\n".join(_tum_lines(2)) + "\n", r"bad.txt: 2 poses; expected at least 3"),
     "even count": ("\n".join(_tum_lines(4)) + "\n", r"bad.txt: 4 poses; expected an odd number .* --trim"),
     "empty file": ("", r"bad.txt: 0 poses; expected at least 3"),
+    "one pose": (_tum_lines(1)[0] + "\n", r"bad.txt: 1 pose; expected at least 3"),
+    "a byte that is not UTF-8 in a number": (
+        ("\n".join(_tum_lines(2)) + "\n2.0 0.2 0 0 0 0 0 1\xfc\n").encode("latin-1"), r"bad.txt:3: expected numbers"),
+    "a binary file": (b"\x7fELF\x02\x01\x01\x00\xff\xfe\x00\x03\n\x00\x91\xe2 \x00", r"bad.txt:1: expected 8 columns"),
     "too many columns": ("\n".join(_tum_lines(2)) + "\n2.0 0.2 0 0 0 0 0 1 7\n", r"bad.txt:3: expected 8 columns"),
     "quaternion not unit": ("\n".join(_tum_lines(2) + ["2.0 0.2 0 0 0 0 0 1.5"]) + "\n",
                             r"bad.txt:3: quaternion norm 1\.5, expected a unit quaternion"),
@@ -174,7 +178,7 @@ BAD_FILES = {
 def test_malformed_input_one_line_exit_1_no_output(case, tmp_path, capsys):
     content, message = BAD_FILES[case]
     bad = tmp_path / "bad.txt"
-    bad.write_text(content)
+    bad.write_bytes(content) if isinstance(content, bytes) else bad.write_text(content)
     out = tmp_path / "out.npz"
     assert main(["interpolate", str(bad), "--format", "tum", "-o", str(out), "--samples", "5",
                  "--samples-out", str(tmp_path / "s.csv")]) == 1
@@ -182,6 +186,18 @@ def test_malformed_input_one_line_exit_1_no_output(case, tmp_path, capsys):
     assert err.count("\n") == 0 and err.startswith("jaxmotion: error: ")
     assert re.search(message, err), err
     assert sorted(os.listdir(tmp_path)) == ["bad.txt"]
+
+
+def test_format_detection_reads_past_a_latin1_comment_and_names_a_binary_file(tmp_path, capsys):
+    f = tmp_path / "poses.txt"
+    f.write_bytes("# Aufnahme München\n".encode("latin-1") + ("\n".join(_tum_lines(5)) + "\n").encode())
+    assert detect_format(str(f)) == "tum"
+    assert main(["check", str(f)]) in (0, 3)  # read (0: every pair admissible, 3: not)
+    capsys.readouterr()
+    f.write_bytes(b"\x7fELF\x02\x01\x01\x00\xff\xfe\x00\x03\n\x00\x91\xe2 \x00")
+    assert main(["check", str(f)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and err.startswith(f"jaxmotion: error: {f}:1: "), err
 
 
 def test_even_count_with_trim_and_option_errors(tmp_path, capsys):
