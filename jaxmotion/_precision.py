@@ -33,7 +33,8 @@ decisions wrong, h_q = 0.04 59% wrong; at h_q >= 0.23 none."""
 
 
 class PrecisionWarning(UserWarning):
-    """The dtype cannot deliver the pair parameters at this sampling density."""
+    """The dtype cannot deliver the pair parameters at this sampling density, or (``retime``)
+    the timestamps' steps."""
 
 
 def precision_estimate(step, dtype) -> np.ndarray:

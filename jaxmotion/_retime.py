@@ -41,6 +41,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float
 
 from ._motion import Motion, _angular_velocity, _as_array, _knot_pieces, _velocity, pytree_method
+from ._precision import PrecisionWarning
 from ._status import PairStatus
 from ._validate import as_float_array, check_motion, first_hit, host_blocks, is_concrete
 
@@ -246,11 +247,57 @@ def _check_times(times: Array, n: int) -> None:
     if hit is not None:
         idx, block, local = hit
         k, row = idx[-1], local[:-1]
+        a, b = block[row + (k,)], block[row + (k + 1,)]
+        hint = ""
+        if a == b and block.dtype == np.float32:
+            hint = (" (or, if they were float64 timestamps, rounding to float32 merged them: its spacing at "
+                    f"{float(a):g} is {float(np.spacing(np.abs(a))):g}; pass them relative to the first, "
+                    "times - times[..., :1])")
         raise ValueError(
-            f"times: expected strictly increasing timestamps, got times[{k}] = {float(block[row + (k,)])!r} and "
-            f"times[{k + 1}] = {float(block[row + (k + 1,)])!r} (index {idx[:-1] + (k + 1,)}); "
-            "drop or merge repeated poses first"
+            f"times: expected strictly increasing timestamps, got times[{k}] = {float(a)!r} and "
+            f"times[{k + 1}] = {float(b)!r} (index {idx[:-1] + (k + 1,)}); drop or merge repeated poses first{hint}"
         )
+
+
+TIME_STEP_ROUNDING = 1e-3
+"""Relative change of a time step, by rounding the timestamps to the motion's dtype, past
+which :func:`retime` warns (:class:`~jaxmotion.PrecisionWarning`)."""
+
+
+def _check_time_rounding(times, dtype) -> None:
+    """Timestamps given in more digits than the motion's dtype (float64 data, a float32
+    motion): ``ValueError`` where rounding them to ``dtype`` makes them non-increasing,
+    :class:`~jaxmotion.PrecisionWarning` where it changes a time step by more than
+    :data:`TIME_STEP_ROUNDING`. Epoch timestamps (~1.3e9 s) are 128 s apart in float32."""
+    if isinstance(times, jax.Array) and (not is_concrete(times) or not times.is_fully_addressable):
+        return
+    try:
+        given = np.asarray(times)
+    except Exception:  # not numbers: as_float_array names the argument
+        return
+    if given.dtype != np.float64 or np.dtype(dtype).itemsize >= 8 or given.ndim < 1 or given.shape[-1] < 2:
+        return
+    h = np.diff(given, axis=-1)
+    if not (np.all(np.isfinite(given)) and np.all(h > 0)):
+        return  # _check_times names the bad timestamp
+    rounded = given.astype(dtype).astype(np.float64)
+    hr = np.diff(rounded, axis=-1)
+    fix = ("pass times relative to the first (times - times[..., :1]) and evaluate at tau - times[..., 0], "
+           "or build the motion in float64 (jax_enable_x64)")
+    bad = np.argwhere(hr <= 0)
+    if len(bad):
+        idx = tuple(int(i) for i in bad[0])
+        k = idx[-1]
+        raise ValueError(
+            f"times: strictly increasing as given (float64), but times[{k}] = {float(given[idx])!r} and "
+            f"times[{k + 1}] = {float(given[idx[:-1] + (k + 1,)])!r} (index {idx[:-1] + (k + 1,)}) round to the "
+            f"same {np.dtype(dtype).name}, the motion's dtype (its spacing there is "
+            f"{float(np.spacing(np.asarray(given[idx], dtype))):g}); {fix}")
+    change = np.max(np.abs(hr - h) / h)
+    if change > TIME_STEP_ROUNDING:
+        warnings.warn(f"times: rounding the timestamps to {np.dtype(dtype).name}, the motion's dtype, changes a time "
+                      f"step by {change:.2g} (relative); velocities would be off by as much: {fix}",
+                      PrecisionWarning, stacklevel=3)
 
 
 def retime(motion: Motion, times: Float[ArrayLike, "*batch n"], *, warn: bool = True) -> TimedMotion:
@@ -265,6 +312,7 @@ def retime(motion: Motion, times: Float[ArrayLike, "*batch n"], *, warn: bool = 
     """
     check_motion(motion)
     n = motion.num_segments + 1
+    _check_time_rounding(times, motion.quat_control.dtype)
     times = as_float_array(times, "times", motion.quat_control.dtype)
     _check_times(times, n)
     timed = _retime(dataclasses.replace(motion, tuning=None), times)

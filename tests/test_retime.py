@@ -127,6 +127,31 @@ def test_bad_times_are_clear_errors(times, match):
         jm.retime(motion, times(t))
 
 
+def test_float64_timestamps_on_a_float32_motion():
+    # epoch timestamps (~1.3e9 s, as in TUM files) are 128 s apart in float32: casting them to
+    # the motion's dtype merges neighbours (an error that says so, not "repeated poses"), or,
+    # less far from zero, changes the steps (a PrecisionWarning); relative times are exact
+    pos, quat, t = _smooth()
+    motion = jm.interpolate(pos.astype(np.float32), quat.astype(np.float32))
+    epoch = 1305031098.6659 + (t - t[0])
+    with pytest.raises(ValueError, match=r"strictly increasing as given \(float64\).*round to the same float32.*"
+                                         r"spacing there is 128.*times - times\[\.\.\., :1\]"):
+        jm.retime(motion, epoch)
+    with pytest.warns(jm.PrecisionWarning, match="changes a time step by"):
+        jm.retime(motion, 1e5 + (t - t[0]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", jm.PrecisionWarning)
+        timed = jm.retime(motion, epoch - epoch[0], warn=False)
+    assert timed.times.dtype == np.float32
+    np.testing.assert_allclose(np.asarray(timed.times), t - t[0], rtol=1e-6)
+    # already float32 (merged before the call): the error says what rounding may have done
+    with pytest.raises(ValueError, match=r"drop or merge repeated poses first \(or, if they were float64 "
+                                         r"timestamps, rounding to float32 merged them"):
+        jm.retime(motion, epoch.astype(np.float32))
+    with pytest.raises(ValueError, match=r"repeated poses first$"):  # float64: no such hint
+        jm.retime(jm.interpolate(pos, quat), np.concatenate([t[:4], t[3:4], t[5:]]))
+
+
 def test_bad_times_inside_jit_are_flagged_not_nan():
     pos, quat, t = _smooth()
     motion = jm.interpolate(pos, quat)
