@@ -199,6 +199,15 @@ def retime_or_explain(motion, poses, path: str, reporter: Reporter):
     return timed, int((~np.asarray(timed.c1)).sum())
 
 
+def c0_causes(timed) -> tuple[int, int]:
+    """Knots that are only C0, (next to an inadmissible pair, elsewhere): the second are
+    where the retiming's chain restarts at its bound or at an unusable G1 factor."""
+    c1, admissible = np.asarray(timed.c1), np.asarray(timed.motion.admissible)
+    knot = np.arange(1, c1.shape[-1] + 1)  # interior knot j: pair (j-1)//2 before it, j//2 after (one pair if odd)
+    near = ~admissible[..., (knot - 1) // 2] | ~admissible[..., knot // 2]
+    return int((~c1 & near).sum()), int((~c1 & ~near).sum())
+
+
 def print_time_summary(timed, c0: int) -> None:
     knots = np.asarray(timed.c1).size
     left, right = (np.asarray(x) for x in timed.knot_velocities())
@@ -206,8 +215,13 @@ def print_time_summary(timed, c0: int) -> None:
     scale = np.maximum(np.linalg.norm(right, axis=-1), 1e-300)
     jump = np.linalg.norm(left - right, axis=-1) / scale
     worst = f"{jump[c1].max():.1e}" if c1.any() else "n/a"
+    near, elsewhere = c0_causes(timed)
+    causes = [f"{near} next to inadmissible pairs (--tune makes them admissible)"] if near else []
+    if elsewhere:
+        causes.append(f"{elsewhere} where the retiming's chain restarts (one end of a segment over e^6 = 400x "
+                      "faster than the other, or an unusable G1 factor; README 'Time')")
     print(f"  time: C1 at {knots - c0} of {knots} knots (max relative velocity jump {worst})"
-          + (f"; C0 only at {c0} knots next to inadmissible pairs (--tune makes them C1)" if c0 else ""))
+          + (f"; C0 only at {c0} knots: {', '.join(causes)}" if c0 else ""))
 
 
 def build(poses, tune: bool, reporter: Reporter, path: str):

@@ -128,6 +128,33 @@ def test_interpolate_euroc_and_scalar_last_csv(tmp_path):
                                poses.times * 5e-3, atol=1e-6)
 
 
+def test_time_summary_names_why_a_knot_is_only_c0(tum_excerpt, capsys):
+    from helpers import SmoothMotion
+
+    from jaxmotion._cli import c0_causes, print_time_summary
+
+    # every pair admissible, one time step 1000x shorter than its neighbours (past e^6): the
+    # chain restarts there, and the summary must not blame inadmissible pairs (or --tune)
+    pos, quat, _, _ = SmoothMotion(np.random.default_rng(0)).samples(0.15, 13)
+    motion = jm.interpolate(pos, quat)
+    assert bool(np.all(motion.admissible))
+    times = np.cumsum(np.where(np.arange(13) == 6, 1e-4, 0.1))
+    timed = jm.retime(motion, times, warn=False)
+    c0 = int((~np.asarray(timed.c1)).sum())
+    assert c0 > 0 and c0_causes(timed) == (0, c0)
+    print_time_summary(timed, c0)
+    line = capsys.readouterr().out
+    assert "where the retiming's chain restarts" in line and "inadmissible" not in line, line
+    # real data, default estimates: C0 knots beside inadmissible pairs, counted as such
+    poses = jm.read_tum(tum_excerpt)
+    timed = jm.retime(jm.interpolate(poses.positions, poses.quaternions), poses.times, warn=False)
+    near, elsewhere = c0_causes(timed)
+    c1, admissible = np.asarray(timed.c1), np.asarray(timed.motion.admissible)
+    pairs_of_knot = [{(j - 1) // 2, j // 2} for j in range(1, c1.size + 1)]  # the pair(s) a knot touches
+    beside = [j for j, pairs in enumerate(pairs_of_knot) if not c1[j] and not all(admissible[p] for p in pairs)]
+    assert near == len(beside) > 0 and near + elsewhere == (~c1).sum()
+
+
 def test_check_exit_codes_and_tuning(tum_excerpt, capsys):
     assert main(["check", str(tum_excerpt)]) == 3  # default estimates leave inadmissible pairs on real data
     report = capsys.readouterr().out
