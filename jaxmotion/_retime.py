@@ -326,7 +326,8 @@ def retime(motion: Motion, times: Float[ArrayLike, "*batch n"], *, warn: bool = 
             f"retime: {len(knots)} knot(s) cannot be C1 (G1 factor not positive or unusable, next to an "
             "inadmissible or unsolved pair, or a Möbius chain past |log c| = 6): "
             f"(batch..., knot) {shown}{' ...' if len(knots) > 10 else ''}; the motion is C0 there "
-            "(TimedMotion.c1). Tune the motion (jaxmotion.tune) to make every pair admissible.",
+            "(TimedMotion.c1). Next to inadmissible pairs, tuning (jaxmotion.tune) makes them C1; a chain past the "
+            "bound needs more even time steps or G1 factors closer to the step ratios (README 'Time').",
             stacklevel=2,
         )
     return timed
