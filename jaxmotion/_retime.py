@@ -269,13 +269,15 @@ def _check_time_rounding(times, dtype) -> None:
     motion): ``ValueError`` where rounding them to ``dtype`` makes them non-increasing,
     :class:`~jaxmotion.PrecisionWarning` where it changes a time step by more than
     :data:`TIME_STEP_ROUNDING`. Epoch timestamps (~1.3e9 s) are 128 s apart in float32."""
+    if np.dtype(dtype).itemsize >= 8:
+        return  # a float64 motion: nothing to check (and no copy of times made)
     if isinstance(times, jax.Array) and (not is_concrete(times) or not times.is_fully_addressable):
         return
     try:
         given = np.asarray(times)
     except Exception:  # not numbers: as_float_array names the argument
         return
-    if given.dtype != np.float64 or np.dtype(dtype).itemsize >= 8 or given.ndim < 1 or given.shape[-1] < 2:
+    if given.dtype != np.float64 or given.ndim < 1 or given.shape[-1] < 2:
         return
     h = np.diff(given, axis=-1)
     if not (np.all(np.isfinite(given)) and np.all(h > 0)):
