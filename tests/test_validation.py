@@ -302,9 +302,10 @@ def test_scan_flags_what_the_checks_reject_and_keeps_their_errors(dtype, monkeyp
     # every input that one of them rejects, flag nothing on clean data, and leave every
     # error as it was (each case through interpolate with the scan and without it).
     from jaxmotion import _validate
+    from jaxmotion._native import switched_off
 
-    if _validate._host is None:
-        pytest.skip("the compiled scan is not built")
+    if _validate._host is None or switched_off():
+        pytest.skip("the compiled scan is not built, or switched off (JAXMOTION_NATIVE=0)")
     checks = {
         _validate.POSITIONS_NONFINITE: lambda p, q, tol: _validate._check_finite(jnp.asarray(p), "positions", ""),
         _validate.QUATERNIONS_NONFINITE: lambda p, q, tol: _validate._check_finite(jnp.asarray(q), "quaternions", ""),
