@@ -202,9 +202,9 @@ def retime_or_explain(motion, poses, path: str, reporter: Reporter):
 def c0_causes(timed) -> tuple[int, int]:
     """Knots that are only C0, (next to an inadmissible pair, elsewhere): the second are
     where the retiming's chain restarts at its bound or at an unusable G1 factor."""
-    c1, admissible = np.asarray(timed.c1), np.asarray(timed.motion.admissible)
-    knot = np.arange(1, c1.shape[-1] + 1)  # interior knot j: pair (j-1)//2 before it, j//2 after (one pair if odd)
-    near = ~admissible[..., (knot - 1) // 2] | ~admissible[..., knot // 2]
+    c1 = np.asarray(timed.c1)
+    seg = np.repeat(np.asarray(timed.motion.admissible), 2, axis=-1)  # the pair of each segment, as _retime does
+    near = ~(seg[..., :-1] & seg[..., 1:])  # interior knot j joins segments j-1 and j
     return int((~c1 & near).sum()), int((~c1 & ~near).sum())
 
 
