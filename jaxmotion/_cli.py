@@ -113,17 +113,15 @@ def print_pairs(motion, limit: int | None) -> None:
 def detect_format(path: str) -> str:
     """tum, euroc or csv from the first data line of ``path``: a header naming x,y,z → csv;
     8 whitespace-separated numbers → tum; comma-separated numbers → euroc."""
-    with open(path, encoding="utf-8-sig", errors="replace") as fh:  # as the readers (_formats._data_lines)
-        for line in fh:
-            text = line.strip()
-            if not text or text.startswith("#"):
-                continue
-            first = text.replace(",", " ").split()[0]
-            try:
-                float(first)
-            except ValueError:
-                return "csv"
-            return "euroc" if "," in text and len(text.split(",")) >= 8 else "tum"
+    from ._formats import _data_lines  # read as the readers read (comments, a byte-order mark, bytes not UTF-8)
+
+    for _, text in _data_lines(path):
+        first = text.replace(",", " ").split()[0]
+        try:
+            float(first)
+        except ValueError:
+            return "csv"
+        return "euroc" if "," in text and len(text.split(",")) >= 8 else "tum"
     return "tum"
 
 
