@@ -182,7 +182,7 @@ def use_time(args, fmt: str) -> bool:
 
 def retime_or_explain(motion, poses, path: str, reporter: Reporter):
     """jm.retime through the file's timestamps; bad timestamps become a one-line UserError.
-    Returns the TimedMotion and the number of knots that are only C0."""
+    Returns the TimedMotion."""
     import warnings
 
     import jaxmotion as jm
@@ -194,7 +194,7 @@ def retime_or_explain(motion, poses, path: str, reporter: Reporter):
                 timed = jm.retime(motion, poses.times)
         except ValueError as err:
             raise UserError(f"{path}: {err}; or pass --no-time to keep the knot parameter") from None
-    return timed, int((~np.asarray(timed.c1)).sum())
+    return timed
 
 
 def c0_causes(timed) -> tuple[int, int]:
@@ -206,7 +206,7 @@ def c0_causes(timed) -> tuple[int, int]:
     return int((~c1 & near).sum()), int((~c1 & ~near).sum())
 
 
-def print_time_summary(timed, c0: int) -> None:
+def print_time_summary(timed) -> None:
     knots = np.asarray(timed.c1).size
     left, right = (np.asarray(x) for x in timed.knot_velocities())
     c1 = np.asarray(timed.c1)
@@ -214,6 +214,7 @@ def print_time_summary(timed, c0: int) -> None:
     jump = np.linalg.norm(left - right, axis=-1) / scale
     worst = f"{jump[c1].max():.1e}" if c1.any() else "n/a"
     near, elsewhere = c0_causes(timed)
+    c0 = near + elsewhere
     causes = [f"{near} next to inadmissible pairs (--tune makes them admissible)"] if near else []
     if elsewhere:
         causes.append(f"{elsewhere} where the retiming's chain restarts (one end of a segment over e^6 = 400x "
@@ -252,7 +253,7 @@ def cmd_check(args, reporter: Reporter) -> int:
     s = summary(motion, poses.positions, poses.quaternions)
     print_summary(f"{args.input}: {'tuned' if args.tune else 'default estimates'}", s)
     if timed is not None:
-        print_time_summary(*timed)
+        print_time_summary(timed)
     print_pairs(motion, None if args.all or s["pairs"] <= 50 else 20)
     return 0 if s["admissible"] == s["pairs"] else EXIT_INADMISSIBLE
 
@@ -288,7 +289,7 @@ def cmd_interpolate(args, reporter: Reporter) -> int:
                 t = t0 + args.sample_dt * np.arange(int(np.floor((t1 - t0) / args.sample_dt + 1e-9)) + 1)
             else:
                 t = np.linspace(t0, t1, args.samples)
-            source = timed[0]
+            source = timed
         else:
             t = np.linspace(0.0, motion.num_segments, args.samples)
             source = motion
@@ -297,11 +298,11 @@ def cmd_interpolate(args, reporter: Reporter) -> int:
     if args.plot is not None:
         with reporter.stage(f"plotting {args.plot}"):
             plot_overview(motion, poses, args.plot, title=os.path.basename(args.input),
-                          timed=None if timed is None else timed[0])
+                          timed=timed)
     print_summary(f"{args.input} -> {args.output}: {'tuned' if args.tune else 'default estimates'}",
                   summary(motion, poses.positions, poses.quaternions))
     if timed is not None:
-        print_time_summary(*timed)
+        print_time_summary(timed)
     return 0
 
 

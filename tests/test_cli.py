@@ -142,7 +142,7 @@ def test_time_summary_names_why_a_knot_is_only_c0(tum_excerpt, capsys):
     timed = jm.retime(motion, times, warn=False)
     c0 = int((~np.asarray(timed.c1)).sum())
     assert c0 > 0 and c0_causes(timed) == (0, c0)
-    print_time_summary(timed, c0)
+    print_time_summary(timed)
     line = capsys.readouterr().out
     assert "where the retiming's chain restarts" in line and "inadmissible" not in line, line
     # real data, default estimates: C0 knots beside inadmissible pairs, counted as such
