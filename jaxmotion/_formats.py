@@ -158,7 +158,9 @@ def read_csv(path: str | os.PathLike, *, progress: Progress | None = None) -> Po
             raise ValueError(f"{path}:{lineno}: expected {len(names)} columns as in the header, got {len(fields)}")
         rows.extend(_numbers(path, lineno, [_unquote(fields[i]) for i in used], text))
         linenos.append(lineno)
-    return _poses(path, rows, len(used), linenos, None if tcol is None else 7, list(range(3)), list(range(3, 7)))
+    # rows hold the used columns in that order: x, y, z, qw, qx, qy, qz, then the time if any
+    time_col = None if tcol is None else len(_SCALAR_FIRST)
+    return _poses(path, rows, len(used), linenos, time_col, [0, 1, 2], [3, 4, 5, 6])
 
 
 def _unquote(field: str) -> str:
