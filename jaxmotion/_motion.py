@@ -137,7 +137,9 @@ class Motion(eqx.Module):
         t, body_points = _as_array(t), _as_array(body_points)
         if jnp.ndim(body_points) < 1 or jnp.shape(body_points)[-1] != 3:
             raise ValueError(f"body_points: expected shape (..., 3), got {jnp.shape(body_points)}")
-        if (kernel_t := _kernel_parameters(self.quat_control, self.numerator_control, t)) is not None:
+        kernel_t = None if isinstance(body_points, jax.core.Tracer) else (
+            _kernel_parameters(self.quat_control, self.numerator_control, t))
+        if kernel_t is not None:
             body = _cast(body_points, kernel_t.dtype)
             out = _native.evaluate(self.quat_control, self.numerator_control, kernel_t, "points", body.reshape(-1, 3))
             return out.reshape(out.shape[:-2] + body.shape[:-1] + (3,))

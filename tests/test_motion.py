@@ -149,6 +149,20 @@ def test_body_points_of_the_wrong_shape_are_an_error_naming_them(shape):
             call(jnp.asarray([0.5]), jnp.zeros(shape))
 
 
+def test_points_of_traced_body_points_on_an_eager_motion_are_vmapped_and_differentiated():
+    """A motion and parameters held as values, body points traced (vmap over several
+    bodies, the gradient in the body point): p(t) = v(t) + R(t) p̂, so the Jacobian in p̂ is
+    R(t), and each vmapped body's trajectories are those of the call on it alone."""
+    motion, _, _ = _motion()
+    bodies = jnp.asarray(np.random.default_rng(3).normal(size=(4, 2, 3)))
+    stacked = jax.vmap(lambda b: motion.points(T, b))(bodies)
+    assert stacked.shape == (4, T.size, 2, 3)
+    for k in range(4):
+        np.testing.assert_allclose(np.asarray(stacked[k]), np.asarray(motion.points(T, bodies[k])), rtol=0, atol=1e-13)
+    jacobian = jax.jacrev(lambda b: motion.points(T, b))(bodies[0, 0])  # (T, 3, 3)
+    np.testing.assert_allclose(np.asarray(jacobian), np.asarray(motion.rotation(T)), rtol=0, atol=1e-13)
+
+
 def test_from_fields_is_the_untuned_motion_of_its_arrays_in_field_order():
     """The kernel's eight outputs become a Motion by unflattening (_motion.from_fields):
     each array lands in the field of its position, as Motion(*arrays) puts it."""
