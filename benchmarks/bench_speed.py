@@ -24,12 +24,14 @@ medians; compile time reported apart, never included):
   gigabytes (the stages, one program) and ours then faults its outputs in afresh, and
   ``alone`` by ours called back to back (its outputs reuse the memory just freed);
 - evaluation: positions + quaternions at 2N samples, ``motion.pose(t)`` called eagerly (on
-  CPU the compiled evaluation kernel) and inside ``jax.jit`` (the JAX program), vs a copy
+  CPU the compiled evaluation kernel) and inside ``jax.jit`` (on CPU the same kernel, its
+  custom call in the jitted program), and the jitted JAX program that runs elsewhere (GPU,
+  several devices, ``JAXMOTION_NATIVE=0``; ``_motion._pose_at``), vs a copy
   of as many bytes as its parameters and outputs (the control points it reads come on top)
   into a fresh and into a warm buffer, and vs ``RotationSpline(t)`` (rotations only),
   samples per second;
 - body-point trajectories: ``motion.points(t, corners)`` for the 8 corners of a box at the
-  same 2N samples, eagerly and jitted, vs a copy of as many bytes (output, parameters,
+  same 2N samples, eagerly, jitted and as the JAX program, vs a copy of as many bytes (output, parameters,
   points) into a fresh and into a warm buffer, and vs scipy (a ``CubicSpline`` of the
   positions plus ``RotationSpline(t).as_matrix()`` applied with ``np.einsum``);
 - peak memory: XLA's buffer assignment (temporaries) of the largest stage and of the
@@ -60,7 +62,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxmotion as jm  # noqa: E402
-from jaxmotion import _native  # noqa: E402
+from jaxmotion import _motion, _native  # noqa: E402
 
 
 def median_time(fn, *args, repeat: int = 7, block=jax.block_until_ready) -> float:
@@ -191,6 +193,9 @@ def run(sizes, dtypes, results):
 
     evaluate_jit = jax.jit(lambda motion, t: motion.pose(t))
     points_jit = jax.jit(lambda motion, t, body: motion.points(t, body))
+    # the JAX programs, which run where the kernel does not (GPU, several devices)
+    evaluate_programs = jax.jit(lambda m, t: _motion._pose_at(m.quat_control, m.numerator_control, t))
+    points_programs = jax.jit(lambda m, t, body: _motion._points_at(m.quat_control, m.numerator_control, t, body))
     for dtype in dtypes:
         print(f"\n{np.dtype(dtype).name}")
         if dtype == np.float32:
@@ -259,6 +264,7 @@ def run(sizes, dtypes, results):
             ev_bytes = ts_j.nbytes + sum(x.nbytes for x in motion.pose(ts_j))
             ev_buf = jnp.zeros(ev_bytes // np.dtype(dtype).itemsize, dtype)
             ev = side_by_side({"eager": lambda: motion.pose(ts_j), "jit": lambda: evaluate_jit(motion, ts_j),
+                               "programs": lambda: evaluate_programs(motion, ts_j),
                                "copy": lambda: copy(ev_buf), "warm": copier_into_warm(ev_buf)},
                               rounds=3 if n >= 10**6 else 5)
             t_eval = ev["eager"]
@@ -269,6 +275,7 @@ def run(sizes, dtypes, results):
             pts_buf = jnp.zeros(pts_bytes // np.dtype(dtype).itemsize, dtype)
             pts = side_by_side({"points": lambda: motion.points(ts_j, body),
                                 "jit": lambda: points_jit(motion, ts_j, body), "copy": lambda: copy(pts_buf),
+                                "programs": lambda: points_programs(motion, ts_j, body),
                                 "warm": copier_into_warm(pts_buf)}, rounds=3 if n >= 10**6 else 5)
             pos_spline = CubicSpline(knots, np.asarray(pos_np, np.float64))
 
@@ -294,10 +301,12 @@ def run(sizes, dtypes, results):
                 "ratio_scipy_eval": t_sp_eval / t_eval, "eval_jit_s": ev["jit"], "eval_bytes": int(ev_bytes),
                 "eval_copy_s": ev["copy"], "eval_copy_warm_s": ev["warm"], "ratio_eval_copy": t_eval / ev["copy"],
                 "ratio_eval_copy_warm": t_eval / ev["warm"], "ratio_eval_jit_copy": ev["jit"] / ev["copy"],
+                "eval_programs_s": ev["programs"], "ratio_eval_programs_copy": ev["programs"] / ev["copy"],
                 "body_points": len(BODY), "points_s": pts["points"], "points_jit_s": pts["jit"],
                 "points_bytes": int(pts_bytes), "points_copy_s": pts["copy"], "points_copy_warm_s": pts["warm"],
                 "ratio_points_copy": pts["points"] / pts["copy"], "ratio_points_copy_warm": pts["points"] / pts["warm"],
                 "ratio_points_jit_copy": pts["jit"] / pts["copy"],
+                "points_programs_s": pts["programs"], "ratio_points_programs_copy": pts["programs"] / pts["copy"],
                 "scipy_points_s": t_sp_pts, "ratio_scipy_points": t_sp_pts / pts["points"],
                 "stage_temp_bytes": stage_temp,
                 "one_program_memory_bytes": mem,
@@ -364,16 +373,19 @@ def run_batches(totals, results, motion_poses=BATCH_POSES) -> None:
 
 def print_timed_table(rows, key, bytes_label, count, rate_label) -> None:
     """One line per row of ``rows`` for the eager and jitted call ``key`` ("eval", "points"):
-    bytes, eager ms against the fresh and the warm copy, jitted ms against the fresh copy,
-    the eager rate (``count(row)`` results per second) and scipy's time and ratio."""
+    bytes, eager ms against the fresh and the warm copy, jitted ms and the JAX program's
+    against the fresh copy, the eager rate (``count(row)`` results per second) and scipy's
+    time and ratio."""
     print(f"{'pairs N':>9} {'samples':>9} {bytes_label:>8} {'eager ms':>9} {'copy ms':>8} {'/copy':>6} "
-          f"{'warm ms':>8} {'/warm':>6} {'jit ms':>8} {'/copy':>6} {rate_label:>8} {'scipy ms':>9} {'x':>6}")
+          f"{'warm ms':>8} {'/warm':>6} {'jit ms':>8} {'/copy':>6} {'JAX ms':>8} {'/copy':>6} "
+          f"{rate_label:>8} {'scipy ms':>9} {'x':>6}")
     for r in rows:
         eager = r[f"{key}_s"]
         print(f"{r['pairs']:>9} {r['eval_samples']:>9} {r[f'{key}_bytes'] / 1e6:>8.1f} {1e3 * eager:>9.2f} "
               f"{1e3 * r[f'{key}_copy_s']:>8.2f} {r[f'ratio_{key}_copy']:>6.2f} "
               f"{1e3 * r[f'{key}_copy_warm_s']:>8.2f} {r[f'ratio_{key}_copy_warm']:>6.2f} "
               f"{1e3 * r[f'{key}_jit_s']:>8.2f} {r[f'ratio_{key}_jit_copy']:>6.2f} "
+              f"{1e3 * r[f'{key}_programs_s']:>8.2f} {r[f'ratio_{key}_programs_copy']:>6.2f} "
               f"{count(r) / eager / 1e6:>8.1f} {1e3 * r[f'scipy_{key}_s']:>9.1f} {r[f'ratio_scipy_{key}']:>6.1f}",
               flush=True)
 

@@ -94,7 +94,9 @@ class Motion(eqx.Module):
     # 101 parameters on 8 segments: 4.4 ms, against 0.19 ms now). Under an outer jit, vmap
     # or grad the program is traced into the caller's. Called eagerly on a motion on one
     # CPU device, position, quaternion, pose and points run the compiled kernel instead
-    # (jaxmotion._native.evaluate: one pass, the same formulas, equal to rounding).
+    # (jaxmotion._native.evaluate: one pass, the same formulas, equal to rounding); traced
+    # in a process with one CPU device, its custom call goes into the caller's program
+    # (_native.evaluate_traced), with the derivatives of the jitted programs.
     @pytree_method
     def quaternion(self, t: ArrayLike) -> Float[Array, "*batch *t 4"]:
         """Unit quaternion (scalar first) at parameter(s) t."""
@@ -142,6 +144,10 @@ class Motion(eqx.Module):
         if kernel_t is not None:
             body = _cast(body_points, kernel_t.dtype)
             out = _native.evaluate(self.quat_control, self.numerator_control, kernel_t, "points", body.reshape(-1, 3))
+            return out.reshape(out.shape[:-2] + body.shape[:-1] + (3,))
+        if _native.traceable(self.quat_control, self.numerator_control, t, body_points):
+            body = jnp.asarray(body_points, self.quat_control.dtype)
+            out = _native.evaluate_traced(self.quat_control, self.numerator_control, t, "points", body.reshape(-1, 3))
             return out.reshape(out.shape[:-2] + body.shape[:-1] + (3,))
         return _points_at(self.quat_control, self.numerator_control, t, body_points)
 
@@ -224,9 +230,12 @@ def _kernel_parameters(qc: Array, wc: Array, t: ArrayLike) -> Array | None:
 
 def _frame_quantity(qc: Array, wc: Array, t: ArrayLike, quantity: str):
     """Motion.position, quaternion or pose (``quantity``) at t: the evaluation kernel where
-    it applies (:func:`_kernel_parameters`), else the jitted program."""
+    it applies (eagerly, :func:`_kernel_parameters`; traced, ``_native.traceable``), else
+    the jitted program."""
     if (kernel_t := _kernel_parameters(qc, wc, t)) is not None:
         return _native.evaluate(qc, wc, kernel_t, quantity)
+    if _native.traceable(qc, wc, t):
+        return _native.evaluate_traced(qc, wc, t, quantity)
     if quantity == "quaternion":
         return _quaternion_at(qc, t)
     return (_position_at if quantity == "position" else _pose_at)(qc, wc, t)

@@ -11,7 +11,9 @@ estimates operation for operation; they agree to rounding (tests/test_native.py)
 
 The :class:`Motion` methods ``position``, ``quaternion``, ``pose`` and ``points`` called
 eagerly on a motion on one CPU device use :func:`evaluate`, under the same conditions
-(:func:`usable`); traced, they run their jitted JAX programs (``_motion``).
+(:func:`usable`). Traced (inside the caller's ``jit`` or ``vmap``) in a process with one CPU
+device, they put the same kernel into the caller's program (:func:`evaluate_traced`), with
+the derivatives of their jitted JAX programs (``_motion``), which run everywhere else.
 """
 
 from __future__ import annotations
@@ -175,6 +177,97 @@ def evaluate(quat_control: Array, numerator_control: Array, t: Array, mode: str,
     if mode == "pose":
         return position, quaternion
     return position if mode == "position" else quaternion if mode == "quaternion" else points
+
+
+def traceable(qc: Array, wc: Array, t, body_points=None) -> bool:
+    """True where a traced evaluation (under the caller's ``jit``, ``vmap`` or ``grad``)
+    runs the kernel through :func:`evaluate_traced`: some argument is a tracer, the kernel
+    is available and not switched off (read when the caller's function is traced), the
+    control arrays are float32 or float64 with segments, and this process sees one CPU
+    device. With several (forced host devices, ``jax.distributed``) a traced operand may be
+    sharded, and XLA would gather the operands of the kernel's custom call onto every
+    device; there the jitted JAX programs run, which XLA partitions."""
+    if not any(isinstance(a, jax.core.Tracer) for a in (qc, wc, t, body_points)):
+        return False
+    if switched_off() or not available():
+        return False
+    if jnp.dtype(qc.dtype) not in _TARGETS or wc.dtype != qc.dtype or qc.shape[-3] == 0:
+        return False
+    return len(jax.devices("cpu")) == 1
+
+
+def evaluate_traced(quat_control: Array, numerator_control: Array, t: Array, mode: str,
+                    body_points: Array | None = None) -> tuple[Array, Array] | Array:
+    """:func:`evaluate` for traced code: on CPU the kernel's custom call, on any other
+    platform the jitted JAX programs (``jax.lax.platform_dependent``, decided when XLA
+    compiles). Derivatives (``jvp``, ``grad``, ``jacfwd``, ...) are those of the JAX programs
+    (a ``custom_jvp``), so they equal the traced JAX programs' to rounding; under ``vmap``
+    over the parameters alone or over the motions alone the kernel runs once on the whole
+    batch, other batchings run the JAX programs (a ``custom_vmap`` rule). ``t`` is cast to
+    the motion's dtype; ``body_points (P, 3)``."""
+    dtype = quat_control.dtype
+    body = np.zeros((0, 3), dtype) if body_points is None else jnp.asarray(body_points, dtype)
+    return _traced(mode)(quat_control, numerator_control, jnp.asarray(t, dtype), body)
+
+
+def _programs(qc, wc, t, body, mode: str):
+    """The jitted JAX programs of ``_motion``: what the kernel computes, in its layout."""
+    if mode == "position":
+        return _motion._position_at(qc, wc, t)
+    if mode == "quaternion":
+        return _motion._quaternion_at(qc, t)
+    if mode == "pose":
+        return _motion._pose_at(qc, wc, t)
+    return _motion._points_at(qc, wc, t, body)
+
+
+def _kernel_call(qc, wc, t, body, mode: str):
+    position, quaternion, points = _evaluate(qc, wc, t, body, mode)
+    if mode == "pose":
+        return position, quaternion
+    return position if mode == "position" else quaternion if mode == "quaternion" else points
+
+
+@functools.cache
+def _traced(mode: str):
+    """The traced evaluation of one mode: a custom_jvp (the JAX programs' derivatives)
+    around a custom_vmap (the batching rule below) around the platform switch."""
+
+    def on_platform(qc, wc, t, body):
+        return jax.lax.platform_dependent(qc, wc, t, body, cpu=functools.partial(_kernel_call, mode=mode),
+                                          default=functools.partial(_programs, mode=mode))
+
+    batched = jax.custom_batching.custom_vmap(on_platform)
+
+    @batched.def_vmap
+    def _rule(axis_size, in_batched, qc, wc, t, body):
+        # custom_vmap puts every batched axis first. The kernel evaluates each motion of
+        # its batch at every parameter: a batch of parameters alone lands behind the
+        # motions' own batch axes (moved to the front), a batch of motions alone is the
+        # kernel's leading batch axis. Other combinations run the JAX programs, vmapped.
+        qc_b, wc_b, t_b, body_b = in_batched
+        motions_b = qc_b or wc_b
+        if t_b and not (motions_b or body_b):
+            out = batched(qc, wc, t, body)
+            lead = qc.ndim - 3
+            return jax.tree.map(lambda a: jnp.moveaxis(a, lead, 0), out), jax.tree.map(lambda _: True, out)
+        if motions_b and not (t_b or body_b):
+            grow = lambda a, b: a if b else jnp.broadcast_to(a, (axis_size,) + a.shape)  # noqa: E731
+            out = batched(grow(qc, qc_b), grow(wc, wc_b), t, body)
+            return out, jax.tree.map(lambda _: True, out)
+        axes = tuple(0 if b else None for b in in_batched)
+        out = jax.vmap(functools.partial(_programs, mode=mode), in_axes=axes)(qc, wc, t, body)
+        return out, jax.tree.map(lambda _: True, out)
+
+    @jax.custom_jvp
+    def traced(qc, wc, t, body):
+        return batched(qc, wc, t, body)
+
+    @traced.defjvp
+    def _jvp(primals, tangents):
+        return jax.jvp(functools.partial(_programs, mode=mode), primals, tangents)
+
+    return traced
 
 
 @functools.cache

@@ -42,9 +42,9 @@ def test_bench_speed_prints_its_tables_and_writes_json_and_a_plot(tmp_path, nati
     assert [(r["dtype"], r["pairs"]) for r in rows] == [("float64", 100), ("float32", 100)]
     for r in rows:
         for key in ("build_s", "copy_s", "copy_warm_s", "checked_s", "tangents_s", "stages_s", "one_program_s",
-                    "numpy_qr_s", "scipy_build_s", "build_beside_scipy_s", "eval_s", "eval_jit_s", "eval_copy_s",
-                    "eval_copy_warm_s", "scipy_eval_s", "points_s", "points_jit_s", "scipy_points_s", "ratio_copy",
-                    "ratio_scipy_build_per_key", "ratio_scipy_eval", "ratio_eval_copy"):
+                    "numpy_qr_s", "scipy_build_s", "build_beside_scipy_s", "eval_s", "eval_jit_s", "eval_programs_s",
+                    "eval_copy_s", "eval_copy_warm_s", "scipy_eval_s", "points_s", "points_jit_s", "points_programs_s",
+                    "scipy_points_s", "ratio_copy", "ratio_scipy_build_per_key", "ratio_scipy_eval", "ratio_eval_copy"):
             assert np.isfinite(r[key]) and r[key] > 0, (r["dtype"], key, r[key])
         assert r["eval_samples"] == 200 and r["body_points"] == 8
         # the copy baseline's bytes: 2N+1 poses of 7 numbers in; per pair 2 segments of 12 + 15

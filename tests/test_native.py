@@ -3,6 +3,7 @@
 import os
 import warnings
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -319,19 +320,23 @@ def test_a_kernel_that_the_runtime_rejects_falls_back_with_a_warning(monkeypatch
 
 def _evaluations(t, body):
     """Each method the evaluation kernel serves, on (t, body), with its reference: the same
-    from the jitted JAX programs (traced, so the kernel is not used), body points as
-    v + R p̂ from the traced position and rotation (one NaN coordinate of v stays in its
-    coordinate; the traced points' matrix product spreads it over all three)."""
+    from the jitted JAX programs of ``_motion`` (called directly: traced Motion methods run
+    the kernel too), body points as v + R p̂ from the programs' position and rotation (one
+    NaN coordinate of v stays in its coordinate; the programs' matrix product spreads it
+    over all three)."""
     def ref_points(points):
         def f(m):
-            v, rot = m.position(t), m.rotation(t)
+            v, rot = _motion._position_at(m.quat_control, m.numerator_control, t), m.rotation(t)
             flat = points.reshape(-1, 3)
             out = v[..., None, :] + jnp.einsum("...ij,pj->...pi", rot, flat, precision="highest")
             return out.reshape(out.shape[:-2] + points.shape[:-1] + (3,))
         return f
 
-    cases = {"position": lambda m: m.position(t), "quaternion": lambda m: m.quaternion(t), "pose": lambda m: m.pose(t)}
-    cases = {k: (f, f) for k, f in cases.items()}
+    cases = {
+        "position": (lambda m: m.position(t), lambda m: _motion._position_at(m.quat_control, m.numerator_control, t)),
+        "quaternion": (lambda m: m.quaternion(t), lambda m: _motion._quaternion_at(m.quat_control, t)),
+        "pose": (lambda m: m.pose(t), lambda m: _motion._pose_at(m.quat_control, m.numerator_control, t)),
+    }
     for name, points in (("points", body), ("one point", body[0, 0]), ("no points", body[:, :0])):
         cases[name] = (lambda m, p=points: m.points(t, p), ref_points(points))
     return cases
@@ -341,8 +346,8 @@ def _evaluations(t, body):
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 @pytest.mark.parametrize("samples", [1, 7, 9, 2501])
 def test_the_evaluation_kernel_matches_the_jitted_programs(dtype, samples, monkeypatch):
-    """Eager position, quaternion, pose and points run the kernel; traced, the jitted JAX
-    programs. They agree to rounding everywhere: inside segments, on the knots and the
+    """Eager position, quaternion, pose and points run the kernel. It agrees with the
+    jitted JAX programs to rounding everywhere: inside segments, on the knots and the
     ends, outside [0, 2m] (extrapolated), at NaN and inf parameters (NaN rows), on motions
     with inadmissible and non-finite pairs, with packs of samples that cross motions and a
     batch split over threads (3 x 2 motions x 2501 samples)."""
@@ -368,7 +373,7 @@ def test_the_evaluation_kernel_matches_the_jitted_programs(dtype, samples, monke
             scale = np.abs(b[np.isfinite(b)]).max(initial=1.0)
             np.testing.assert_allclose(a, b, rtol=0, atol=tol * scale, equal_nan=True, err_msg=name)
     assert calls == ["position", "quaternion", "pose", "points", "points", "points"]
-    traced = np.asarray(jax.jit(lambda m: m.points(t, body))(motion))  # the traced points, where finite
+    traced = np.asarray(_motion._points_at(motion.quat_control, motion.numerator_control, t, body))  # where finite
     eager = np.asarray(motion.points(t, body))
     both = np.isfinite(traced)
     assert both.any()
@@ -378,19 +383,110 @@ def test_the_evaluation_kernel_matches_the_jitted_programs(dtype, samples, monke
     np.testing.assert_array_equal(np.asarray(quaternion), np.asarray(motion.quaternion(t)))
 
 
+def _runs_kernel(fn, *args) -> bool:
+    """Whether ``jax.jit(fn)`` on ``args`` lowers to a program that calls the evaluation kernel."""
+    fresh = lambda *a: fn(*a)  # noqa: E731 (a new function, traced anew: jit caches per function)
+    return "jaxmotion_evaluate" in jax.jit(fresh).lower(*args).as_text()
+
+
+def _agree(a, b, tol, name):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        assert x.shape == y.shape and x.dtype == y.dtype, (name, x.shape, y.shape, x.dtype, y.dtype)
+        x, y = np.asarray(x), np.asarray(y)
+        np.testing.assert_array_equal(np.isnan(x), np.isnan(y), err_msg=name)
+        scale = np.abs(y[np.isfinite(y)]).max(initial=1.0)
+        np.testing.assert_allclose(x, y, rtol=0, atol=tol * scale, equal_nan=True, err_msg=name)
+
+
 @pytest.mark.skipif(not _native.available(), reason="kernel not built")
-def test_evaluation_uses_the_kernel_only_eagerly_and_the_switch_turns_it_off(monkeypatch):
-    motion = jm.interpolate(*SmoothMotion(np.random.default_rng(6)).samples(0.2, 9)[:2])
+def test_evaluation_runs_the_kernel_eagerly_and_traced_and_the_switch_turns_it_off(monkeypatch):
+    """Eagerly the methods call ``_native.evaluate``; traced (jit, vmap over the parameters
+    or over the motions) the kernel's custom call is in the caller's program; derivatives,
+    vmap over motions and parameters together, and JAXMOTION_NATIVE=0 (read when the
+    caller's function is traced) give programs without it."""
+    rng = np.random.default_rng(6)
+    motion = jm.interpolate(*SmoothMotion(rng).samples(0.2, 9)[:2])
+    batch = jm.interpolate(*[np.stack(x) for x in zip(*[SmoothMotion(rng).samples(0.2, 9)[:2] for _ in range(2)])])
     calls = []
     original = _native.evaluate
     monkeypatch.setattr(_native, "evaluate", lambda *a: calls.append(a[3]) or original(*a))
     t = np.linspace(0.0, 8.0, 5)
     eager = motion.position(t)
     assert calls == ["position"]
-    jax.jit(lambda m: m.position(t))(motion)
-    jax.vmap(lambda s: motion.position(s))(jnp.asarray(t))
-    jax.grad(lambda s: motion.position(s).sum())(2.5)
-    assert calls == ["position"]
+    ts = jnp.asarray(np.linspace(0.0, 8.0, 10).reshape(2, 5))
+    body = jnp.ones((2, 3))
+    kernel = {
+        "jit position": (lambda m, s: m.position(s), motion),
+        "jit quaternion": (lambda m, s: m.quaternion(s), motion),
+        "jit pose": (lambda m, s: m.pose(s), batch),
+        "jit points": (lambda m, s: m.points(s, body), motion),
+        "vmap over t": (lambda m, s: jax.vmap(m.position)(s), motion),
+        "vmap over motions": (lambda m, s: jax.vmap(lambda one: one.pose(s))(m), batch),
+    }
+    programs = {
+        "grad in t": (lambda m, s: jax.grad(lambda x: m.position(x).sum())(s[0, 0]), motion),
+        "jvp in the motion": (lambda m, s: jax.jvp(lambda c: m.points(s, c), (body,), (body,)), motion),
+        "vmap over motions and t": (lambda m, s: jax.vmap(lambda one, x: one.position(x))(m, s), batch),
+    }
+    for name, (fn, m) in kernel.items():
+        assert _runs_kernel(fn, m, ts), name
+    for name, (fn, m) in programs.items():
+        assert not _runs_kernel(fn, m, ts), name
+    assert calls == ["position"]  # traced calls do not go through the eager entry
     monkeypatch.setenv("JAXMOTION_NATIVE", "0")
+    for name, (fn, m) in kernel.items():
+        assert not _runs_kernel(fn, m, ts), name
     np.testing.assert_allclose(np.asarray(motion.position(t)), np.asarray(eager), rtol=1e-13, atol=1e-13)
     assert calls == ["position"]
+
+
+@pytest.mark.skipif(not _native.available(), reason="kernel not built")
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_traced_evaluation_matches_the_programs_under_every_transformation(dtype):
+    """The kernel inside the caller's program, under jit, vmap over the parameters, over the
+    motions, over both, nested, and over body points, against the jitted JAX programs of
+    ``_motion`` on every kind of motion (inadmissible and non-finite pairs) and at knots,
+    ends, extrapolated, NaN and inf parameters; derivatives (jvp, grad, vmapped grad) are
+    the programs' own."""
+    pos, quats, _ = _every_kind()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jm.PrecisionWarning)
+        motion = jm.interpolate(pos.astype(dtype), quats.astype(dtype), throw=False)  # batch (9,)
+    qc, wc = motion.quat_control, motion.numerator_control
+    t = jnp.asarray(np.array([0.0, 1.0, 8.0, -0.7, 8.6, np.nan, np.inf, 3.5, 2.25, 7.5, 5.0, 0.3]).reshape(3, 4), dtype)
+    body = jnp.asarray(np.random.default_rng(5).normal(size=(2, 3)), dtype)
+    tol = 1e-13 if dtype == np.float64 else 2e-6
+    first, three = jax.tree.map(lambda a: a[0], motion), jax.tree.map(lambda a: a[:3], motion)
+    q0, w0 = first.quat_control, first.numerator_control
+
+    def points(a, b, s, p):  # v + R p̂ (the programs' matrix product spreads a NaN of v over x, y, z)
+        rot = _motion._rotation_at(a, s)
+        return _motion._position_at(a, b, s)[..., None, :] + jnp.einsum("...ij,pj->...pi", rot, p, precision="highest")
+
+    def with_controls(a, b):
+        return eqx.tree_at(lambda m: (m.quat_control, m.numerator_control), first, (a, b))
+
+    cases = {
+        "jit pose": (lambda: jax.jit(lambda m, s: m.pose(s))(motion, t), lambda: _motion._pose_at(qc, wc, t)),
+        "jit points": (lambda: jax.jit(lambda m, s: m.points(s, body))(motion, t),
+                       lambda: points(qc, wc, t, body)),
+        "vmap over t": (lambda: jax.vmap(first.pose)(t), lambda: jax.vmap(lambda s: _motion._pose_at(q0, w0, s))(t)),
+        "vmap over t, batch of motions": (lambda: jax.jit(jax.vmap(motion.quaternion))(t),
+                                          lambda: jax.vmap(lambda s: _motion._quaternion_at(qc, s))(t)),
+        "vmap over motions": (lambda: jax.vmap(lambda m: m.points(t, body))(motion),
+                              lambda: points(qc, wc, t, body)),
+        "vmap over motions and t": (lambda: jax.vmap(lambda m, s: m.position(s))(three, t),
+                                    lambda: jax.vmap(_motion._position_at)(qc[:3], wc[:3], t)),
+        "nested vmap": (lambda: jax.vmap(jax.vmap(first.position))(t), lambda: _motion._position_at(q0, w0, t)),
+        "vmap over body points": (lambda: jax.vmap(lambda b: first.points(t, b))(body),
+                                  lambda: jnp.moveaxis(_motion._points_at(q0, w0, t, body), -2, 0)),
+        "jvp in t": (lambda: jax.jvp(first.pose, (t,), (jnp.ones_like(t),)),
+                     lambda: jax.jvp(lambda s: _motion._pose_at(q0, w0, s), (t,), (jnp.ones_like(t),))),
+        "vmapped grad": (lambda: jax.vmap(jax.grad(lambda s: first.position(s).sum()))(t[0]),
+                         lambda: jax.vmap(jax.grad(lambda s: _motion._position_at(q0, w0, s).sum()))(t[0])),
+        "grad in the controls": (
+            lambda: jax.grad(lambda a, b: jnp.nansum(with_controls(a, b).points(t[:2], body)), argnums=(0, 1))(q0, w0),
+            lambda: jax.grad(lambda a, b: jnp.nansum(_motion._points_at(a, b, t[:2], body)), argnums=(0, 1))(q0, w0)),
+    }
+    for name, (ours, programs) in cases.items():
+        _agree(ours(), programs(), tol, name)

@@ -51,6 +51,9 @@ SCRIPT = textwrap.dedent(
     for a, b in zip(ev, ref):
         assert a.sharding.is_equivalent_to(shard, a.ndim), a.sharding
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-13, atol=1e-15)
+    # with several devices a traced operand may be sharded: the jitted JAX programs run
+    # (XLA partitions them), not the kernel, whose custom call would gather its operands
+    assert "jaxmotion_evaluate" not in jax.jit(lambda m: m.position(t)).lower(sharded).as_text()
     print("OK", len(jax.devices()))
     """
 )
