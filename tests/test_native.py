@@ -490,3 +490,24 @@ def test_traced_evaluation_matches_the_programs_under_every_transformation(dtype
     }
     for name, (ours, programs) in cases.items():
         _agree(ours(), programs(), tol, name)
+
+
+@pytest.mark.skipif(not _native.available(), reason="kernel not built")
+def test_jax_export_needs_the_switch_or_the_disabled_check(monkeypatch):
+    """A traced evaluation holds the kernel's custom call, which ``jax.export`` refuses (no
+    compatibility guarantee); traced with JAXMOTION_NATIVE=0, or exported with that check
+    disabled for the kernel's target, it exports and its call equals the eager one."""
+    from jax import export
+
+    motion = jm.interpolate(*SmoothMotion(np.random.default_rng(7)).samples(0.2, 9)[:2])
+    t = jnp.linspace(0.0, 8.0, 7)
+    expected = np.asarray(motion.position(t))
+    with pytest.raises(ValueError, match="custom calls whose targets have no compatibility guarantees"):
+        export.export(jax.jit(lambda m, s: m.position(s)))(motion, t)
+    allowed = export.export(jax.jit(lambda m, s: m.position(s)),
+                            disabled_checks=[export.DisabledSafetyCheck.custom_call("jaxmotion_evaluate_f64")])
+    np.testing.assert_allclose(np.asarray(allowed(motion, t).call(motion, t)), expected, rtol=0, atol=1e-13)
+    monkeypatch.setenv("JAXMOTION_NATIVE", "0")
+    exported = export.export(jax.jit(lambda m, s: m.position(s)))(motion, t)
+    assert "jaxmotion_evaluate" not in exported.mlir_module()
+    np.testing.assert_allclose(np.asarray(exported.call(motion, t)), expected, rtol=0, atol=1e-13)
