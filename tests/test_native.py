@@ -497,7 +497,7 @@ def test_jax_export_needs_the_switch_or_the_disabled_check(monkeypatch):
     """A traced evaluation holds the kernel's custom call, which ``jax.export`` refuses (no
     compatibility guarantee); traced with JAXMOTION_NATIVE=0, or exported with that check
     disabled for the kernel's target, it exports and its call equals the eager one."""
-    from jax import export
+    export = pytest.importorskip("jax.export", reason="jax.export needs absl on older jax (0.6.1)")
 
     motion = jm.interpolate(*SmoothMotion(np.random.default_rng(7)).samples(0.2, 9)[:2])
     t = jnp.linspace(0.0, 8.0, 7)
