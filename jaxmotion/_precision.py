@@ -1,4 +1,4 @@
-"""What accuracy a float dtype can give at a given sampling step, and the float32 warning.
+"""What accuracy a float dtype can give at a given sampling step, and the float32 warnings.
 
 The rotation step solves a system whose condition grows like h^-3 (NOTES), h the
 quaternion chord between neighbouring poses, |Q_{j+1} - Q_j| (half the rotation angle per
@@ -33,8 +33,8 @@ decisions wrong, h_q = 0.04 59% wrong; at h_q >= 0.23 none."""
 
 
 class PrecisionWarning(UserWarning):
-    """The dtype cannot deliver the pair parameters at this sampling density, or (``retime``)
-    the timestamps' steps."""
+    """The dtype cannot deliver the pair parameters at this sampling density, the steps of
+    positions this far from the origin, or (``retime``) the timestamps' steps."""
 
 
 def precision_estimate(step, dtype) -> np.ndarray:
@@ -68,6 +68,62 @@ def _float32_steps(quat: Array) -> tuple[Array, Array, Array]:
     step = jnp.where(rotating & ~jnp.isnan(step), step, jnp.inf).reshape(-1)
     worst = jnp.argmin(step)
     return jnp.sum(step < _FLOAT32_WARN_STEP), step[worst], worst
+
+
+def _position_rounding(pos: Array) -> tuple[Array, Array, Array]:
+    """(relative rounding, step, distance) per pair of ``pos (..., n, 3)``, each (..., m): a
+    pair's step is the mean of its two chords, its distance the largest |C| of its three
+    poses, and float32 rounds the steps by ``eps * distance / step`` relative (0 for pairs
+    with a NaN row, or that do not move)."""
+    eps = float(np.finfo(np.float32).eps)
+    a, b, c = pos[..., 0:-2:2, :], pos[..., 1::2, :], pos[..., 2::2, :]
+    da, db = b - a, c - b
+    step = 0.5 * (jnp.sqrt(dot(da, da)) + jnp.sqrt(dot(db, db)))
+    dist = jnp.sqrt(jnp.maximum(jnp.maximum(dot(a, a), dot(b, b)), dot(c, c)))
+    moving = (step > 0) & jnp.isfinite(step) & jnp.isfinite(dist)
+    return jnp.where(moving, eps * dist / jnp.where(moving, step, 1.0), 0.0), step, dist
+
+
+_largest_position_rounding = jax.jit(lambda pos: jnp.max(_position_rounding(pos)[0]))
+"""One fused reduction (0.4 ms at 10^5 float32 pairs; with the count and the worst pair's
+index, below, 1.2 ms), so the details are computed only where the warning is due."""
+
+
+@jax.jit
+def _float32_position_steps(pos: Array) -> tuple[Array, Array, Array, Array, Array]:
+    """(pairs that warn, the worst pair's relative rounding, its step, its distance, its
+    flat index) of ``pos (..., n, 3)`` (:func:`_position_rounding`)."""
+    rel, step, dist = (x.reshape(-1) for x in _position_rounding(pos))
+    worst = jnp.argmax(rel)
+    return jnp.sum(rel > FLOAT32_WARN_ERROR), rel[worst], step[worst], dist[worst], worst
+
+
+_FLOAT32_WARN_DISTANCE = FLOAT32_WARN_ERROR / float(np.finfo(np.float32).eps)
+"""Distance from the origin, in steps, past which float32 rounds a step by FLOAT32_WARN_ERROR (8389)."""
+
+
+def warn_float32_positions(pos: Array, stacklevel: int = 3) -> None:
+    """PrecisionWarning when float32 positions lie so far from the origin, for their steps,
+    that float32's rounding changes a pair's steps by more than FLOAT32_WARN_ERROR
+    (relative; eps·|C|/|ΔC| > 1e-3, i.e. |C| > 8400 |ΔC|): UTM or ECEF coordinates in
+    metres, say, where float32 resolves 0.5 m. ``pos (..., n, 3)`` (n odd; NaN rows and
+    pairs that do not move are not counted). The remedy is an origin near the data."""
+    pairs = pos.shape[:-2] + ((pos.shape[-2] - 1) // 2,)
+    if math.prod(pairs) == 0 or not float(_largest_position_rounding(pos)) > FLOAT32_WARN_ERROR:
+        return
+    count, rel, step, dist, worst = (np.asarray(x) for x in _float32_position_steps(pos))
+    if count:
+        worst = np.unravel_index(int(worst), pairs)
+        warnings.warn(
+            f"float32: {int(count)} of {math.prod(pairs)} pairs move too little per pose for float32 at their "
+            f"distance from the origin (worst: pair {tuple(int(i) for i in worst)}, step {float(step):.2g} at "
+            f"distance {float(dist):.2g}: rounding changes its steps by {float(rel):.1g}, relative; float32 "
+            f"delivers {FLOAT32_WARN_ERROR:g} up to a distance of {_FLOAT32_WARN_DISTANCE:.0f} steps). "
+            "Subtract an origin near the data first (positions - positions[..., :1, :], added back to "
+            "evaluated positions), or use float64; README, 'Precision'",
+            PrecisionWarning,
+            stacklevel=stacklevel,
+        )
 
 
 def warn_float32(quat: Array, stacklevel: int = 3) -> None:

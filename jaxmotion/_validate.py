@@ -9,7 +9,7 @@ from jaxtyping import Array, ArrayLike, Bool, Float
 
 from ._motion import Motion
 from ._native import switched_off
-from ._precision import warn_float32
+from ._precision import warn_float32, warn_float32_positions
 from ._quaternion import ZERO_QUATERNION_NORM, unit_quaternions
 from ._small import all_axis
 
@@ -172,6 +172,8 @@ def prepare_inputs(positions, quaternions, tangents, quat_tangents, mid_tangents
                 _check_repeats(_repeats(pos, quat), lengths)
     if is_concrete(quat) and quat.dtype == jnp.float32:
         warn_float32(quat, stacklevel=4)
+    if is_concrete(pos) and pos.dtype == jnp.float32:
+        warn_float32_positions(pos, stacklevel=4)
     return pos, quat, optional["tangents"], optional["quat_tangents"], optional["mid_tangents"]
 
 

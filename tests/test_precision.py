@@ -4,8 +4,10 @@ The documented law (jaxmotion._precision, README "Precision"): the median relati
 the pair parameters is about 65 eps h_q^-2.4, h_q = |Q_{j+1} - Q_j|. These tests measure it.
 """
 
+import re
 import warnings
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -114,6 +116,41 @@ def test_float32_warns_where_it_cannot_deliver_and_only_there():
         still = np.broadcast_to(q[:, :1], q.shape).copy()  # no rotation: the constant closed form
         jm.interpolate(p, still)
         jm.interpolate(p.astype(np.float64), jnp.asarray(_data(0.02, motions=2)[1], jnp.float64))  # float64: none
+
+
+def test_float32_positions_far_from_the_origin_warn_and_an_origin_near_the_data_does_not():
+    """Positions 1.3e5 from the origin with steps of 0.07-0.6 (median 0.32): float32 spaces
+    numbers 0.0078 apart there; the warning counts the pairs, names the worst with its step,
+    distance and eps·distance/step (the steps' relative rounding), and gives the remedy. The
+    same data less an origin near them, float64, a traced call, and a pose held still (zero
+    steps) at the same distance do not warn."""
+    p, q, _, _ = SmoothMotion(np.random.default_rng(0)).samples(0.16, 21)  # quaternion steps ~0.3: no rotation warning
+    offset = np.array([1e5, -7e4, 3e4])
+    far = (p + offset).astype(np.float32)
+    with pytest.warns(jm.PrecisionWarning, match=r"float32: (\d+) of 10 pairs move too little") as caught:
+        jm.interpolate(far, q.astype(np.float32))
+    (warning,) = [w for w in caught if "move too little" in str(w.message)]
+    assert warning.filename == __file__
+    text = str(warning.message)
+    assert "Subtract an origin near the data first (positions - positions[..., :1, :]" in text
+    pair = int(re.search(r"worst: pair \((\d+),\)", text).group(1))
+    found = re.search(r"step (\S+) at distance (\S+): rounding changes its steps by (\S+),", text)
+    step, dist, rel = (float(x) for x in found.groups())
+    poses = far[2 * pair: 2 * pair + 3].astype(np.float64)
+    np.testing.assert_allclose(step, np.linalg.norm(np.diff(poses, axis=0), axis=-1).mean(), rtol=0.05)
+    np.testing.assert_allclose(dist, np.linalg.norm(poses, axis=-1).max(), rtol=0.05)
+    np.testing.assert_allclose(rel, np.finfo(np.float32).eps * dist / step, rtol=0.1)
+    # the steps float32 gives are off by about that much
+    exact = np.linalg.norm(np.diff(p + offset, axis=0), axis=-1)
+    rounded = np.linalg.norm(np.diff(far.astype(np.float64), axis=0), axis=-1)
+    assert 0.05 * rel < np.abs(rounded / exact - 1).max() < 3 * rel
+    still = np.broadcast_to(far[:1], far.shape).copy()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        jm.interpolate((p - p[0]).astype(np.float32), q.astype(np.float32))
+        jm.interpolate(p + offset, q)  # float64
+        jax.jit(jm.interpolate)(far, q.astype(np.float32))
+        jm.interpolate(still, q.astype(np.float32))
 
 
 def test_exactly_degenerate_float32_data_keep_their_closed_forms():
