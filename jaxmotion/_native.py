@@ -248,15 +248,16 @@ def _traced(mode: str):
         qc_b, wc_b, t_b, body_b = in_batched
         motions_b = qc_b or wc_b
         if t_b and not (motions_b or body_b):
-            out = batched(qc, wc, t, body)
-            lead = qc.ndim - 3
-            return jax.tree.map(lambda a: jnp.moveaxis(a, lead, 0), out), jax.tree.map(lambda _: True, out)
-        if motions_b and not (t_b or body_b):
-            grow = lambda a, b: a if b else jnp.broadcast_to(a, (axis_size,) + a.shape)  # noqa: E731
-            out = batched(grow(qc, qc_b), grow(wc, wc_b), t, body)
-            return out, jax.tree.map(lambda _: True, out)
-        axes = tuple(0 if b else None for b in in_batched)
-        out = jax.vmap(functools.partial(_programs, mode=mode), in_axes=axes)(qc, wc, t, body)
+            lead = qc.ndim - 3  # the motions' own batch axes
+            out = jax.tree.map(lambda a: jnp.moveaxis(a, lead, 0), batched(qc, wc, t, body))
+        elif motions_b and not (t_b or body_b):
+            def stacked(a, is_batched):
+                return a if is_batched else jnp.broadcast_to(a, (axis_size,) + a.shape)
+
+            out = batched(stacked(qc, qc_b), stacked(wc, wc_b), t, body)
+        else:
+            axes = tuple(0 if b else None for b in in_batched)
+            out = jax.vmap(functools.partial(_programs, mode=mode), in_axes=axes)(qc, wc, t, body)
         return out, jax.tree.map(lambda _: True, out)
 
     @jax.custom_jvp
