@@ -6,6 +6,7 @@ A bad row is a ``ValueError`` naming the file, the line and what was expected.
 
 from __future__ import annotations
 
+import csv
 import os
 from array import array
 from collections.abc import Callable, Iterator
@@ -136,14 +137,15 @@ def read_csv(path: str | os.PathLike, *, progress: Progress | None = None) -> Po
     """Read a CSV file whose first line names its columns: ``x,y,z`` and ``qw,qx,qy,qz`` (any
     order, so scalar-first and scalar-last files both work), optionally a time column ``t``,
     ``time`` or ``timestamp`` (seconds; else times are 0, 1, 2, ...). Names are matched
-    without case and surrounding quotes; numbers may be quoted. Other columns are ignored,
-    whatever they hold (frame names, flags)."""
+    without case and surrounding quotes; numbers may be quoted, and a quoted field may hold
+    commas (``"base,link"``) and doubled quotes. Other columns are ignored, whatever they
+    hold (frame names, flags)."""
     lines = _data_lines(path, progress)
     first = next(lines, None)
     if first is None or first[0] != 1:
         raise ValueError(f"{path}:1: expected a header naming the columns, e.g. 'x,y,z,qw,qx,qy,qz'")
     header = first[1]
-    names = [_unquote(c).lower() for c in header.split(",")]
+    names = [_unquote(c).lower() for c in _csv_fields(header)]
     missing = [c for c in _SCALAR_FIRST if c not in names]
     if missing:
         hint = "; columns are separated by commas" if "," not in header and (";" in header or "\t" in header) else ""
@@ -153,7 +155,7 @@ def read_csv(path: str | os.PathLike, *, progress: Progress | None = None) -> Po
     used = [names.index(c) for c in _SCALAR_FIRST] + ([] if tcol is None else [tcol])
     rows, linenos = array("d"), array("q")
     for lineno, text in lines:
-        fields = text.split(",")
+        fields = _csv_fields(text)
         if len(fields) != len(names):
             raise ValueError(f"{path}:{lineno}: expected {len(names)} columns as in the header, got {len(fields)}")
         rows.extend(_numbers(path, lineno, [_unquote(fields[i]) for i in used], text))
@@ -161,6 +163,15 @@ def read_csv(path: str | os.PathLike, *, progress: Progress | None = None) -> Po
     # rows hold the used columns in that order: x, y, z, qw, qx, qy, qz, then the time if any
     time_col = None if tcol is None else len(_SCALAR_FIRST)
     return _poses(path, rows, len(used), linenos, time_col, [0, 1, 2], [3, 4, 5, 6])
+
+
+def _csv_fields(line: str) -> list[str]:
+    """The fields of a CSV line: split at its commas, or, where it holds a double quote, as
+    the ``csv`` module reads it (a quoted field may then hold commas, ``"base,link"``, and
+    doubled quotes)."""
+    if '"' not in line:
+        return line.split(",")
+    return next(csv.reader([line], skipinitialspace=True))
 
 
 def _unquote(field: str) -> str:

@@ -58,6 +58,17 @@ def test_csv_reader_reads_spreadsheet_and_ros_exports(tmp_path):
     f.write_text("t,x,y,z,qw,qx,qy,qz,frame\n0,1,2,3,1,0,0,zero,world\n")
     with pytest.raises(ValueError, match=r"export.csv:2: expected numbers"):  # a column it reads
         jm.read_csv(f)
+    # a quoted field may hold commas and doubled quotes, in the header and in the rows
+    f.write_text('"frame, parent",t,x,y,z,qw,qx,qy,qz,"note ""raw"""\n'
+                 '"base,link",7.25,1,2,3,1,0,0,0,"ok, ""as is"""\n'
+                 'odom, 8.25 ,4,5,6,0,1,0,0,\n')
+    poses = jm.read_csv(f)
+    np.testing.assert_array_equal(poses.times, [7.25, 8.25])
+    np.testing.assert_array_equal(poses.positions, [[1, 2, 3], [4, 5, 6]])
+    np.testing.assert_array_equal(poses.quaternions, [[1, 0, 0, 0], [0, 1, 0, 0]])
+    f.write_text('t,x,y,z,qw,qx,qy,qz,frame\n0,1,2,3,1,0,0,0,"a,b",c\n')
+    with pytest.raises(ValueError, match=r"export.csv:2: expected 9 columns as in the header, got 10"):
+        jm.read_csv(f)
 
 
 def test_tum_file_with_a_byte_order_mark(tmp_path):

@@ -12,6 +12,7 @@ equal to 1e-9). For tune also: pairs that the estimates make clearly admissible 
 
 from __future__ import annotations
 
+import csv
 import functools
 
 import jax
@@ -353,6 +354,15 @@ def _bad_q(fields) -> bool:
     return norm < 1e-6 or abs(norm - 1.0) > 1e-2
 
 
+QUOTED_PIECES = st.sampled_from(['"1,2"', '"0.5"', '" -1e3 "', '"a ""b"", c"', '"', '"x"y'])
+"""Quoted CSV fields: a comma or doubled quotes inside, a quoted number, a lone quote."""
+
+
+def _csv_split(line: str) -> list[str]:
+    """The oracle's fields of a CSV line: the standard library's reader (quotes, commas in them)."""
+    return next(csv.reader([line], skipinitialspace=True)) if line else []
+
+
 @st.composite
 def csv_files(draw):
     """CSV with a header in any column order (scalar first or last, extra columns, a time
@@ -372,7 +382,7 @@ def csv_files(draw):
         if kind == "short":
             fields = fields[:-1]
         elif kind == "junk":
-            fields[draw(st.integers(0, len(fields) - 1))] = draw(LINE_PIECES)
+            fields[draw(st.integers(0, len(fields) - 1))] = draw(LINE_PIECES | QUOTED_PIECES)
         rows.append("" if kind == "blank" else ",".join(fields))
     return ",".join(names) + "\n" + "\n".join(rows) + "\n", names
 
@@ -393,12 +403,12 @@ def test_csv_reader_gives_a_line_numbered_error_or_exactly_the_valid_rows(tmp_pa
         if lineno == 1:
             assert not set(need[:7]) <= set(names), msg
         else:  # a short row, something other than a finite number in a column it reads, a bad norm
-            fields = text.splitlines()[lineno - 1].split(",")
+            fields = _csv_split(text.splitlines()[lineno - 1])
             assert (len(fields) != len(names) or not all(_is_finite_number(fields[col[c]]) for c in need)
                     or _bad_q([None] * 4 + [fields[col[c]] for c in ("qw", "qx", "qy", "qz")])), msg
         return
     assert set(need[:7]) <= set(names)
-    rows = [ln.split(",") for ln in text.splitlines()[1:] if ln.strip() and not ln.strip().startswith("#")]
+    rows = [_csv_split(ln) for ln in text.splitlines()[1:] if ln.strip() and not ln.strip().startswith("#")]
     assert len(poses.times) == len(rows)
     for k, fields in enumerate(rows):  # text in a column it does not read ("extra") is ignored
         f = {c: float(fields[col[c]]) for c in need}
