@@ -114,8 +114,9 @@ def read_tum(path: str | os.PathLike, *, progress: Progress | None = None) -> Po
 def read_euroc(path: str | os.PathLike, *, progress: Progress | None = None) -> Poses:
     """Read EuRoC ground truth CSV: ``timestamp, p_x, p_y, p_z, q_w, q_x, q_y, q_z, ...``.
 
-    Timestamps in nanoseconds (returned in seconds), quaternions scalar first as in the file;
-    extra columns (velocities, biases) are ignored; ``#`` lines (the header) are skipped.
+    Timestamps in nanoseconds (returned in seconds: an integer count correctly rounded,
+    ``ns / 10**9`` in exact arithmetic), quaternions scalar first as in the file; extra
+    columns (velocities, biases) are ignored; ``#`` lines (the header) are skipped.
     """
     rows, linenos = array("d"), array("q")
     for lineno, text in _data_lines(path, progress):
@@ -123,10 +124,12 @@ def read_euroc(path: str | os.PathLike, *, progress: Progress | None = None) -> 
         if len(fields) < 8:
             raise ValueError(f"{path}:{lineno}: expected at least 8 comma-separated columns "
                              f"'timestamp, p_x, p_y, p_z, q_w, q_x, q_y, q_z', got {len(fields)}")
-        rows.extend(_numbers(path, lineno, fields[:8], text))
+        values = _numbers(path, lineno, fields[:8], text)
+        # seconds: float(ns) * 1e-9 rounds twice (4 in 10 epoch times came out 1 ulp off)
+        values[0] = int(fields[0]) / 1_000_000_000 if fields[0].isdigit() else values[0] * 1e-9
+        rows.extend(values)
         linenos.append(lineno)
-    poses = _poses(path, rows, 8, linenos, 0, [1, 2, 3], [4, 5, 6, 7])
-    return poses._replace(times=poses.times * 1e-9)
+    return _poses(path, rows, 8, linenos, 0, [1, 2, 3], [4, 5, 6, 7])
 
 
 _SCALAR_FIRST = ("x", "y", "z", "qw", "qx", "qy", "qz")

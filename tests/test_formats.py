@@ -1,5 +1,7 @@
 """Pose-file readers against hand-checked rows, and their error messages."""
 
+from fractions import Fraction
+
 import numpy as np
 import pytest
 
@@ -30,6 +32,20 @@ def test_euroc_reader(tmp_path):
     f.write_text("1403636579758555392,4.688319,-1.786938\n")
     with pytest.raises(ValueError, match=r"data.csv:1: expected at least 8"):
         jm.read_euroc(f)
+
+
+def test_euroc_nanoseconds_become_the_nearest_seconds(tmp_path):
+    """Integer nanoseconds are read as the float64 nearest to ns / 10^9 (exact rational
+    arithmetic as the oracle): 1403637463866551263 ns was 1 ulp (0.24 us) off when parsed as
+    a float and scaled by 1e-9, as were 4 in 10 random epoch times; a non-integer stamp is
+    scaled as before."""
+    rng = np.random.default_rng(0)
+    stamps = [1403637463866551263] + [int(x) for x in 1403636579758555392 + rng.integers(0, 10**12, 200)]
+    f = tmp_path / "data.csv"
+    f.write_text("".join(f"{ns},0,0,0,1,0,0,0\n" for ns in stamps) + "1.5e18,0,0,0,1,0,0,0\n")
+    times = jm.read_euroc(f).times
+    assert [float(t) for t in times[:-1]] == [float(Fraction(ns, 10**9)) for ns in stamps]
+    assert times[-1] == 1.5e18 * 1e-9
 
 
 @pytest.mark.parametrize("header,row", [
