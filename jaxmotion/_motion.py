@@ -139,17 +139,17 @@ class Motion(eqx.Module):
         t, body_points = _as_array(t), _as_array(body_points)
         if jnp.ndim(body_points) < 1 or jnp.shape(body_points)[-1] != 3:
             raise ValueError(f"body_points: expected shape (..., 3), got {jnp.shape(body_points)}")
-        kernel_t = None if isinstance(body_points, jax.core.Tracer) else (
-            _kernel_parameters(self.quat_control, self.numerator_control, t))
-        if kernel_t is not None:
+        qc, wc = self.quat_control, self.numerator_control
+        kernel_t = None if isinstance(body_points, jax.core.Tracer) else _kernel_parameters(qc, wc, t)
+        if kernel_t is not None:  # eagerly
             body = _cast(body_points, kernel_t.dtype)
-            out = _native.evaluate(self.quat_control, self.numerator_control, kernel_t, "points", body.reshape(-1, 3))
-            return out.reshape(out.shape[:-2] + body.shape[:-1] + (3,))
-        if _native.traceable(self.quat_control, self.numerator_control, t, body_points):
-            body = jnp.asarray(body_points, self.quat_control.dtype)
-            out = _native.evaluate_traced(self.quat_control, self.numerator_control, t, "points", body.reshape(-1, 3))
-            return out.reshape(out.shape[:-2] + body.shape[:-1] + (3,))
-        return _points_at(self.quat_control, self.numerator_control, t, body_points)
+            out = _native.evaluate(qc, wc, kernel_t, "points", body.reshape(-1, 3))
+        elif _native.traceable(qc, wc, t, body_points):
+            body = jnp.asarray(body_points, qc.dtype)
+            out = _native.evaluate_traced(qc, wc, t, "points", body.reshape(-1, 3))
+        else:
+            return _points_at(qc, wc, t, body_points)
+        return out.reshape(out.shape[:-2] + body.shape[:-1] + (3,))
 
     # --- exact rational forms -------------------------------------------------------------
     @pytree_method

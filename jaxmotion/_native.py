@@ -173,10 +173,7 @@ def evaluate(quat_control: Array, numerator_control: Array, t: Array, mode: str,
     if not _registered():
         raise RuntimeError("jaxmotion's compiled kernel is not built (see README, 'Speed')")
     body = _no_points(quat_control.dtype) if body_points is None else body_points
-    position, quaternion, points = _evaluate(quat_control, numerator_control, t, body, mode)
-    if mode == "pose":
-        return position, quaternion
-    return position if mode == "position" else quaternion if mode == "quaternion" else points
+    return _kernel_call(quat_control, numerator_control, t, body, mode)
 
 
 def traceable(qc: Array, wc: Array, t, body_points=None) -> bool:
@@ -222,6 +219,7 @@ def _programs(qc, wc, t, body, mode: str):
 
 
 def _kernel_call(qc, wc, t, body, mode: str):
+    """The kernel's outputs for ``mode``: an array, or (position, quaternion) for "pose"."""
     position, quaternion, points = _evaluate(qc, wc, t, body, mode)
     if mode == "pose":
         return position, quaternion
