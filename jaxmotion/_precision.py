@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-from ._quaternion import unit_quaternions
+from ._quaternion import normalized
 from ._small import dot
 
 ERROR_CONSTANT = 65.0
@@ -50,19 +50,25 @@ _FLOAT32_WARN_STEP = (ERROR_CONSTANT * float(np.finfo(np.float32).eps) / FLOAT32
 """The quaternion step below which a float32 pair's predicted error passes FLOAT32_WARN_ERROR (0.13)."""
 
 
+def _aligned_chord(u: Array, v: Array) -> Array:
+    """|v - f u| of unit quaternions, f = ±1 the sign that aligns v with u: the aligned chord
+    without the running sign (|s_{j+1} q_{j+1} - s_j q_j| = |q_{j+1} - f q_j|, f = s_j s_{j+1})."""
+    flip = jnp.where(dot(u, v, keepdims=True) < 0, -1.0, 1.0).astype(u.dtype)
+    d = v - flip * u
+    return jnp.sqrt(dot(d, d))
+
+
 @jax.jit
 def _float32_steps(quat: Array) -> tuple[Array, Array, Array]:
     """(pairs that warn, the smallest rotating pair step, its flat index) of ``quat (..., n,
     4)`` once normalised and sign-aligned; a pair's step is the mean of its two chords, and
     it rotates where one chord passes 64 eps (pairs with a NaN row are left out). One fused
     reduction, so that only three numbers are written: in NumPy on the aligned quaternions
-    it took 11 of the 19 ms of a 10^5-pair float32 construction."""
-    # aligned chords without the running sign: |s_{j+1} q_{j+1} - s_j q_j| = |q_{j+1} - f q_j|,
-    # f = s_j s_{j+1} the flip between them
-    unit, _, flips = unit_quaternions(quat)
-    d = unit[..., 1:, :] - flips[..., None] * unit[..., :-1, :]
-    chord = jnp.sqrt(dot(d, d))
-    a, b = chord[..., 0::2], chord[..., 1::2]
+    it took 11 of the 19 ms of a 10^5-pair float32 construction. Computed per pair, from its
+    three poses (2.0 ms at 10^5 pairs, against 3.2-6.3 ms from the chords of all neighbours,
+    whose strided halves XLA did not fuse)."""
+    first, mid, last = (normalized(q)[0] for q in (quat[..., 0:-2:2, :], quat[..., 1::2, :], quat[..., 2::2, :]))
+    a, b = _aligned_chord(first, mid), _aligned_chord(mid, last)
     step = 0.5 * (a + b)
     rotating = jnp.maximum(a, b) > 64 * float(np.finfo(np.float32).eps)
     step = jnp.where(rotating & ~jnp.isnan(step), step, jnp.inf).reshape(-1)
@@ -105,7 +111,7 @@ _FLOAT32_WARN_DISTANCE = FLOAT32_WARN_ERROR / float(np.finfo(np.float32).eps)
 def warn_float32_positions(pos: Array, stacklevel: int = 3) -> None:
     """PrecisionWarning when float32 positions lie so far from the origin, for their steps,
     that float32's rounding changes a pair's steps by more than FLOAT32_WARN_ERROR
-    (relative; eps·|C|/|ΔC| > 1e-3, i.e. |C| > 8400 |ΔC|): UTM or ECEF coordinates in
+    (relative; eps·|C|/|ΔC| > 1e-3, i.e. |C| > 8389 |ΔC|): UTM or ECEF coordinates in
     metres, say, where float32 resolves 0.5 m. ``pos (..., n, 3)`` (n odd; NaN rows and
     pairs that do not move are not counted). The remedy is an origin near the data."""
     pairs = pos.shape[:-2] + ((pos.shape[-2] - 1) // 2,)

@@ -113,16 +113,23 @@ def align_quaternions(quat: Array) -> tuple[Array, Array, Array]:
     return quat * signs[..., None], signs, norm
 
 
-def unit_quaternions(quat: Array) -> tuple[Array, Array, Array]:
-    """The first half of :func:`align_quaternions`: (unit quaternions, not yet aligned;
-    norms (…, n, 1); flips (…, n-1), -1 where Q_{j+1}·Q_j < 0, else 1), so that the aligned
-    ones are the unit ones times the running product of the flips."""
+def normalized(quat: Array) -> tuple[Array, Array]:
+    """(quat / |quat|, |quat| (…, 1)) of quaternions ``(…, 4)``, the norm taken after scaling
+    by the largest component (no overflow or underflow); NaN for norms below
+    ZERO_QUATERNION_NORM and for NaN input."""
     a = jnp.abs(quat)  # the largest component, unrolled (XLA CPU's short-axis max is slow); NaN wins
     big = jnp.maximum(jnp.maximum(a[..., :1], a[..., 1:2]), jnp.maximum(a[..., 2:3], a[..., 3:]))
     scaled = quat / jnp.where(big > 0, big, 1.0)
     norm = big * jnp.sqrt(dot(scaled, scaled, keepdims=True))
     norm = jnp.where(norm >= ZERO_QUATERNION_NORM, norm, jnp.nan)
-    unit = scaled * (big / norm)
+    return scaled * (big / norm), norm
+
+
+def unit_quaternions(quat: Array) -> tuple[Array, Array, Array]:
+    """The first half of :func:`align_quaternions`: (unit quaternions, not yet aligned;
+    norms (…, n, 1); flips (…, n-1), -1 where Q_{j+1}·Q_j < 0, else 1), so that the aligned
+    ones are the unit ones times the running product of the flips."""
+    unit, norm = normalized(quat)
     dots = dot(unit[..., 1:, :], unit[..., :-1, :])
     return unit, norm, jnp.where(dots < 0, -1.0, 1.0).astype(quat.dtype)
 
