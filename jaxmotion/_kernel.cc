@@ -771,7 +771,7 @@ void run_signs(const Job<E>& job, int64_t lo, int64_t hi) {
 // body points v + R(q) p̂. A NaN parameter gives NaN outputs (segment 0 read, as XLA's
 // saturating conversion and take(mode="clip") do).
 //   in:  quat_control (B, seg, 3, 4), numerator_control (B, seg, 5, 3), t (S) shared by the
-//        motions, body (P, 3) (points mode only)
+//        motions, or (B, S), each motion its own (t_per_motion), body (P, 3) (points mode only)
 //   out: position (B, S, 3), quaternion (B, S, 4) (each empty where not asked for), or
 //        points (B, S, P, 3)
 enum EvalMode : int64_t { kPosition = 1, kQuaternion = 2, kPose = 3, kPoints = 4 };
@@ -780,6 +780,7 @@ template <typename E>
 struct EvalJob {
   const E *qc = nullptr, *wc = nullptr, *t = nullptr, *body = nullptr;
   int64_t seg = 0, samples = 0, points = 0;
+  bool t_per_motion = false;  // t (B, S): sample i = b * S + k reads t[i], else t[k]
   E *position = nullptr, *quaternion = nullptr, *out_points = nullptr;
 };
 
@@ -803,7 +804,7 @@ JM_INLINE void run_eval_body(const EvalJob<E>& job, int64_t lo, int64_t hi) {
     P s;
     for (int l = 0; l < W; ++l) {
       if (i0 + l < hi) {
-        const E t = job.t[k];
+        const E t = job.t[job.t_per_motion ? i0 + l : k];
         E j = std::floor(t);
         j = j > last ? last : (j < E(0) ? E(0) : j);  // clip; NaN stays NaN
         const int64_t seg = j >= E(0) && j <= last ? int64_t(j) : 0;
@@ -1054,15 +1055,19 @@ ffi::Error construct_estimated(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Bu
 // intra-op threads, at least 4096 a task (256 with many body points).
 template <ffi::DataType D>
 ffi::Error evaluate(ffi::ThreadPool pool, ffi::Buffer<D> quat_control, ffi::Buffer<D> numerator_control,
-                    ffi::Buffer<D> t, ffi::Buffer<D> body, int64_t mode, Out<D> position, Out<D> quaternion,
-                    Out<D> points) {
+                    ffi::Buffer<D> t, ffi::Buffer<D> body, int64_t mode, bool t_per_motion, Out<D> position,
+                    Out<D> quaternion, Out<D> points) {
   using T = ffi::NativeType<D>;
   const auto dims = quat_control.dimensions();
   if (dims.size() < 3) return ffi::Error::InvalidArgument("quat_control: expected shape (..., seg, 3, 4)");
   EvalJob<T> job;
-  job.seg = dims[dims.size() - 3], job.samples = t.element_count(), job.points = body.element_count() / 3;
+  job.seg = dims[dims.size() - 3], job.points = body.element_count() / 3, job.t_per_motion = t_per_motion;
   if (job.seg == 0) return ffi::Error::InvalidArgument("jaxmotion evaluate: no segments");
-  const int64_t motions = quat_control.element_count() / (job.seg * 12), total = motions * job.samples;
+  const int64_t motions = quat_control.element_count() / (job.seg * 12);
+  if (t_per_motion && motions > 0 && t.element_count() % motions != 0)
+    return ffi::Error::InvalidArgument("jaxmotion evaluate: per-motion parameters not a multiple of the motions");
+  job.samples = t_per_motion ? (motions ? t.element_count() / motions : 0) : t.element_count();
+  const int64_t total = motions * job.samples;
   if (numerator_control.element_count() != motions * job.seg * 15)
     return ffi::Error::InvalidArgument("jaxmotion evaluate: inconsistent control sizes");
   const bool pos = mode & kPosition, quat = mode & kQuaternion, pts = mode == kPoints;
@@ -1093,7 +1098,8 @@ ffi::Error evaluate(ffi::ThreadPool pool, ffi::Buffer<D> quat_control, ffi::Buff
 
 // The handlers' signatures: the thread pool, then buffers and attributes in the order of
 // the functions above (construct: 6 inputs, given_mid, the 8 Motion fields; estimated: 2
-// inputs, zero_norm, the fields and 3 scratch buffers; evaluate: 4 inputs, mode, 3 outputs).
+// inputs, zero_norm, the fields and 3 scratch buffers; evaluate: 4 inputs, mode, t_per_motion,
+// 3 outputs).
 #define JM_ARGS2(D) .Arg<ffi::Buffer<D>>().Arg<ffi::Buffer<D>>()
 #define JM_RETS3(D) .Ret<ffi::Buffer<D>>().Ret<ffi::Buffer<D>>().Ret<ffi::Buffer<D>>()
 #define JM_FIELDS(D) JM_RETS3(D) JM_RETS3(D).Ret<ffi::Buffer<ffi::PRED>>().Ret<ffi::Buffer<ffi::S8>>()
@@ -1102,7 +1108,8 @@ ffi::Error evaluate(ffi::ThreadPool pool, ffi::Buffer<D> quat_control, ffi::Buff
 #define JM_BIND_ESTIMATED(D) \
   ffi::Ffi::Bind().Ctx<ffi::ThreadPool>() JM_ARGS2(D).Attr<double>("zero_norm") JM_FIELDS(D) JM_RETS3(D)
 #define JM_BIND_EVALUATE(D) \
-  ffi::Ffi::Bind().Ctx<ffi::ThreadPool>() JM_ARGS2(D) JM_ARGS2(D).Attr<int64_t>("mode") JM_RETS3(D)
+  ffi::Ffi::Bind().Ctx<ffi::ThreadPool>() JM_ARGS2(D) JM_ARGS2(D).Attr<int64_t>("mode").Attr<bool>("t_per_motion") \
+      JM_RETS3(D)
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxmotion_construct_f64, construct<ffi::F64>, JM_BIND(ffi::F64));
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxmotion_construct_f32, construct<ffi::F32>, JM_BIND(ffi::F32));

@@ -207,8 +207,14 @@ def evaluate_traced(quat_control: Array, numerator_control: Array, t: Array, mod
     return _traced(mode)(quat_control, numerator_control, jnp.asarray(t, dtype), body)
 
 
-def _programs(qc, wc, t, body, mode: str):
-    """The jitted JAX programs of ``_motion``: what the kernel computes, in its layout."""
+def _programs(qc, wc, t, body, mode: str, per_motion: bool = False):
+    """The jitted JAX programs of ``_motion``: what the kernel computes, in its layout
+    (``per_motion``: vmapped over the motions' batch axes, each with its own parameters)."""
+    if per_motion:
+        one = functools.partial(_programs, mode=mode)
+        for _ in range(qc.ndim - 3):
+            one = jax.vmap(one, in_axes=(0, 0, 0, None))
+        return one(qc, wc, t, body)
     if mode == "position":
         return _motion._position_at(qc, wc, t)
     if mode == "quaternion":
@@ -218,44 +224,57 @@ def _programs(qc, wc, t, body, mode: str):
     return _motion._points_at(qc, wc, t, body)
 
 
-def _kernel_call(qc, wc, t, body, mode: str):
+def _kernel_call(qc, wc, t, body, mode: str, per_motion: bool = False):
     """The kernel's outputs for ``mode``: an array, or (position, quaternion) for "pose"."""
-    position, quaternion, points = _evaluate(qc, wc, t, body, mode)
+    position, quaternion, points = _evaluate(qc, wc, t, body, mode, per_motion)
     if mode == "pose":
         return position, quaternion
     return position if mode == "position" else quaternion if mode == "quaternion" else points
 
 
 @functools.cache
-def _traced(mode: str):
+def _traced(mode: str, per_motion: bool = False):
     """The traced evaluation of one mode: a custom_jvp (the JAX programs' derivatives)
-    around a custom_vmap (the batching rule below) around the platform switch."""
+    around a custom_vmap (the batching rule below) around the platform switch. The
+    parameters are shared by the motions, or (``per_motion``) ``t (*b, *s)`` gives each
+    motion its own."""
 
     def on_platform(qc, wc, t, body):
-        return jax.lax.platform_dependent(qc, wc, t, body, cpu=functools.partial(_kernel_call, mode=mode),
-                                          default=functools.partial(_programs, mode=mode))
+        return jax.lax.platform_dependent(
+            qc, wc, t, body, cpu=functools.partial(_kernel_call, mode=mode, per_motion=per_motion),
+            default=functools.partial(_programs, mode=mode, per_motion=per_motion))
 
     batched = jax.custom_batching.custom_vmap(on_platform)
 
     @batched.def_vmap
     def _rule(axis_size, in_batched, qc, wc, t, body):
         # custom_vmap puts every batched axis first. The kernel evaluates each motion of
-        # its batch at every parameter: a batch of parameters alone lands behind the
-        # motions' own batch axes (moved to the front), a batch of motions alone is the
-        # kernel's leading batch axis. Other combinations run the JAX programs, vmapped.
+        # its batch at every parameter (shared), or at its own (per motion). A batch of
+        # parameters alone, shared, lands behind the motions' own batch axes (moved to the
+        # front); a batch of motions is the kernel's leading batch axis, at parameters of
+        # their own where those are batched too (or per motion already), shared ones
+        # repeated for each. Other combinations (a batch of body points; per motion, a batch
+        # of parameters alone) run the JAX programs, vmapped.
         qc_b, wc_b, t_b, body_b = in_batched
-        motions_b = qc_b or wc_b
-        if t_b and not (motions_b or body_b):
-            lead = qc.ndim - 3  # the motions' own batch axes
-            out = jax.tree.map(lambda a: jnp.moveaxis(a, lead, 0), batched(qc, wc, t, body))
-        elif motions_b and not (t_b or body_b):
-            def stacked(a, is_batched):
-                return a if is_batched else jnp.broadcast_to(a, (axis_size,) + a.shape)
 
-            out = batched(stacked(qc, qc_b), stacked(wc, wc_b), t, body)
-        else:
+        def stacked(a, is_batched):
+            return a if is_batched else jnp.broadcast_to(a, (axis_size,) + a.shape)
+
+        motions_b = qc_b or wc_b
+        lead = qc.ndim - 3 - int(qc_b)  # the motions' own batch axes
+        if body_b or not (motions_b or not per_motion):
             axes = tuple(0 if b else None for b in in_batched)
-            out = jax.vmap(functools.partial(_programs, mode=mode), in_axes=axes)(qc, wc, t, body)
+            programs = functools.partial(_programs, mode=mode, per_motion=per_motion)
+            out = jax.vmap(programs, in_axes=axes)(qc, wc, t, body)
+        elif not motions_b:  # shared parameters, batched
+            out = jax.tree.map(lambda a: jnp.moveaxis(a, lead, 0), batched(qc, wc, t, body))
+        elif not (t_b or per_motion):  # a batch of motions at shared parameters
+            out = batched(stacked(qc, qc_b), stacked(wc, wc_b), t, body)
+        else:  # a batch of motions, each at parameters of its own
+            qc, wc = stacked(qc, qc_b), stacked(wc, wc_b)
+            if not per_motion:  # t (B, *s): repeat each row for the motions' own batch axes
+                t = jnp.broadcast_to(jnp.expand_dims(t, tuple(range(1, 1 + lead))), qc.shape[:-3] + t.shape[1:])
+            out = _traced(mode, True)(qc, wc, stacked(t, t_b), body)
         return out, jax.tree.map(lambda _: True, out)
 
     @jax.custom_jvp
@@ -264,7 +283,7 @@ def _traced(mode: str):
 
     @traced.defjvp
     def _jvp(primals, tangents):
-        return jax.jvp(functools.partial(_programs, mode=mode), primals, tangents)
+        return jax.jvp(functools.partial(_programs, mode=mode, per_motion=per_motion), primals, tangents)
 
     return traced
 
@@ -274,9 +293,13 @@ def _no_points(dtype) -> Array:
     return jnp.zeros((0, 3), dtype)
 
 
-@functools.partial(jax.jit, static_argnames="mode")
-def _evaluate(qc, wc, t, body, mode) -> tuple:
-    lead, dtype = qc.shape[:-3] + t.shape, qc.dtype
+@functools.partial(jax.jit, static_argnames=("mode", "per_motion"))
+def _evaluate(qc, wc, t, body, mode, per_motion=False) -> tuple:
+    """The kernel's three outputs. ``t`` is shared by the motions (every motion at every
+    parameter: ``(*b, *t.shape, ...)``), or, ``per_motion``, ``(*b, *s)``: motion i at its
+    own parameters ``t[i]``, ``(*b, *s, ...)``."""
+    batch, dtype = qc.shape[:-3], qc.dtype
+    lead = batch + (t.shape[len(batch):] if per_motion else t.shape)
     code = _MODES[mode]
     sizes = (3 if code & 1 else 0, 4 if code & 2 else 0)
     shapes = (
@@ -284,4 +307,4 @@ def _evaluate(qc, wc, t, body, mode) -> tuple:
         jax.ShapeDtypeStruct(lead + (body.shape[0], 3) if mode == "points" else (0,), dtype),
     )
     call = jax.ffi.ffi_call(_TARGETS_EVALUATE[jnp.dtype(dtype)][0], shapes)
-    return call(qc, wc, t.reshape(-1), body, mode=np.int64(code))
+    return call(qc, wc, t.reshape(-1), body, mode=np.int64(code), t_per_motion=per_motion)

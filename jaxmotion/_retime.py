@@ -40,7 +40,17 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float
 
-from ._motion import Motion, _angular_velocity, _as_array, _knot_pieces, _velocity, pytree_method
+from ._motion import (
+    Motion,
+    _angular_velocity,
+    _as_array,
+    _knot_pieces,
+    _pose_at,
+    _position_at,
+    _quaternion_at,
+    _velocity,
+    pytree_method,
+)
 from ._precision import PrecisionWarning
 from ._status import PairStatus
 from ._validate import as_float_array, check_motion, first_hit, host_blocks, is_concrete
@@ -349,11 +359,22 @@ def _retime(motion: Motion, times: Array) -> TimedMotion:
     return TimedMotion(motion=_retimed_controls(motion, ell), times=times, log_speed=ell, c1=ok)
 
 
+_PROGRAMS = {
+    "position": lambda m, t: _position_at(m.quat_control, m.numerator_control, t),
+    "quaternion": lambda m, t: _quaternion_at(m.quat_control, t),
+    "pose": lambda m, t: _pose_at(m.quat_control, m.numerator_control, t),
+}
+"""The JAX programs of the Motion methods that also have the compiled kernel: the times'
+search fuses with them, while the kernel's custom call would take its parameters from
+memory (at 10^6 times on one motion of 2000 segments, pose: 48 ms as a JAX program, 58
+ms with the kernel; `/tmp` script, 2026-12-20)."""
+
+
 @functools.partial(jax.jit, static_argnames="quantity")
 def _evaluate(timed: TimedMotion, tau: Array, quantity: str) -> Array:
     """TimedMotion.<quantity>(tau), one program per quantity and shape."""
     t, h, _ = timed._local(tau)
-    out = timed._per_batch(getattr(Motion, quantity), t)
+    out = timed._per_batch(_PROGRAMS.get(quantity, getattr(Motion, quantity)), t)
     return out / h[..., None] if quantity in ("velocity", "angular_velocity") else out
 
 

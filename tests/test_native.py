@@ -400,10 +400,11 @@ def _agree(a, b, tol, name):
 
 @pytest.mark.skipif(not _native.available(), reason="kernel not built")
 def test_evaluation_runs_the_kernel_eagerly_and_traced_and_the_switch_turns_it_off(monkeypatch):
-    """Eagerly the methods call ``_native.evaluate``; traced (jit, vmap over the parameters
-    or over the motions) the kernel's custom call is in the caller's program; derivatives,
-    vmap over motions and parameters together, and JAXMOTION_NATIVE=0 (read when the
-    caller's function is traced) give programs without it."""
+    """Eagerly the methods call ``_native.evaluate``; traced (jit, vmap over the parameters,
+    over the motions, over both) the kernel's custom call is in the caller's program;
+    derivatives, vmap over body points, a batch of parameters alone around motions at
+    parameters of their own, and JAXMOTION_NATIVE=0 (read when the caller's function is
+    traced) give programs without it."""
     rng = np.random.default_rng(6)
     motion = jm.interpolate(*SmoothMotion(rng).samples(0.2, 9)[:2])
     batch = jm.interpolate(*[np.stack(x) for x in zip(*[SmoothMotion(rng).samples(0.2, 9)[:2] for _ in range(2)])])
@@ -422,11 +423,14 @@ def test_evaluation_runs_the_kernel_eagerly_and_traced_and_the_switch_turns_it_o
         "jit points": (lambda m, s: m.points(s, body), motion),
         "vmap over t": (lambda m, s: jax.vmap(m.position)(s), motion),
         "vmap over motions": (lambda m, s: jax.vmap(lambda one: one.pose(s))(m), batch),
+        "vmap over motions and t": (lambda m, s: jax.vmap(lambda one, x: one.position(x))(m, s), batch),
     }
     programs = {
         "grad in t": (lambda m, s: jax.grad(lambda x: m.position(x).sum())(s[0, 0]), motion),
         "jvp in the motion": (lambda m, s: jax.jvp(lambda c: m.points(s, c), (body,), (body,)), motion),
-        "vmap over motions and t": (lambda m, s: jax.vmap(lambda one, x: one.position(x))(m, s), batch),
+        "vmap over body points": (lambda m, s: jax.vmap(lambda c: m.points(s, c))(body), motion),
+        "per motion, then over t alone": (  # the controls would have to be repeated for each t
+            lambda m, s: jax.vmap(lambda x: jax.vmap(lambda one, y: one.position(y))(m, x))(jnp.stack([s, s])), batch),
     }
     for name, (fn, m) in kernel.items():
         assert _runs_kernel(fn, m, ts), name
@@ -444,7 +448,8 @@ def test_evaluation_runs_the_kernel_eagerly_and_traced_and_the_switch_turns_it_o
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 def test_traced_evaluation_matches_the_programs_under_every_transformation(dtype):
     """The kernel inside the caller's program, under jit, vmap over the parameters, over the
-    motions, over both, nested, and over body points, against the jitted JAX programs of
+    motions, over both (shared parameters within, or each motion its own), nested, in either
+    order, and over body points, against the jitted JAX programs of
     ``_motion`` on every kind of motion (inadmissible and non-finite pairs) and at knots,
     ends, extrapolated, NaN and inf parameters; derivatives (jvp, grad, vmapped grad) are
     the programs' own."""
@@ -457,6 +462,10 @@ def test_traced_evaluation_matches_the_programs_under_every_transformation(dtype
     body = jnp.asarray(np.random.default_rng(5).normal(size=(2, 3)), dtype)
     tol = 1e-13 if dtype == np.float64 else 2e-6
     first, three = jax.tree.map(lambda a: a[0], motion), jax.tree.map(lambda a: a[:3], motion)
+    nine = jax.tree.map(lambda a: a.reshape((3, 3) + a.shape[1:]), motion)  # batch (3, 3)
+    qc9, wc9 = nine.quat_control, nine.numerator_control
+    per_motion = jnp.asarray(np.random.default_rng(6).uniform(-0.5, 8.5, (3, 3, 4)), dtype).at[0, 1, 2].set(np.nan)
+    many = jnp.asarray(np.random.default_rng(7).uniform(-0.5, 8.5, (3, 3, 2501)), dtype)
     q0, w0 = first.quat_control, first.numerator_control
 
     def points(a, b, s, p):  # v + R p̂ (the programs' matrix product spreads a NaN of v over x, y, z)
@@ -478,6 +487,17 @@ def test_traced_evaluation_matches_the_programs_under_every_transformation(dtype
         "vmap over motions and t": (lambda: jax.vmap(lambda m, s: m.position(s))(three, t),
                                     lambda: jax.vmap(_motion._position_at)(qc[:3], wc[:3], t)),
         "nested vmap": (lambda: jax.vmap(jax.vmap(first.position))(t), lambda: _motion._position_at(q0, w0, t)),
+        "nested vmap over motions and t": (  # as TimedMotion evaluates a batch: each motion its own times
+            lambda: jax.vmap(jax.vmap(lambda m, s: m.pose(s)))(nine, per_motion),
+            lambda: jax.vmap(jax.vmap(lambda a, b, s: _motion._pose_at(a, b, s)))(qc9, wc9, per_motion)),
+        "the same, 2501 parameters a motion (packs across motions, tasks over threads)": (
+            lambda: jax.jit(jax.vmap(jax.vmap(lambda m, s: m.position(s))))(nine, many),
+            lambda: jax.vmap(jax.vmap(lambda a, b, s: _motion._position_at(a, b, s)))(qc9, wc9, many)),
+        "t outside, motions inside": (lambda: jax.vmap(lambda s: jax.vmap(lambda m: m.quaternion(s))(motion))(t),
+                                      lambda: jax.vmap(lambda s: _motion._quaternion_at(qc, s))(t)),
+        "vmap over motions, t shared within": (
+            lambda: jax.vmap(lambda m, s: m.points(s, body))(nine, t[:, :3]),
+            lambda: jax.vmap(lambda a, b, s: points(a, b, s, body))(qc9, wc9, t[:, :3])),
         "vmap over body points": (lambda: jax.vmap(lambda b: first.points(t, b))(body),
                                   lambda: jnp.moveaxis(_motion._points_at(q0, w0, t, body), -2, 0)),
         "jvp in t": (lambda: jax.jvp(first.pose, (t,), (jnp.ones_like(t),)),
