@@ -140,8 +140,7 @@ class Motion(eqx.Module):
         if jnp.ndim(body_points) < 1 or jnp.shape(body_points)[-1] != 3:
             raise ValueError(f"body_points: expected shape (..., 3), got {jnp.shape(body_points)}")
         qc, wc = self.quat_control, self.numerator_control
-        kernel_t = None if isinstance(body_points, jax.core.Tracer) else _kernel_parameters(qc, wc, t)
-        if kernel_t is not None:  # eagerly
+        if (kernel_t := _kernel_parameters(qc, wc, t, body_points)) is not None:  # eagerly
             body = _cast(body_points, kernel_t.dtype)
             out = _native.evaluate(qc, wc, kernel_t, "points", body.reshape(-1, 3))
         elif _native.traceable(qc, wc, t, body_points):
@@ -216,10 +215,10 @@ def _as_array(x: ArrayLike) -> Array | np.ndarray:
     return x if isinstance(x, (jax.Array, np.ndarray, numbers.Number)) else np.asarray(x)
 
 
-def _kernel_parameters(qc: Array, wc: Array, t: ArrayLike) -> Array | None:
+def _kernel_parameters(qc: Array, wc: Array, t: ArrayLike, body_points: ArrayLike | None = None) -> Array | None:
     """``t`` as an array of the motion's dtype where the evaluation kernel applies (called
-    eagerly, the control arrays and ``t`` on one CPU device), else None."""
-    if isinstance(t, jax.core.Tracer) or qc.shape[-3] == 0:
+    eagerly: the control arrays and ``t`` on one CPU device, no traced body points), else None."""
+    if isinstance(t, jax.core.Tracer) or isinstance(body_points, jax.core.Tracer) or qc.shape[-3] == 0:
         return None
     if isinstance(t, (np.ndarray, numbers.Number)):  # host data: the jitted call puts it beside qc
         return _cast(t, qc.dtype) if _native.usable(qc, wc) else None
@@ -236,6 +235,11 @@ def _frame_quantity(qc: Array, wc: Array, t: ArrayLike, quantity: str):
         return _native.evaluate(qc, wc, kernel_t, quantity)
     if _native.traceable(qc, wc, t):
         return _native.evaluate_traced(qc, wc, t, quantity)
+    return _frame_program(qc, wc, t, quantity)
+
+
+def _frame_program(qc: Array, wc: Array, t: ArrayLike, quantity: str):
+    """The jitted JAX program of Motion.position, quaternion or pose (``quantity``) at t."""
     if quantity == "quaternion":
         return _quaternion_at(qc, t)
     return (_position_at if quantity == "position" else _pose_at)(qc, wc, t)

@@ -199,9 +199,9 @@ def evaluate_traced(quat_control: Array, numerator_control: Array, t: Array, mod
     platform the jitted JAX programs (``jax.lax.platform_dependent``, decided when XLA
     compiles). Derivatives (``jvp``, ``grad``, ``jacfwd``, ...) are those of the JAX programs
     (a ``custom_jvp``), so they equal the traced JAX programs' to rounding; under ``vmap``
-    over the parameters alone or over the motions alone the kernel runs once on the whole
-    batch, other batchings run the JAX programs (a ``custom_vmap`` rule). ``t`` is cast to
-    the motion's dtype; ``body_points (P, 3)``."""
+    over the parameters, over the motions, or over both (each motion at its own) the kernel
+    runs once on the whole batch, a vmap over body points runs the JAX programs (a
+    ``custom_vmap`` rule). ``t`` is cast to the motion's dtype; ``body_points (P, 3)``."""
     dtype = quat_control.dtype
     body = np.zeros((0, 3), dtype) if body_points is None else jnp.asarray(body_points, dtype)
     return _traced(mode)(quat_control, numerator_control, jnp.asarray(t, dtype), body)
@@ -215,13 +215,9 @@ def _programs(qc, wc, t, body, mode: str, per_motion: bool = False):
         for _ in range(qc.ndim - 3):
             one = jax.vmap(one, in_axes=(0, 0, 0, None))
         return one(qc, wc, t, body)
-    if mode == "position":
-        return _motion._position_at(qc, wc, t)
-    if mode == "quaternion":
-        return _motion._quaternion_at(qc, t)
-    if mode == "pose":
-        return _motion._pose_at(qc, wc, t)
-    return _motion._points_at(qc, wc, t, body)
+    if mode == "points":
+        return _motion._points_at(qc, wc, t, body)
+    return _motion._frame_program(qc, wc, t, mode)
 
 
 def _kernel_call(qc, wc, t, body, mode: str, per_motion: bool = False):
@@ -262,7 +258,7 @@ def _traced(mode: str, per_motion: bool = False):
 
         motions_b = qc_b or wc_b
         lead = qc.ndim - 3 - int(qc_b)  # the motions' own batch axes
-        if body_b or not (motions_b or not per_motion):
+        if body_b or (per_motion and not motions_b):
             axes = tuple(0 if b else None for b in in_batched)
             programs = functools.partial(_programs, mode=mode, per_motion=per_motion)
             out = jax.vmap(programs, in_axes=axes)(qc, wc, t, body)

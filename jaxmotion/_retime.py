@@ -44,10 +44,8 @@ from ._motion import (
     Motion,
     _angular_velocity,
     _as_array,
+    _frame_program,
     _knot_pieces,
-    _pose_at,
-    _position_at,
-    _quaternion_at,
     _velocity,
     pytree_method,
 )
@@ -359,22 +357,18 @@ def _retime(motion: Motion, times: Array) -> TimedMotion:
     return TimedMotion(motion=_retimed_controls(motion, ell), times=times, log_speed=ell, c1=ok)
 
 
-_PROGRAMS = {
-    "position": lambda m, t: _position_at(m.quat_control, m.numerator_control, t),
-    "quaternion": lambda m, t: _quaternion_at(m.quat_control, t),
-    "pose": lambda m, t: _pose_at(m.quat_control, m.numerator_control, t),
-}
-"""The JAX programs of the Motion methods that also have the compiled kernel: the times'
-search fuses with them, while the kernel's custom call would take its parameters from
-memory (at 10^6 times on one motion of 2000 segments, pose: 48 ms as a JAX program, 58
-ms with the kernel; `/tmp` script, 2026-12-20)."""
-
-
 @functools.partial(jax.jit, static_argnames="quantity")
 def _evaluate(timed: TimedMotion, tau: Array, quantity: str) -> Array:
-    """TimedMotion.<quantity>(tau), one program per quantity and shape."""
+    """TimedMotion.<quantity>(tau), one program per quantity and shape. Position,
+    quaternion and pose run their JAX programs, not the compiled kernel: the times' search
+    fuses with them, while the kernel's custom call would take its parameters from memory
+    (at 10^6 times on one motion of 2000 segments, pose: 48 ms as a JAX program, 58 ms with
+    the kernel; `/tmp` script, 2026-12-20)."""
     t, h, _ = timed._local(tau)
-    out = timed._per_batch(_PROGRAMS.get(quantity, getattr(Motion, quantity)), t)
+    def program(m: Motion, x: Array):
+        return _frame_program(m.quat_control, m.numerator_control, x, quantity)
+
+    out = timed._per_batch(program if quantity in ("position", "quaternion", "pose") else getattr(Motion, quantity), t)
     return out / h[..., None] if quantity in ("velocity", "angular_velocity") else out
 
 
