@@ -318,6 +318,17 @@ def test_a_kernel_that_the_runtime_rejects_falls_back_with_a_warning(monkeypatch
     assert _native.available()
 
 
+def _agree(a, b, tol, name):
+    """Leaf by leaf: the same shape and dtype, NaN in the same places, and equal within
+    ``tol`` times the largest finite value of ``b``."""
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        assert x.shape == y.shape and x.dtype == y.dtype, (name, x.shape, y.shape, x.dtype, y.dtype)
+        x, y = np.asarray(x), np.asarray(y)
+        np.testing.assert_array_equal(np.isnan(x), np.isnan(y), err_msg=name)
+        scale = np.abs(y[np.isfinite(y)]).max(initial=1.0)
+        np.testing.assert_allclose(x, y, rtol=0, atol=tol * scale, equal_nan=True, err_msg=name)
+
+
 def _evaluations(t, body):
     """Each method the evaluation kernel serves, on (t, body), with its reference: the same
     from the jitted JAX programs of ``_motion`` (called directly: traced Motion methods run
@@ -364,14 +375,9 @@ def test_the_evaluation_kernel_matches_the_jitted_programs(dtype, samples, monke
     monkeypatch.setattr(_native, "evaluate", lambda *a: calls.append(a[3]) or original(*a))
     tol = 1e-13 if dtype == np.float64 else 2e-6
     for name, (method, reference) in _evaluations(t, body).items():
-        eager = jax.tree.leaves(method(motion))
-        expected = jax.tree.leaves(jax.jit(reference)(motion))
-        for a, b in zip(eager, expected, strict=True):
-            assert a.shape == b.shape and a.dtype == b.dtype == dtype, name
-            a, b = np.asarray(a), np.asarray(b)
-            np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=name)
-            scale = np.abs(b[np.isfinite(b)]).max(initial=1.0)
-            np.testing.assert_allclose(a, b, rtol=0, atol=tol * scale, equal_nan=True, err_msg=name)
+        eager = method(motion)
+        assert all(x.dtype == dtype for x in jax.tree.leaves(eager)), name
+        _agree(eager, jax.jit(reference)(motion), tol, name)
     assert calls == ["position", "quaternion", "pose", "points", "points", "points"]
     traced = np.asarray(_motion._points_at(motion.quat_control, motion.numerator_control, t, body))  # where finite
     eager = np.asarray(motion.points(t, body))
@@ -387,15 +393,6 @@ def _runs_kernel(fn, *args) -> bool:
     """Whether ``jax.jit(fn)`` on ``args`` lowers to a program that calls the evaluation kernel."""
     fresh = lambda *a: fn(*a)  # noqa: E731 (a new function, traced anew: jit caches per function)
     return "jaxmotion_evaluate" in jax.jit(fresh).lower(*args).as_text()
-
-
-def _agree(a, b, tol, name):
-    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
-        assert x.shape == y.shape and x.dtype == y.dtype, (name, x.shape, y.shape, x.dtype, y.dtype)
-        x, y = np.asarray(x), np.asarray(y)
-        np.testing.assert_array_equal(np.isnan(x), np.isnan(y), err_msg=name)
-        scale = np.abs(y[np.isfinite(y)]).max(initial=1.0)
-        np.testing.assert_allclose(x, y, rtol=0, atol=tol * scale, equal_nan=True, err_msg=name)
 
 
 @pytest.mark.skipif(not _native.available(), reason="kernel not built")
