@@ -31,18 +31,42 @@ def _quad_product(a: Array, b: Array, op) -> Array:
 
 
 class pytree_method:
-    """A method whose bound form is a :class:`jax.tree_util.Partial` of the function and the
-    module: a callable pytree over the module's arrays, as equinox's own ``BoundMethod``
-    (so ``jax.jit(lambda f, t: f(t))(motion.position, t)`` and ``eqx.filter_jit`` work), but
-    built in ~1.5 us instead of ~30-45 us, which was a third of a small eager evaluation
-    (``pose`` at 2000 parameters: 137 us)."""
+    """A method whose bound form (:class:`BoundMethod`) is a callable pytree over the
+    module's arrays, as equinox's own ``BoundMethod`` (so
+    ``jax.jit(lambda f, t: f(t))(motion.position, t)`` and ``eqx.filter_jit`` work), but
+    built in ~0.5 us instead of ~30-45 us, which was a third of a small eager evaluation
+    (``pose`` at 2000 parameters: 137 us; a ``jax.tree_util.Partial`` took ~2 us)."""
 
     def __init__(self, fn):
         self.fn = fn
         functools.update_wrapper(self, fn)
 
     def __get__(self, obj, objtype=None):
-        return self.fn if obj is None else jax.tree_util.Partial(self.fn, obj)
+        return self.fn if obj is None else BoundMethod(self.fn, obj)
+
+
+class BoundMethod:
+    """``obj.method`` of a :class:`pytree_method`: calls ``__func__(__self__, ...)``; a
+    pytree whose child is the module and whose static part is the function."""
+
+    __slots__ = ("__func__", "__self__")
+
+    def __init__(self, func, obj):
+        self.__func__, self.__self__ = func, obj
+
+    def __call__(self, *args, **kwargs):
+        return self.__func__(self.__self__, *args, **kwargs)
+
+    @property
+    def __doc__(self):
+        return self.__func__.__doc__
+
+    def __repr__(self) -> str:
+        return f"<bound method {self.__func__.__qualname__} of {type(self.__self__).__name__}>"
+
+
+jax.tree_util.register_pytree_node(BoundMethod, lambda b: ((b.__self__,), b.__func__),
+                                   lambda func, children: BoundMethod(func, *children))
 
 
 class Motion(eqx.Module):
@@ -94,7 +118,8 @@ class Motion(eqx.Module):
     # 101 parameters on 8 segments: 4.4 ms, against 0.19 ms now). Under an outer jit, vmap
     # or grad the program is traced into the caller's. Called eagerly on a motion on one
     # CPU device, position, quaternion, pose and points run the compiled kernel instead
-    # (jaxmotion._native.evaluate: one pass, the same formulas, equal to rounding); traced
+    # (jaxmotion._native.evaluate: one jitted call of it, the same formulas, equal to
+    # rounding); traced
     # in a process with one CPU device, its custom call goes into the caller's program
     # (_native.evaluate_traced), with the derivatives of the jitted programs.
     @pytree_method
@@ -140,15 +165,14 @@ class Motion(eqx.Module):
         if jnp.ndim(body_points) < 1 or jnp.shape(body_points)[-1] != 3:
             raise ValueError(f"body_points: expected shape (..., 3), got {jnp.shape(body_points)}")
         qc, wc = self.quat_control, self.numerator_control
-        if (kernel_t := _kernel_parameters(qc, wc, t, body_points)) is not None:  # eagerly
-            body = _cast(body_points, kernel_t.dtype)
-            out = _native.evaluate(qc, wc, kernel_t, "points", body.reshape(-1, 3))
+        if not _traced(qc, wc, t, body_points):
+            if _native.eager_kernel(qc, wc, t, body_points):
+                return _native.evaluate(qc, wc, t, "points", body_points)
         elif _native.traceable(qc, wc, t, body_points):
             body = jnp.asarray(body_points, qc.dtype)
             out = _native.evaluate_traced(qc, wc, t, "points", body.reshape(-1, 3))
-        else:
-            return _points_at(qc, wc, t, body_points)
-        return out.reshape(out.shape[:-2] + body.shape[:-1] + (3,))
+            return out.reshape(out.shape[:-2] + body.shape[:-1] + (3,))
+        return _points_at(qc, wc, t, body_points)
 
     # --- exact rational forms -------------------------------------------------------------
     @pytree_method
@@ -215,25 +239,22 @@ def _as_array(x: ArrayLike) -> Array | np.ndarray:
     return x if isinstance(x, (jax.Array, np.ndarray, numbers.Number)) else np.asarray(x)
 
 
-def _kernel_parameters(qc: Array, wc: Array, t: ArrayLike, body_points: ArrayLike | None = None) -> Array | None:
-    """``t`` as an array of the motion's dtype where the evaluation kernel applies (called
-    eagerly: the control arrays and ``t`` on one CPU device, no traced body points), else None."""
-    if isinstance(t, jax.core.Tracer) or isinstance(body_points, jax.core.Tracer) or qc.shape[-3] == 0:
-        return None
-    if isinstance(t, (np.ndarray, numbers.Number)):  # host data: the jitted call puts it beside qc
-        return _cast(t, qc.dtype) if _native.usable(qc, wc) else None
-    if not (isinstance(t, jax.Array) and t.dtype == qc.dtype):
-        t = jnp.asarray(t, dtype=qc.dtype)
-    return t if _native.usable(qc, wc, t) else None
+def _traced(*args) -> bool:
+    """Whether an argument is a tracer (the call is inside the caller's jit, vmap or grad)."""
+    for a in args:  # a loop: any() of a generator costs ~2 us more a call
+        if isinstance(a, jax.core.Tracer):
+            return True
+    return False
 
 
 def _frame_quantity(qc: Array, wc: Array, t: ArrayLike, quantity: str):
     """Motion.position, quaternion or pose (``quantity``) at t: the evaluation kernel where
-    it applies (eagerly, :func:`_kernel_parameters`; traced, ``_native.traceable``), else
-    the jitted program."""
-    if (kernel_t := _kernel_parameters(qc, wc, t)) is not None:
-        return _native.evaluate(qc, wc, kernel_t, quantity)
-    if _native.traceable(qc, wc, t):
+    it applies (eagerly, ``_native.eager_kernel``; traced, ``_native.traceable``), else the
+    jitted program."""
+    if not _traced(qc, wc, t):
+        if _native.eager_kernel(qc, wc, t):
+            return _native.evaluate(qc, wc, t, quantity)
+    elif _native.traceable(qc, wc, t):
         return _native.evaluate_traced(qc, wc, t, quantity)
     return _frame_program(qc, wc, t, quantity)
 
@@ -243,11 +264,6 @@ def _frame_program(qc: Array, wc: Array, t: ArrayLike, quantity: str):
     if quantity == "quaternion":
         return _quaternion_at(qc, t)
     return (_position_at if quantity == "position" else _pose_at)(qc, wc, t)
-
-
-def _cast(x: Array | np.ndarray, dtype) -> Array | np.ndarray:
-    """``x`` in ``dtype``, a NumPy array where it is host data (no device transfer here)."""
-    return np.asarray(x, dtype=dtype) if isinstance(x, (np.ndarray, numbers.Number)) else jnp.asarray(x, dtype=dtype)
 
 
 def _locate(qc: Array, t: Array) -> tuple[Array, Array]:

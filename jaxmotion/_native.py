@@ -23,9 +23,10 @@ import os
 import warnings
 
 import jax
+import jax.extend.backend
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array
+from jaxtyping import Array, ArrayLike
 
 from . import _motion  # Motion; _motion calls evaluate here (each uses the other at call time only)
 from ._quaternion import ZERO_QUATERNION_NORM
@@ -70,7 +71,7 @@ def _registered() -> bool:
             jax.device_put(jnp.zeros(shape), cpu) for shape in ((3, 3), (3, 4), (2, 3), (2, 4), (1, 3), (1, 4)))
         jax.block_until_ready(_construct(pos, quat, t_even, u_even, None, t_est, u_est))
         motion = _construct_estimated(pos, quat + 1.0)
-        jax.block_until_ready(_evaluate(motion[0], motion[1], jnp.zeros(1), jnp.zeros((1, 3)), "points"))
+        jax.block_until_ready(_eager_evaluation("points")(motion[0], motion[1], jnp.zeros(1), jnp.zeros((1, 3))))
     except Exception as err:  # any failure means: do not use the kernel
         warnings.warn(f"jaxmotion: the compiled CPU kernel could not be used ({type(err).__name__}: {err}); "
                       "interpolate runs its pure-JAX stages and Motion its jitted evaluation instead",
@@ -96,14 +97,36 @@ def usable(*arrays: Array | None) -> bool:
     one CPU device."""
     if switched_off() or not available():
         return False
-    present = [a for a in arrays if a is not None]
-    devices = set()
-    for a in present:
+    dtype = None
+    for a in arrays:
+        if a is None:
+            continue
         if isinstance(a, jax.core.Tracer) or not isinstance(a, jax.Array):
             return False
-        if a.dtype not in _TARGETS or a.dtype != present[0].dtype:
+        if dtype is None:
+            dtype = a.dtype
+            if dtype not in _TARGETS:
+                return False
+        elif a.dtype != dtype:
             return False
-        devices |= a.sharding.device_set
+    if dtype is None:
+        return False
+    return _only_one_cpu_device() or _on_one_cpu_device(arrays)
+
+
+@functools.cache
+def _only_one_cpu_device() -> bool:
+    """The process has one device, a CPU (no other backend): every array lives there, and
+    :func:`usable` and :func:`eager_kernel` need not ask the arrays (~1-2 us each). Asked
+    once, after the backends are up (both callers hold an array)."""
+    return list(jax.extend.backend.backends()) == ["cpu"] and len(jax.devices("cpu")) == 1
+
+
+def _on_one_cpu_device(arrays) -> bool:
+    devices = set()
+    for a in arrays:
+        if a is not None:
+            devices |= a.sharding.device_set
     return len(devices) == 1 and next(iter(devices)).platform == "cpu"
 
 
@@ -164,16 +187,28 @@ def _construct(pos, quat, t_even, u_even, t_mid, t_mid_estimate, u_mid_estimate)
     return call(pos, quat, t_even, u_even, mid, u_mid, given_mid=given)
 
 
-def evaluate(quat_control: Array, numerator_control: Array, t: Array, mode: str,
-             body_points: Array | None = None) -> tuple[Array, Array] | Array:
-    """The evaluation kernel: ``mode`` "position" (*b, *t, 3), "quaternion" (*b, *t, 4),
-    "pose" (both, one pass) or "points" (*b, *t, P, 3) of ``body_points (P, 3)``, from the
-    control arrays of a :class:`Motion` and parameters ``t`` of its dtype; what
-    ``_motion._position_at``, ``_quaternion_at`` and ``_points_at`` compute, to rounding."""
+def evaluate(quat_control: Array, numerator_control: Array, t: ArrayLike, mode: str,
+             body_points: ArrayLike | None = None) -> tuple[Array, Array] | Array:
+    """The evaluation kernel, called eagerly (:func:`eager_kernel`): ``mode`` "position"
+    (*b, *t, 3), "quaternion" (*b, *t, 4), "pose" (both, one pass) or "points"
+    (*b, *t, *p, 3) of ``body_points (*p, 3)``, from the control arrays of a
+    :class:`Motion` at parameters ``t`` (cast to its dtype); what ``_motion._position_at``,
+    ``_quaternion_at`` and ``_points_at`` compute, to rounding. One jitted program a mode:
+    the casts and reshapes are in it, so a call is one dispatch."""
     if not _registered():
         raise RuntimeError("jaxmotion's compiled kernel is not built (see README, 'Speed')")
-    body = _no_points(quat_control.dtype) if body_points is None else body_points
-    return _kernel_call(quat_control, numerator_control, t, body, mode)
+    return _eager_evaluation(mode)(quat_control, numerator_control, t, body_points)
+
+
+def eager_kernel(qc: Array, wc: Array, t: ArrayLike, body_points: ArrayLike | None = None) -> bool:
+    """True where :func:`evaluate` applies to arguments held as values (not traced): the
+    kernel is available and not switched off, the control arrays are float32 or float64 with
+    segments, and they and the parameters and body points that are arrays live on one CPU
+    device (in a process with one device, all do)."""
+    if switched_off() or not available() or qc.dtype not in _TARGETS or wc.dtype != qc.dtype or qc.shape[-3] == 0:
+        return False
+    return _only_one_cpu_device() or _on_one_cpu_device([a for a in (qc, wc, t, body_points)
+                                                        if isinstance(a, jax.Array)])
 
 
 def traceable(qc: Array, wc: Array, t, body_points=None) -> bool:
@@ -285,11 +320,18 @@ def _traced(mode: str, per_motion: bool = False):
 
 
 @functools.cache
-def _no_points(dtype) -> Array:
-    return jnp.zeros((0, 3), dtype)
+def _eager_evaluation(mode: str):
+    """The jitted program of :func:`evaluate` for one mode, ``f(qc, wc, t, body)``."""
+
+    def run(qc, wc, t, body):  # body None: no points
+        body = jnp.zeros((0, 3), qc.dtype) if body is None else jnp.asarray(body, qc.dtype)
+        t = jnp.asarray(t, qc.dtype)
+        out = _kernel_call(qc, wc, t, body.reshape(-1, 3), mode)
+        return out.reshape(out.shape[:-2] + body.shape[:-1] + (3,)) if mode == "points" else out
+
+    return jax.jit(run)
 
 
-@functools.partial(jax.jit, static_argnames=("mode", "per_motion"))
 def _evaluate(qc, wc, t, body, mode, per_motion=False) -> tuple:
     """The kernel's three outputs. ``t`` is shared by the motions (every motion at every
     parameter: ``(*b, *t.shape, ...)``), or, ``per_motion``, ``(*b, *s)``: motion i at its

@@ -131,8 +131,9 @@ def test_eager_evaluation_takes_lists_and_compiles_once_per_shape():
     np.testing.assert_array_equal(np.asarray(motion.points((0.5, 1.5), [[1.0, 0.0, 0.0]])),
                                   np.asarray(motion.points(jnp.asarray([0.5, 1.5]), jnp.asarray([[1.0, 0.0, 0.0]]))))
     np.testing.assert_array_equal(np.asarray(motion.velocity(2.5)), np.asarray(motion.velocity(jnp.asarray(2.5))))
-    # eagerly on CPU the compiled evaluation kernel's program runs (_native._evaluate)
-    programs = [kernels._position_at, kernels._points_at, kernels._pose_at, _native._evaluate]
+    # eagerly on CPU the compiled evaluation kernel's program of each mode runs
+    programs = [kernels._position_at, kernels._points_at, kernels._pose_at,
+                *(_native._eager_evaluation(mode) for mode in ("position", "points", "pose"))]
     for method, args in [(motion.position, ()), (motion.points, (np.ones((2, 3)),)), (motion.pose, ())]:
         method(jnp.zeros((3, 4)), *args)
         sizes = [p._cache_size() for p in programs]
@@ -198,6 +199,7 @@ def test_methods_bind_as_pytrees_over_the_motion():
                                call(getattr(other, name), T), getattr(other, name)(T))
         assert call._cache_size() == size, name
         assert getattr(jm.Motion, name).__doc__ and getattr(jm.Motion, name).__name__ == name
+        assert bound.__doc__ == getattr(jm.Motion, name).__doc__ and f"Motion.{name}" in repr(bound)
     np.testing.assert_allclose(jax.vmap(motion.position)(T), motion.position(T), rtol=1e-13, atol=1e-13)
     np.testing.assert_allclose(
         other.position(T) - motion.position(T), np.ones((T.shape[0], 3)), rtol=0, atol=1e-12)

@@ -389,6 +389,29 @@ def test_the_evaluation_kernel_matches_the_jitted_programs(dtype, samples, monke
     np.testing.assert_array_equal(np.asarray(quaternion), np.asarray(motion.quaternion(t)))
 
 
+@pytest.mark.skipif(not _native.available(), reason="kernel not built")
+def test_eager_evaluation_casts_parameters_and_body_points_inside_its_one_program(monkeypatch):
+    """The eager kernel call is one jitted program a mode: parameters given as a list, a
+    Python float, integers, float64 device or host arrays, and float64 body points of any
+    leading shape reach a float32 motion cast to float32 in it, with the programs' results."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jm.PrecisionWarning)
+        pos, quat = SmoothMotion(np.random.default_rng(8)).samples(0.3, 9)[:2]
+        motion = jm.interpolate(pos.astype(np.float32), quat.astype(np.float32))
+    qc, wc = motion.quat_control, motion.numerator_control
+    calls = []
+    original = _native.evaluate
+    monkeypatch.setattr(_native, "evaluate", lambda *a: calls.append(a[3]) or original(*a))
+    body = np.random.default_rng(9).normal(size=(2, 1, 3))  # float64, (*p, 3)
+    for t in ([0.5, 2.25, 7.0], 3.75, np.arange(8), jnp.asarray([1.5, 6.5], jnp.float64), np.asarray(4.125)):
+        t32 = np.asarray(t, np.float32)
+        _agree(motion.pose(t), _motion._pose_at(qc, wc, t32), 2e-6, repr(t))
+        points = motion.points(t, body)
+        assert points.dtype == np.float32 and points.shape == t32.shape + (2, 1, 3), points.shape
+        _agree(points, _motion._points_at(qc, wc, t32, body.astype(np.float32)), 2e-6, repr(t))
+    assert calls == ["pose", "points"] * 5
+
+
 def _runs_kernel(fn, *args) -> bool:
     """Whether ``jax.jit(fn)`` on ``args`` lowers to a program that calls the evaluation kernel."""
     fresh = lambda *a: fn(*a)  # noqa: E731 (a new function, traced anew: jit caches per function)

@@ -54,6 +54,17 @@ SCRIPT = textwrap.dedent(
     # with several devices a traced operand may be sharded: the jitted JAX programs run
     # (XLA partitions them), not the kernel, whose custom call would gather its operands
     assert "jaxmotion_evaluate" not in jax.jit(lambda m: m.position(t)).lower(sharded).as_text()
+    # eagerly: a sharded motion runs the JAX program (its output keeps the sharding); a
+    # motion on one of the four devices the kernel
+    from jaxmotion import _native
+    calls, original = [], _native.evaluate
+    _native.evaluate = lambda *a: calls.append(a[3]) or original(*a)
+    eager = sharded.position(t)
+    assert calls == [] and eager.sharding.is_equivalent_to(shard, eager.ndim), (calls, eager.sharding)
+    np.testing.assert_allclose(np.asarray(eager), np.asarray(ref[0]), rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(np.asarray(single.position(t)), np.asarray(ref[0]), rtol=0, atol=0)
+    assert calls == (["position"] if _native.available() else []), calls
+    _native.evaluate = original
     print("OK", len(jax.devices()))
     """
 )
