@@ -235,8 +235,9 @@ def evaluate_traced(quat_control: Array, numerator_control: Array, t: Array, mod
     compiles). Derivatives (``jvp``, ``grad``, ``jacfwd``, ...) are those of the JAX programs
     (a ``custom_jvp``), so they equal the traced JAX programs' to rounding; under ``vmap``
     over the parameters, over the motions, or over both (each motion at its own) the kernel
-    runs once on the whole batch, a vmap over body points runs the JAX programs (a
-    ``custom_vmap`` rule). ``t`` is cast to the motion's dtype; ``body_points (P, 3)``."""
+    runs once on the whole batch, as it does under a vmap over body points alone (a
+    ``custom_vmap`` rule); a vmap over body points with motions or parameters runs the JAX
+    programs. ``t`` is cast to the motion's dtype; ``body_points (P, 3)``."""
     dtype = quat_control.dtype
     body = np.zeros((0, 3), dtype) if body_points is None else jnp.asarray(body_points, dtype)
     return _traced(mode)(quat_control, numerator_control, jnp.asarray(t, dtype), body)
@@ -284,8 +285,10 @@ def _traced(mode: str, per_motion: bool = False):
         # parameters alone, shared, lands behind the motions' own batch axes (moved to the
         # front); a batch of motions is the kernel's leading batch axis, at parameters of
         # their own where those are batched too (or per motion already), shared ones
-        # repeated for each. Other combinations (a batch of body points; per motion, a batch
-        # of parameters alone) run the JAX programs, vmapped.
+        # repeated for each. A batch of body points alone is one call on all of them (the
+        # batch axis moved to the front). Other combinations (body points batched with
+        # motions or parameters; per motion, a batch of parameters alone) run the JAX
+        # programs, vmapped.
         qc_b, wc_b, t_b, body_b = in_batched
 
         def stacked(a, is_batched):
@@ -293,7 +296,10 @@ def _traced(mode: str, per_motion: bool = False):
 
         motions_b = qc_b or wc_b
         lead = qc.ndim - 3 - int(qc_b)  # the motions' own batch axes
-        if body_b or (per_motion and not motions_b):
+        if body_b and not (motions_b or t_b):  # body (A, P, 3): the A * P points at once
+            out = batched(qc, wc, t, body.reshape(-1, 3))  # (*b, *t, A * P, 3)
+            out = jnp.moveaxis(out.reshape(out.shape[:-2] + body.shape[:2] + (3,)), -3, 0)
+        elif body_b or (per_motion and not motions_b):
             axes = tuple(0 if b else None for b in in_batched)
             programs = functools.partial(_programs, mode=mode, per_motion=per_motion)
             out = jax.vmap(programs, in_axes=axes)(qc, wc, t, body)

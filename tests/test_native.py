@@ -421,10 +421,10 @@ def _runs_kernel(fn, *args) -> bool:
 @pytest.mark.skipif(not _native.available(), reason="kernel not built")
 def test_evaluation_runs_the_kernel_eagerly_and_traced_and_the_switch_turns_it_off(monkeypatch):
     """Eagerly the methods call ``_native.evaluate``; traced (jit, vmap over the parameters,
-    over the motions, over both) the kernel's custom call is in the caller's program;
-    derivatives, vmap over body points, a batch of parameters alone around motions at
-    parameters of their own, and JAXMOTION_NATIVE=0 (read when the caller's function is
-    traced) give programs without it."""
+    over the motions, over both, over body points) the kernel's custom call is in the
+    caller's program; derivatives, vmap over body points with parameters, a batch of
+    parameters alone around motions at parameters of their own, and JAXMOTION_NATIVE=0
+    (read when the caller's function is traced) give programs without it."""
     rng = np.random.default_rng(6)
     motion = jm.interpolate(*SmoothMotion(rng).samples(0.2, 9)[:2])
     batch = jm.interpolate(*[np.stack(x) for x in zip(*[SmoothMotion(rng).samples(0.2, 9)[:2] for _ in range(2)])])
@@ -441,6 +441,7 @@ def test_evaluation_runs_the_kernel_eagerly_and_traced_and_the_switch_turns_it_o
         "jit quaternion": (lambda m, s: m.quaternion(s), motion),
         "jit pose": (lambda m, s: m.pose(s), batch),
         "jit points": (lambda m, s: m.points(s, body), motion),
+        "vmap over body points": (lambda m, s: jax.vmap(lambda c: m.points(s, c))(body), motion),
         "vmap over t": (lambda m, s: jax.vmap(m.position)(s), motion),
         "vmap over motions": (lambda m, s: jax.vmap(lambda one: one.pose(s))(m), batch),
         "vmap over motions and t": (lambda m, s: jax.vmap(lambda one, x: one.position(x))(m, s), batch),
@@ -448,7 +449,7 @@ def test_evaluation_runs_the_kernel_eagerly_and_traced_and_the_switch_turns_it_o
     programs = {
         "grad in t": (lambda m, s: jax.grad(lambda x: m.position(x).sum())(s[0, 0]), motion),
         "jvp in the motion": (lambda m, s: jax.jvp(lambda c: m.points(s, c), (body,), (body,)), motion),
-        "vmap over body points": (lambda m, s: jax.vmap(lambda c: m.points(s, c))(body), motion),
+        "vmap over body points and t": (lambda m, s: jax.vmap(lambda c, x: m.points(x, c))(body, s), motion),
         "per motion, then over t alone": (  # the controls would have to be repeated for each t
             lambda m, s: jax.vmap(lambda x: jax.vmap(lambda one, y: one.position(y))(m, x))(jnp.stack([s, s])), batch),
     }
@@ -480,6 +481,7 @@ def test_traced_evaluation_matches_the_programs_under_every_transformation(dtype
     qc, wc = motion.quat_control, motion.numerator_control
     t = jnp.asarray(np.array([0.0, 1.0, 8.0, -0.7, 8.6, np.nan, np.inf, 3.5, 2.25, 7.5, 5.0, 0.3]).reshape(3, 4), dtype)
     body = jnp.asarray(np.random.default_rng(5).normal(size=(2, 3)), dtype)
+    bodies = jnp.asarray(np.random.default_rng(8).normal(size=(4, 2, 1, 3)), dtype)  # 4 sets of (2, 1) points
     tol = 1e-13 if dtype == np.float64 else 2e-6
     first, three = jax.tree.map(lambda a: a[0], motion), jax.tree.map(lambda a: a[:3], motion)
     nine = jax.tree.map(lambda a: a.reshape((3, 3) + a.shape[1:]), motion)  # batch (3, 3)
@@ -520,6 +522,12 @@ def test_traced_evaluation_matches_the_programs_under_every_transformation(dtype
             lambda: jax.vmap(lambda a, b, s: points(a, b, s, body))(qc9, wc9, t[:, :3])),
         "vmap over body points": (lambda: jax.vmap(lambda b: first.points(t, b))(body),
                                   lambda: jnp.moveaxis(_motion._points_at(q0, w0, t, body), -2, 0)),
+        "vmap over sets of body points, batch of motions": (
+            lambda: jax.vmap(lambda b: nine.points(t, b))(bodies),
+            lambda: jax.vmap(lambda b: points(qc9, wc9, t, b.reshape(-1, 3)).reshape((3, 3, 3, 4) + b.shape))(bodies)),
+        "vmap over body points and t (the programs)": (
+            lambda: jax.vmap(lambda b, s: first.points(s, b))(body, t[:2]),
+            lambda: jax.vmap(lambda b, s: _motion._points_at(q0, w0, s, b))(body, t[:2])),
         "jvp in t": (lambda: jax.jvp(first.pose, (t,), (jnp.ones_like(t),)),
                      lambda: jax.jvp(lambda s: _motion._pose_at(q0, w0, s), (t,), (jnp.ones_like(t),))),
         "vmapped grad": (lambda: jax.vmap(jax.grad(lambda s: first.position(s).sum()))(t[0]),
