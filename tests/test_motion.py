@@ -1,3 +1,6 @@
+import pickle
+
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -200,6 +203,8 @@ def test_methods_bind_as_pytrees_over_the_motion():
         assert call._cache_size() == size, name
         assert getattr(jm.Motion, name).__doc__ and getattr(jm.Motion, name).__name__ == name
         assert bound.__doc__ == getattr(jm.Motion, name).__doc__ and f"Motion.{name}" in repr(bound)
+    for bound in (eqx.filter_jit(motion.position), pickle.loads(pickle.dumps(motion.position))):
+        np.testing.assert_allclose(np.asarray(bound(T)), np.asarray(motion.position(T)), rtol=1e-13, atol=1e-13)
     np.testing.assert_allclose(jax.vmap(motion.position)(T), motion.position(T), rtol=1e-13, atol=1e-13)
     np.testing.assert_allclose(
         other.position(T) - motion.position(T), np.ones((T.shape[0], 3)), rtol=0, atol=1e-12)
