@@ -119,9 +119,8 @@ class Motion(eqx.Module):
     # or grad the program is traced into the caller's. Called eagerly on a motion on one
     # CPU device, position, quaternion, pose and points run the compiled kernel instead
     # (jaxmotion._native.evaluate: one jitted call of it, the same formulas, equal to
-    # rounding); traced
-    # in a process with one CPU device, its custom call goes into the caller's program
-    # (_native.evaluate_traced), with the derivatives of the jitted programs.
+    # rounding); traced in a process with one CPU device, its custom call goes into the
+    # caller's program (_native.evaluate_traced), with the derivatives of the jitted programs.
     @pytree_method
     def quaternion(self, t: ArrayLike) -> Float[Array, "*batch *t 4"]:
         """Unit quaternion (scalar first) at parameter(s) t."""
@@ -169,9 +168,7 @@ class Motion(eqx.Module):
             if _native.eager_kernel(qc, wc, t, body_points):
                 return _native.evaluate(qc, wc, t, "points", body_points)
         elif _native.traceable(qc, wc, t, body_points):
-            body = jnp.asarray(body_points, qc.dtype)
-            out = _native.evaluate_traced(qc, wc, t, "points", body.reshape(-1, 3))
-            return out.reshape(out.shape[:-2] + body.shape[:-1] + (3,))
+            return _native.evaluate_traced(qc, wc, t, "points", body_points)
         return _points_at(qc, wc, t, body_points)
 
     # --- exact rational forms -------------------------------------------------------------

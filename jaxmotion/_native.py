@@ -237,10 +237,16 @@ def evaluate_traced(quat_control: Array, numerator_control: Array, t: Array, mod
     over the parameters, over the motions, or over both (each motion at its own) the kernel
     runs once on the whole batch, as it does under a vmap over body points alone (a
     ``custom_vmap`` rule); a vmap over body points with motions or parameters runs the JAX
-    programs. ``t`` is cast to the motion's dtype; ``body_points (P, 3)``."""
+    programs. ``t`` and ``body_points (*p, 3)`` are cast to the motion's dtype."""
     dtype = quat_control.dtype
     body = np.zeros((0, 3), dtype) if body_points is None else jnp.asarray(body_points, dtype)
-    return _traced(mode)(quat_control, numerator_control, jnp.asarray(t, dtype), body)
+    out = _traced(mode)(quat_control, numerator_control, jnp.asarray(t, dtype), body.reshape(-1, 3))
+    return _point_sets(out, body) if mode == "points" else out
+
+
+def _point_sets(points: Array, body: Array) -> Array:
+    """The kernel's points ``(..., P, 3)`` of the flattened ``body (*p, 3)`` as ``(..., *p, 3)``."""
+    return points.reshape(points.shape[:-2] + body.shape[:-1] + (3,))
 
 
 def _programs(qc, wc, t, body, mode: str, per_motion: bool = False):
@@ -333,7 +339,7 @@ def _eager_evaluation(mode: str):
         body = jnp.zeros((0, 3), qc.dtype) if body is None else jnp.asarray(body, qc.dtype)
         t = jnp.asarray(t, qc.dtype)
         out = _kernel_call(qc, wc, t, body.reshape(-1, 3), mode)
-        return out.reshape(out.shape[:-2] + body.shape[:-1] + (3,)) if mode == "points" else out
+        return _point_sets(out, body) if mode == "points" else out
 
     return jax.jit(run)
 
