@@ -559,3 +559,33 @@ def test_jax_export_needs_the_switch_or_the_disabled_check(monkeypatch):
     exported = export.export(jax.jit(lambda m, s: m.position(s)))(motion, t)
     assert "jaxmotion_evaluate" not in exported.mlir_module()
     np.testing.assert_allclose(np.asarray(exported.call(motion, t)), expected, rtol=0, atol=1e-13)
+
+
+@pytest.mark.skipif(not _native.available(), reason="kernel not built")
+def test_lowered_for_a_gpu_the_programs_run_instead_of_the_kernel():
+    """The GPU path without a GPU: lowered for CUDA (jax.export cross-lowers on this CPU
+    machine), traced evaluation, its vmap and the construction hold no custom call, so they
+    export without disabled checks; lowered for CPU and CUDA at once, the program keeps the
+    kernel for CPU behind the platform switch and its call here equals the eager one."""
+    export = pytest.importorskip("jax.export", reason="jax.export needs absl on older jax (0.6.1)")
+
+    pos, quat = SmoothMotion(np.random.default_rng(7)).samples(0.2, 9)[:2]
+    motion = jm.interpolate(pos, quat)
+    t = jnp.linspace(-0.5, 8.5, 7)
+    body = jnp.asarray([[0.1, 0.2, 0.3], [-1.0, 0.5, 2.0]])
+    calls = {
+        "pose": lambda m, s: m.pose(s),
+        "points": lambda m, s: m.points(s, body),
+        "vmap over parameters": lambda m, s: jax.vmap(m.position)(jnp.stack([s, s[::-1]])),
+    }
+    for name, f in calls.items():
+        gpu = export.export(jax.jit(f), platforms=("cuda",))(motion, t)
+        assert gpu.platforms == ("cuda",)
+        assert "custom_call" not in gpu.mlir_module(), name
+        both = export.export(jax.jit(f), platforms=("cpu", "cuda"), disabled_checks=[
+            export.DisabledSafetyCheck.custom_call("jaxmotion_evaluate_f64")])(motion, t)
+        assert "jaxmotion_evaluate_f64" in both.mlir_module(), name
+        jax.tree_util.tree_map(lambda a, b: np.testing.assert_array_equal(np.asarray(a), np.asarray(b)),
+                               both.call(motion, t), f(motion, t))
+    built = export.export(jax.jit(lambda p, q: jm.interpolate(p, q, throw=False)), platforms=("cuda",))(pos, quat)
+    assert "custom_call" not in built.mlir_module()
