@@ -121,10 +121,11 @@ def paper_qr_pair(Q0, Q1, Q2, u0, u2):
     return rho1, sigma0, sigma2, lam1
 
 
-def check_grads(f, args, eps=2e-6, rtol=2e-5, seed=0):
-    """Forward and reverse mode against Richardson-extrapolated central differences along
-    random directions (the construction is strongly nonlinear in q and u, whose system has
-    condition ~6 h^-3, so plain differences need tiny steps)."""
+def check_grads(f, args, eps=2e-6, rtol=2e-5, seed=0, reverse=True):
+    """Forward and reverse mode (``reverse=False``: forward only) against Richardson-
+    extrapolated central differences along random directions (the construction is strongly
+    nonlinear in q and u, whose system has condition ~6 h^-3, so plain differences need tiny
+    steps)."""
     rng = np.random.default_rng(seed)
 
     def line(dirs, e):
@@ -134,7 +135,7 @@ def check_grads(f, args, eps=2e-6, rtol=2e-5, seed=0):
     # of its transpose was dispatched one by one)
     values = jax.jit(jax.vmap(line, in_axes=(None, 0)))
     slope = jax.jit(lambda dirs: jax.jvp(lambda e: line(dirs, e), (0.0,), (1.0,))[1])
-    grads = jax.jit(jax.grad(f, argnums=tuple(range(len(args)))))(*args)
+    grads = jax.jit(jax.grad(f, argnums=tuple(range(len(args)))))(*args) if reverse else None
     for _ in range(2):
         dirs = tuple(jnp.asarray(rng.normal(size=a.shape)) for a in args)
         v = values(dirs, jnp.asarray([eps, -eps, eps / 2, -eps / 2]))
@@ -142,8 +143,10 @@ def check_grads(f, args, eps=2e-6, rtol=2e-5, seed=0):
         d2 = (v[2] - v[3]) / eps
         fd = float((4 * d2 - d1) / 3)
         jvp = slope(dirs)
-        vjp = sum(float(jnp.sum(g * d)) for g, d in zip(grads, dirs))
-        for name, val in (("jvp", float(jvp)), ("vjp", vjp)):
+        checks = [("jvp", float(jvp))]
+        if reverse:
+            checks.append(("vjp", sum(float(jnp.sum(g * d)) for g, d in zip(grads, dirs))))
+        for name, val in checks:
             assert np.isfinite(val), name
             np.testing.assert_allclose(val, fd, rtol=rtol, atol=1e-9, err_msg=name)
 
