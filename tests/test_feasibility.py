@@ -64,7 +64,7 @@ def test_the_sweeps_derivative_matches_finite_differences_where_it_replaces():
     mode, JAX's transpose of the same linearisation, took 25-47 s to compile through the
     scan)."""
     stride = 50
-    quat, u = _tum(stride, 21)
+    quat, u = _tum(stride, 41)  # the shape of the test above: its compiled programs serve
     _, before = _pairs(quat, u)
     assert (before > ADMISSIBLE_MAX).any()
     weights = jnp.asarray(np.random.default_rng(stride).normal(size=u.shape))
