@@ -26,10 +26,9 @@ def _solve(quat, u0, u2):
     return solve_pairs(quat[0:-1:2], quat[1::2], quat[2::2], u0, u2)
 
 
-def _pairs(quat, u):
-    """(params, status) of every pair with even-pose tangents u."""
-    params, _, status = _solve(quat, u[:-1], u[1:])
-    return params, np.asarray(status)
+def _statuses(quat, u):
+    """The status of every pair with even-pose tangents u."""
+    return np.asarray(_solve(quat, u[:-1], u[1:])[2])
 
 
 _sweep = jax.jit(lambda q, u: sweep_quat_tangents(q, u))
@@ -38,10 +37,10 @@ _sweep = jax.jit(lambda q, u: sweep_quat_tangents(q, u))
 @pytest.mark.parametrize("stride", [10, 50])
 def test_the_sweep_makes_real_data_admissible_changing_only_inadmissible_pairs(stride):
     quat, u = _tum(stride, 41)
-    _, before = _pairs(quat, u)
+    before = _statuses(quat, u)
     u_out, changed = _sweep(quat, u)
     u_out, changed = np.asarray(u_out), np.asarray(changed)
-    _, after = _pairs(quat, jnp.asarray(u_out))
+    after = _statuses(quat, jnp.asarray(u_out))
     assert (before > ADMISSIBLE_MAX).sum() >= 5  # the estimates leave many pairs inadmissible
     assert (after <= ADMISSIBLE_MAX).all()
     # Forward: pair k's end tangent is replaced exactly where pair k, with the start tangent
@@ -65,8 +64,7 @@ def test_the_sweeps_derivative_matches_finite_differences_where_it_replaces():
     scan)."""
     stride = 50
     quat, u = _tum(stride, 41)  # the shape of the test above: its compiled programs serve
-    _, before = _pairs(quat, u)
-    assert (before > ADMISSIBLE_MAX).any()
+    assert (_statuses(quat, u) > ADMISSIBLE_MAX).any()
     weights = jnp.asarray(np.random.default_rng(stride).normal(size=u.shape))
 
     def f(q, v):
