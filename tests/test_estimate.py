@@ -124,6 +124,9 @@ def test_estimators_match_their_rules_row_by_row_with_missing_samples(n, jit):
     they must give the documented rule at every row, for every length and wherever samples
     are missing, including next to the ends."""
     rng = np.random.default_rng(n)
+    # one compiled program per estimator for every pattern of missing samples (jax.jit of a
+    # new wrapper each time traced and looked it up again: 5-11 s a length)
+    positions, quaternions = ((jax.jit(e) if jit else e) for e in (jm.BesselPositions(), jm.LogBessel()))
     for missing in [None, *range(n), (1, n - 2)]:
         x = rng.normal(size=(n, 3))
         q = np.cumsum(rng.normal(size=(n, 4)), axis=0) + np.array([4.0, 0, 0, 0])
@@ -132,9 +135,9 @@ def test_estimators_match_their_rules_row_by_row_with_missing_samples(n, jit):
             x[np.atleast_1d(missing), rng.integers(0, 3)] = np.nan
             q[np.atleast_1d(missing)] = np.nan
         for estimator, data, reference in (
-            (jm.BesselPositions(), x, _bessel_reference(x)),
-            (jm.LogBessel(), q, _log_bessel_reference(q)),
+            (positions, x, _bessel_reference(x)),
+            (quaternions, q, _log_bessel_reference(q)),
         ):
-            got = np.asarray((jax.jit(estimator) if jit else estimator)(jnp.asarray(data)))
+            got = np.asarray(estimator(jnp.asarray(data)))
             np.testing.assert_array_equal(np.isfinite(got), np.isfinite(reference), err_msg=f"{estimator}, {missing}")
             np.testing.assert_allclose(got, reference, rtol=1e-12, atol=1e-14, err_msg=f"{estimator}, {missing}")
