@@ -31,7 +31,7 @@ def _statuses(quat, u):
     return np.asarray(_solve(quat, u[:-1], u[1:])[2])
 
 
-_sweep = jax.jit(lambda q, u: sweep_quat_tangents(q, u))
+_sweep = jax.jit(sweep_quat_tangents)
 
 
 @pytest.mark.parametrize("stride", [10, 50])
