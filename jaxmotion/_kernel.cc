@@ -23,10 +23,12 @@
 #include <Python.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <condition_variable>
 #include <cstdint>
 #include <limits>
+#include <memory>
 #include <mutex>
 #include <utility>
 
@@ -940,27 +942,44 @@ inline void advise_huge_pages(void* data, size_t bytes) {
 #endif
 }
 
-// run(lo, hi) over [0, total) split over XLA's intra-op thread pool, at least min_share
-// items a task (the caller runs the first share); returns when all are done.
+// At most this many chunks a task in parallel_for: enough that a slowed thread's share moves
+// to the others, few enough that the chunks stay long streams (10^5 pairs: 3125 a chunk).
+constexpr int64_t kChunksPerTask = 16;
+
+// run(lo, hi) over [0, total) on XLA's intra-op thread pool. The range is cut into chunks
+// of at least min_share items, fixed by total alone; the caller and up to num_threads - 1
+// pool tasks take them in turn from a shared counter until none is left. A thread slowed
+// down (its core shared with another guest, a task that starts late) so does less of the
+// work instead of holding up the rest (on this 2-core VM one core at times ran at half
+// speed: a static half then took 2x). Each chunk is one call of run, whichever thread runs
+// it, so the results do not depend on the threads. Returns when every chunk is done; a
+// pool task that starts later finds no chunk left and touches only the shared counter.
 template <typename F>
 void parallel_for(int64_t total, int64_t min_share, ffi::ThreadPool& pool, const F& run) {
-  const int64_t tasks = std::min<int64_t>(std::max<int64_t>(1, pool.num_threads()),
-                                          std::max<int64_t>(1, total / min_share));
+  const int64_t most = std::max<int64_t>(1, total / std::max<int64_t>(1, min_share));
+  const int64_t tasks = std::min<int64_t>(std::max<int64_t>(1, pool.num_threads()), most);
   if (tasks <= 1) return run(int64_t(0), total);
-  std::mutex mu;
-  std::condition_variable done;
-  int64_t pending = tasks - 1;
-  for (int64_t t = 1; t < tasks; ++t) {
-    const int64_t lo = total * t / tasks, hi = total * (t + 1) / tasks;
-    pool.Schedule([&, lo, hi] {
-      run(lo, hi);
-      std::lock_guard<std::mutex> lock(mu);
-      if (--pending == 0) done.notify_one();
-    });
-  }
-  run(int64_t(0), total / tasks);
-  std::unique_lock<std::mutex> lock(mu);
-  done.wait(lock, [&] { return pending == 0; });
+  struct Shared {
+    std::atomic<int64_t> next{0};
+    std::mutex mu;
+    std::condition_variable all_done;
+    int64_t done = 0;
+  };
+  const auto shared = std::make_shared<Shared>();
+  const int64_t chunks = std::min<int64_t>(tasks * kChunksPerTask, most);
+  // the caller's frame (run) is only reached for a chunk taken, and the caller returns only
+  // when all are done, so a task that takes none may outlive it
+  const auto work = [shared, chunks, total, &run] {
+    for (int64_t c; (c = shared->next.fetch_add(1, std::memory_order_relaxed)) < chunks;) {
+      run(total * c / chunks, total * (c + 1) / chunks);
+      std::lock_guard<std::mutex> lock(shared->mu);
+      if (++shared->done == chunks) shared->all_done.notify_one();
+    }
+  };
+  for (int64_t t = 1; t < tasks; ++t) pool.Schedule([work] { work(); });
+  work();
+  std::unique_lock<std::mutex> lock(shared->mu);
+  shared->all_done.wait(lock, [&] { return shared->done == chunks; });
 }
 
 template <ffi::DataType D>

@@ -190,8 +190,8 @@ def test_each_even_pose_estimate_is_the_same_number_wherever_the_kernel_makes_it
     lane, and pack to pack); afresh at the start of a motion or of a task, and in packs
     that cross motions. 17 motions of 301 pairs, at offsets 0, 301, 602, ... pairs in the
     batch (every alignment against packs of 4 and of 8; motion 8, clean, starts where a
-    pack of either does), split over two tasks mid-motion: each bit for bit what it is
-    alone."""
+    pack of either does), cut into 19 chunks mid-motion (which the threads take in turn):
+    each bit for bit what it is alone."""
     pos, quat = _raw_poses(dtype, 603, 17, seed=3)
     batch = _native.construct_estimated(jnp.asarray(pos), jnp.asarray(quat))
     for i in range(len(pos)):
