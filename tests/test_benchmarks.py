@@ -76,6 +76,17 @@ def test_bench_large_file_runs_the_cli_on_a_written_file(tmp_path):
     assert row["lines"] == 1001 and row["rc"] == 0 and row["out_mb"] > 0 and row["peak_mb"] > 0
 
 
+def test_cores_benchmark_pins_one_worker_and_times_both_and_scipy(tmp_path):
+    out = _run(tmp_path, "cores.py", "--pairs", "100", "--turns", "2", "--json", "cores.json")
+    data = json.loads((tmp_path / "cores.json").read_text())
+    assert data["worker_cpus"] == {"all": data["cpus"], "one": 1}
+    assert len(data["turns"]) == 2 and all(v > 0 for t in data["turns"] for v in t.values())
+    summary = data["summary"]
+    assert summary["2nd core"]["median"] == pytest.approx(
+        np.median([t["one"] / t["all"] for t in data["turns"]]))
+    assert "over the turns" in out
+
+
 def test_precision_benchmark_measures_both_dtypes(tmp_path):
     _run(tmp_path, "precision.py", "--motions", "2", "--json", "precision.json")
     rows = json.loads((tmp_path / "precision.json").read_text())
