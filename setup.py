@@ -41,7 +41,8 @@ setup(
             "jaxmotion._host",
             sources=["jaxmotion/_host.cc"],
             language="c++",
-            extra_compile_args=["-std=c++17", "-O3", "-fvisibility=hidden"],
+            extra_compile_args=["-std=c++17", "-O3", "-fvisibility=hidden", "-pthread"],
+            extra_link_args=["-pthread"],  # the scan's threads (std::thread)
             optional=True,
         ),
     ]

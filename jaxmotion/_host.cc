@@ -13,17 +13,20 @@
 //
 // scan_poses: one pass over the poses that says which of interpolate's eager input checks
 // (_validate.prepare_inputs) can find anything, so that the exact NumPy checks, and their
-// messages, run only for those (10^5 poses: one pass instead of ~6 ms of NumPy).
+// messages, run only for those (10^5 poses: one pass instead of ~6 ms of NumPy); in parts
+// on up to 4 threads from 2 x 2^17 poses on.
 
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
 #include <new>
 #include <string>
+#include <thread>
 
 namespace {
 
@@ -125,31 +128,75 @@ inline uint32_t nonfinite_bit(float x) {
 
 enum ScanFlag { kPositionsNonfinite = 1, kQuaternionsNonfinite = 2, kNormOutside = 4, kPositionRepeats = 8 };
 
-// The flags (ScanFlag) of poses pos (motions, n, 3) and quat (motions, n, 4): non-finite
-// numbers; a squared norm (in double) outside [lo2, hi2]; a position equal to the one
-// before it in its motion. One pass over each array.
-template <typename T>
-int scan(const T* pos, const T* quat, Py_ssize_t motions, Py_ssize_t n, double lo2, double hi2) {
+// What one part of the scan found (the flags before they are combined).
+struct ScanPart {
   uint32_t pos_bad = 0, quat_bad = 0;
   int outside = 0, repeats = 0;
-  for (Py_ssize_t i = 0; i < motions * n; ++i) {
+};
+
+// Poses [lo, hi) of the flattened (motions, n): non-finite numbers; a squared norm (in
+// double) outside [lo2, hi2]; a position equal to the one before it in its motion (the
+// pose before lo too, when it is in the same motion: it is only read).
+template <typename T>
+ScanPart scan_range(const T* pos, const T* quat, Py_ssize_t n, Py_ssize_t lo, Py_ssize_t hi, double lo2,
+                    double hi2) {
+  ScanPart r;
+  for (Py_ssize_t i = lo; i < hi; ++i) {
     const T* x = quat + 4 * i;
-    quat_bad |= nonfinite_bit(x[0]) | nonfinite_bit(x[1]) | nonfinite_bit(x[2]) | nonfinite_bit(x[3]);
+    r.quat_bad |= nonfinite_bit(x[0]) | nonfinite_bit(x[1]) | nonfinite_bit(x[2]) | nonfinite_bit(x[3]);
     const double a = x[0], b = x[1], c = x[2], d = x[3];
     const double s = a * a + b * b + c * c + d * d;
-    outside |= int(!(s >= lo2)) | int(!(s <= hi2));
+    r.outside |= int(!(s >= lo2)) | int(!(s <= hi2));
   }
-  for (Py_ssize_t b = 0; b < motions; ++b) {
-    const T* p = pos + b * n * 3;
-    pos_bad |= nonfinite_bit(p[0]) | nonfinite_bit(p[1]) | nonfinite_bit(p[2]);
-    for (Py_ssize_t j = 1; j < n; ++j) {
-      const T* x = p + 3 * j;
-      pos_bad |= nonfinite_bit(x[0]) | nonfinite_bit(x[1]) | nonfinite_bit(x[2]);
-      repeats |= int(x[0] == x[-3]) & int(x[1] == x[-2]) & int(x[2] == x[-1]);
+  for (Py_ssize_t first = lo; first < hi;) {  // the part of one motion in [lo, hi)
+    const Py_ssize_t end = std::min(hi, (first / n + 1) * n);
+    const T* p = pos + 3 * first;
+    r.pos_bad |= nonfinite_bit(p[0]) | nonfinite_bit(p[1]) | nonfinite_bit(p[2]);
+    if (first % n != 0) r.repeats |= int(p[0] == p[-3]) & int(p[1] == p[-2]) & int(p[2] == p[-1]);
+    for (Py_ssize_t j = first + 1; j < end; ++j) {
+      const T* x = pos + 3 * j;
+      r.pos_bad |= nonfinite_bit(x[0]) | nonfinite_bit(x[1]) | nonfinite_bit(x[2]);
+      r.repeats |= int(x[0] == x[-3]) & int(x[1] == x[-2]) & int(x[2] == x[-1]);
+    }
+    first = end;
+  }
+  return r;
+}
+
+// At least this many poses a thread in scan (7.3 MB of float64 poses). One thread does not
+// fill the memory bandwidth, but starting one (and waking its core) costs; on the 2-core VM
+// of the benchmarks two threads took 0.59x the time of one at 4*10^5+1 poses, 0.60x at
+// 2*10^6+1, and 0.91x at 2*10^5+1, the median of turns that ranged from 0.55x to 1.1x.
+constexpr Py_ssize_t kScanPosesPerThread = Py_ssize_t(1) << 17;
+
+// The flags (ScanFlag) of poses pos (motions, n, 3) and quat (motions, n, 4), split over
+// up to 4 threads (the hardware's) from 2 x kScanPosesPerThread poses on; where a thread
+// cannot be started its part runs here. Nothing here throws (it runs without the GIL).
+template <typename T>
+int scan(const T* pos, const T* quat, Py_ssize_t motions, Py_ssize_t n, double lo2, double hi2) {
+  const Py_ssize_t total = motions * n;
+  const Py_ssize_t hw = std::max<Py_ssize_t>(1, Py_ssize_t(std::thread::hardware_concurrency()));
+  const Py_ssize_t parts = std::max<Py_ssize_t>(1, std::min({hw, Py_ssize_t(4), total / kScanPosesPerThread}));
+  ScanPart found[4];
+  std::thread threads[3];
+  for (Py_ssize_t k = 1; k < parts; ++k) {
+    const auto run = [&, k] { found[k] = scan_range(pos, quat, n, total * k / parts, total * (k + 1) / parts, lo2, hi2); };
+    try {
+      threads[k - 1] = std::thread(run);
+    } catch (...) {  // no thread (std::system_error, std::bad_alloc): its part runs here
+      run();
     }
   }
-  return (pos_bad >> 31 ? kPositionsNonfinite : 0) | (quat_bad >> 31 ? kQuaternionsNonfinite : 0) |
-         (outside ? kNormOutside : 0) | (repeats ? kPositionRepeats : 0);
+  found[0] = scan_range(pos, quat, n, 0, total / parts, lo2, hi2);
+  for (std::thread& t : threads)
+    if (t.joinable()) t.join();
+  ScanPart all;
+  for (Py_ssize_t k = 0; k < parts; ++k) {
+    const ScanPart& r = found[k];
+    all.pos_bad |= r.pos_bad, all.quat_bad |= r.quat_bad, all.outside |= r.outside, all.repeats |= r.repeats;
+  }
+  return (all.pos_bad >> 31 ? kPositionsNonfinite : 0) | (all.quat_bad >> 31 ? kQuaternionsNonfinite : 0) |
+         (all.outside ? kNormOutside : 0) | (all.repeats ? kPositionRepeats : 0);
 }
 
 // scan_poses(pos, quat, lo2, hi2) -> int: pos (..., n, 3) and quat (..., n, 4), C-contiguous,

@@ -336,6 +336,42 @@ def test_scan_flags_what_the_checks_reject_and_keeps_their_errors(dtype, monkeyp
     assert flagged_by["norm x 1.0000000000001", 1e-2] == 0  # well inside the band
 
 
+def test_the_scan_in_parts_on_threads_sees_every_pose_and_no_repeat_across_motions():
+    # From 2 x 2^17 poses the compiled scan runs in parts on up to 4 threads (_host.cc): a
+    # defect at or next to any boundary of 2, 3 or 4 parts is flagged, and a position equal to
+    # the last one of the motion before (a part boundary can be a motion boundary) is not.
+    from jaxmotion import _validate
+    from jaxmotion._native import switched_off
+
+    if _validate._host is None or switched_off():
+        pytest.skip("the compiled scan is not built, or switched off (JAXMOTION_NATIVE=0)")
+    rng = np.random.default_rng(5)
+    # (3, 180_001): the cuts of 2 and 4 parts fall mid-motion, of 3 parts at a motion's start;
+    # (2, 150_000): the cut of 2 parts at a motion's start
+    for motions, n in [(3, 180_001), (2, 150_000)]:
+        total = motions * n
+        p = np.cumsum(rng.normal(size=(motions, n, 3)), axis=1)
+        q = rng.normal(size=(motions, n, 4))
+        q /= np.linalg.norm(q, axis=-1, keepdims=True)
+        assert _validate.scan_poses(p, q, 1e-2) == 0
+        across = p.copy()
+        across[1:, 0] = across[:-1, -1]
+        assert _validate.scan_poses(across, q, 1e-2) == 0
+        cuts = {total * k // parts + d for parts in (2, 3, 4) for k in range(1, parts) for d in (-1, 0, 1)}
+        for i in sorted(cuts | {0, total - 1}):
+            b, j = divmod(i, n)
+            edits = [("position NaN", _validate.POSITIONS_NONFINITE, lambda pp, qq: pp[b, j].__setitem__(1, np.nan)),
+                     ("quaternion inf", _validate.QUATERNIONS_NONFINITE | _validate.NORM_OUTSIDE,
+                      lambda pp, qq: qq[b, j].__setitem__(2, np.inf)),
+                     ("norm 1.5", _validate.NORM_OUTSIDE, lambda pp, qq: qq[b, j].__imul__(1.5))]
+            if j > 0:
+                edits.append(("repeat", _validate.POSITION_REPEATS, lambda pp, qq: pp[b].__setitem__(j, pp[b, j - 1])))
+            for name, expected, edit in edits:
+                pp, qq = p.copy(), q.copy()
+                edit(pp, qq)
+                assert _validate.scan_poses(pp, qq, 1e-2) == expected, (name, motions, n, i)
+
+
 def test_retime_and_contact_name_a_wrong_motion_argument():
     with pytest.raises(TypeError, match="motion: expected a jaxmotion.Motion"):
         jm.retime(np.zeros((3, 3)), [0.0, 1.0, 2.0])
