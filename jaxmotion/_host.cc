@@ -165,8 +165,9 @@ ScanPart scan_range(const T* pos, const T* quat, Py_ssize_t n, Py_ssize_t lo, Py
 
 // At least this many poses a thread in scan (7.3 MB of float64 poses). One thread does not
 // fill the memory bandwidth, but starting one (and waking its core) costs; on the 2-core VM
-// of the benchmarks two threads took 0.59x the time of one at 4*10^5+1 poses, 0.60x at
-// 2*10^6+1, and 0.91x at 2*10^5+1, the median of turns that ranged from 0.55x to 1.1x.
+// of the benchmarks two threads took 0.59x the time of one at 4*10^5+1 poses and 0.60x at
+// 2*10^6+1 (medians of per-turn ratios), but 0.91x at 2*10^5+1, where the fastest turn took
+// 617 us against one thread's 1132 us (median) and the median turn 1170 us.
 constexpr Py_ssize_t kScanPosesPerThread = Py_ssize_t(1) << 17;
 
 // The flags (ScanFlag) of poses pos (motions, n, 3) and quat (motions, n, 4), split over
