@@ -76,6 +76,8 @@ def main(argv=None) -> None:
     if args.worker:
         return worker(args.pairs, pin=args.worker == "one")
 
+    if not hasattr(os, "sched_setaffinity"):
+        sys.exit("cores.py pins its one-core worker with os.sched_setaffinity, which this platform lacks (Linux only)")
     cpus = len(os.sched_getaffinity(0))
     print(f"{args.pairs} pairs, float64; {cpus} CPUs; {args.turns} turns of 10 calls a worker")
     names = ("all", "one")

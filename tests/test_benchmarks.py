@@ -76,6 +76,7 @@ def test_bench_large_file_runs_the_cli_on_a_written_file(tmp_path):
     assert row["lines"] == 1001 and row["rc"] == 0 and row["out_mb"] > 0 and row["peak_mb"] > 0
 
 
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="cores.py pins a worker (Linux only)")
 def test_cores_benchmark_pins_one_worker_and_times_both_and_scipy(tmp_path):
     out = _run(tmp_path, "cores.py", "--pairs", "100", "--turns", "2", "--json", "cores.json")
     data = json.loads((tmp_path / "cores.json").read_text())
