@@ -27,8 +27,8 @@ import numpy as np
 
 
 def worker(pairs: int, pin: bool) -> None:
-    """Answer each line on stdin: ``build`` times 10 calls (median, ms), ``scipy`` one
-    RotationSpline construction (ms)."""
+    """Answer each line on stdin: ``build`` times 10 calls after one more (median, ms),
+    ``scipy`` one RotationSpline construction (ms)."""
     if pin:
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
     import jax
@@ -40,7 +40,7 @@ def worker(pairs: int, pin: bool) -> None:
     import jaxmotion as jm
 
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from bench_speed import poses
+    from bench_speed import median_time, poses
 
     pos_np, quat_np = poses(pairs, np.float64)
     pos, quat = jnp.asarray(pos_np), jnp.asarray(quat_np)
@@ -58,12 +58,7 @@ def worker(pairs: int, pin: bool) -> None:
             RotationSpline(knots, rot)
             print(1e3 * (time.perf_counter() - t0), flush=True)
             continue
-        times = []
-        for _ in range(10):
-            t0 = time.perf_counter()
-            build()
-            times.append(1e3 * (time.perf_counter() - t0))
-        print(float(np.median(times)), flush=True)
+        print(1e3 * median_time(build, repeat=10), flush=True)
 
 
 def main(argv=None) -> None:
