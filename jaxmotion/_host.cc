@@ -170,16 +170,23 @@ ScanPart scan_range(const T* pos, const T* quat, Py_ssize_t n, Py_ssize_t lo, Py
 // 617 us against one thread's 1132 us (median) and the median turn 1170 us.
 constexpr Py_ssize_t kScanPosesPerThread = Py_ssize_t(1) << 17;
 
+// At most this many threads in scan.
+constexpr Py_ssize_t kScanThreads = 4;
+
 // The flags (ScanFlag) of poses pos (motions, n, 3) and quat (motions, n, 4), split over
-// up to 4 threads (the hardware's) from 2 x kScanPosesPerThread poses on; where a thread
-// cannot be started its part runs here. Nothing here throws (it runs without the GIL).
+// up to kScanThreads threads (the hardware's) from 2 x kScanPosesPerThread poses on; where a
+// thread cannot be started its part runs here. Nothing here throws (it runs without the GIL).
 template <typename T>
 int scan(const T* pos, const T* quat, Py_ssize_t motions, Py_ssize_t n, double lo2, double hi2) {
   const Py_ssize_t total = motions * n;
-  const Py_ssize_t hw = std::max<Py_ssize_t>(1, Py_ssize_t(std::thread::hardware_concurrency()));
-  const Py_ssize_t parts = std::max<Py_ssize_t>(1, std::min({hw, Py_ssize_t(4), total / kScanPosesPerThread}));
-  ScanPart found[4];
-  std::thread threads[3];
+  Py_ssize_t parts = std::min(kScanThreads, total / kScanPosesPerThread);
+  if (parts > 1) {  // glibc reads the count from /sys: once, and only for inputs this large
+    static const Py_ssize_t hardware = Py_ssize_t(std::thread::hardware_concurrency());
+    parts = std::min(parts, hardware);
+  }
+  parts = std::max<Py_ssize_t>(parts, 1);
+  ScanPart found[kScanThreads];
+  std::thread threads[kScanThreads - 1];
   for (Py_ssize_t k = 1; k < parts; ++k) {
     const auto run = [&, k] { found[k] = scan_range(pos, quat, n, total * k / parts, total * (k + 1) / parts, lo2, hi2); };
     try {
