@@ -7,6 +7,8 @@ import pytest
 from helpers import SmoothMotion
 
 import jaxmotion as jm
+from jaxmotion import _validate
+from jaxmotion._native import switched_off
 
 
 def _poses(n=7):
@@ -241,8 +243,6 @@ def test_repeat_check_on_random_signs_and_rotations_in_place():
 
 
 def test_norm_check_takes_numpys_norm():
-    from jaxmotion import _validate
-
     rng = np.random.default_rng(4)
     for scale in (1e-7, 1.0, 1e150):
         q = scale * rng.normal(size=(5, 33, 4))
@@ -296,16 +296,16 @@ def _first_error(p, q, tolerance):
     return None
 
 
+_needs_the_scan = pytest.mark.skipif(_validate._host is None or switched_off(),
+                                     reason="the compiled scan is not built, or switched off (JAXMOTION_NATIVE=0)")
+
+
+@_needs_the_scan
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 def test_scan_flags_what_the_checks_reject_and_keeps_their_errors(dtype, monkeypatch):
     # The compiled scan (_host.scan_poses) decides which exact checks run: it must flag
     # every input that one of them rejects, flag nothing on clean data, and leave every
     # error as it was (each case through interpolate with the scan and without it).
-    from jaxmotion import _validate
-    from jaxmotion._native import switched_off
-
-    if _validate._host is None or switched_off():
-        pytest.skip("the compiled scan is not built, or switched off (JAXMOTION_NATIVE=0)")
     checks = {
         _validate.POSITIONS_NONFINITE: lambda p, q, tol: _validate._check_finite(jnp.asarray(p), "positions", ""),
         _validate.QUATERNIONS_NONFINITE: lambda p, q, tol: _validate._check_finite(jnp.asarray(q), "quaternions", ""),
@@ -336,15 +336,11 @@ def test_scan_flags_what_the_checks_reject_and_keeps_their_errors(dtype, monkeyp
     assert flagged_by["norm x 1.0000000000001", 1e-2] == 0  # well inside the band
 
 
+@_needs_the_scan
 def test_the_scan_in_parts_on_threads_sees_every_pose_and_no_repeat_across_motions():
     # From 2 x 2^17 poses the compiled scan runs in parts on up to 4 threads (_host.cc): a
     # defect at or next to any boundary of 2, 3 or 4 parts is flagged, and a position equal to
     # the last one of the motion before (a part boundary can be a motion boundary) is not.
-    from jaxmotion import _validate
-    from jaxmotion._native import switched_off
-
-    if _validate._host is None or switched_off():
-        pytest.skip("the compiled scan is not built, or switched off (JAXMOTION_NATIVE=0)")
     rng = np.random.default_rng(5)
     # (3, 180_001): the cuts of 2 and 4 parts fall mid-motion, of 3 parts at a motion's start;
     # (2, 150_000): the cut of 2 parts at a motion's start
@@ -360,16 +356,17 @@ def test_the_scan_in_parts_on_threads_sees_every_pose_and_no_repeat_across_motio
         cuts = {total * k // parts + d for parts in (2, 3, 4) for k in range(1, parts) for d in (-1, 0, 1)}
         for i in sorted(cuts | {0, total - 1}):
             b, j = divmod(i, n)
-            edits = [("position NaN", _validate.POSITIONS_NONFINITE, lambda pp, qq: pp[b, j].__setitem__(1, np.nan)),
-                     ("quaternion inf", _validate.QUATERNIONS_NONFINITE | _validate.NORM_OUTSIDE,
-                      lambda pp, qq: qq[b, j].__setitem__(2, np.inf)),
-                     ("norm 1.5", _validate.NORM_OUTSIDE, lambda pp, qq: qq[b, j].__imul__(1.5))]
+            edits = [  # (name, flags expected, which array, where, new value)
+                ("position NaN", _validate.POSITIONS_NONFINITE, "p", (b, j, 1), np.nan),
+                ("quaternion inf", _validate.QUATERNIONS_NONFINITE | _validate.NORM_OUTSIDE, "q", (b, j, 2), np.inf),
+                ("norm 1.5", _validate.NORM_OUTSIDE, "q", (b, j), 1.5 * q[b, j]),
+            ]
             if j > 0:
-                edits.append(("repeat", _validate.POSITION_REPEATS, lambda pp, qq: pp[b].__setitem__(j, pp[b, j - 1])))
-            for name, expected, edit in edits:
-                pp, qq = p.copy(), q.copy()
-                edit(pp, qq)
-                assert _validate.scan_poses(pp, qq, 1e-2) == expected, (name, motions, n, i)
+                edits.append(("repeat", _validate.POSITION_REPEATS, "p", (b, j), p[b, j - 1]))
+            for name, expected, which, where, value in edits:
+                edited = {"p": p.copy(), "q": q.copy()}
+                edited[which][where] = value
+                assert _validate.scan_poses(edited["p"], edited["q"], 1e-2) == expected, (name, motions, n, i)
 
 
 def test_retime_and_contact_name_a_wrong_motion_argument():
