@@ -35,12 +35,10 @@ def worker(pairs: int, pin: bool) -> None:
 
     jax.config.update("jax_enable_x64", True)
     import jax.numpy as jnp
+    from bench_speed import median_time, poses  # beside this script, which runs as one
     from scipy.spatial.transform import Rotation, RotationSpline
 
     import jaxmotion as jm
-
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from bench_speed import median_time, poses
 
     pos_np, quat_np = poses(pairs, np.float64)
     pos, quat = jnp.asarray(pos_np), jnp.asarray(quat_np)
