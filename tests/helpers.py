@@ -69,6 +69,22 @@ def exact_pair(q0, q1, q2, u0, u2) -> np.ndarray:
     return np.array([float(d / (1 - c)), float(2 * aa / c), float(2 * b), float(-c)])
 
 
+def exact_off_subspace(q0, q1, q2, u0, u2) -> np.ndarray:
+    """50-digit distances of Q0 and Q1 from S = span(u0, Q2 - Q0, u2), the 3-space of R^4
+    that POSES_IN_SUBSPACE tests them against (|n . Q| for the unit normal n of S), from the
+    inputs as given."""
+    mpmath.mp.dps = 50
+    mp0, mp1, mp2, mu0, mu2 = ([mpmath.mpf(float(x)) for x in v] for v in (q0, q1, q2, u0, u2))
+    v = [mu0, [b - a for a, b in zip(mp0, mp2)], mu2]
+    exact_q = [mp0, mp1]
+
+    def det(x):  # det[u0, Q2 - Q0, u2, x] = n . x, n the (unscaled) normal of S
+        return mpmath.det(mpmath.matrix([[v[0][r], v[1][r], v[2][r], x[r]] for r in range(4)]))
+
+    normal = mpmath.sqrt(sum(det([int(i == r) for r in range(4)]) ** 2 for i in range(4)))
+    return np.array([float(abs(det(q)) / normal) for q in exact_q])
+
+
 def stage_inputs(pos, quat, tangents=None, mid_tangents=None) -> tuple:
     """The pure-JAX inputs stage's complete inputs ``(pos, quat, t_even, u_even, t_mid,
     t_mid_estimate, u_mid_estimate)`` of eager ``interpolate(..., throw=False)`` with the

@@ -8,10 +8,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import SmoothMotion, exact_pair, qexp, stage_inputs
+from helpers import SmoothMotion, exact_off_subspace, exact_pair, qexp, stage_inputs
 
 import jaxmotion as jm
-from jaxmotion import PairStatus, _interpolate, _motion, _native
+from jaxmotion import PairStatus, _interpolate, _motion, _native, _pair
 
 
 def test_the_kernel_is_built():
@@ -68,22 +68,25 @@ def _stages(pos, quat, **tangents):
 
 def _assert_agree(native, xla, quat, u_even, rtol, max_differ=1, threshold=1e-10):
     """The kernel's Motion fields against the stages': equal statuses, except on a decision
-    threshold: a pair whose exact parameters (50 digits, from the stages' rounded inputs
-    ``quat``, ``u_even``) have one within ``threshold`` of zero, where the two
-    implementations may round to different sides (at most ``max_differ`` such pairs); equal
-    NaN patterns; values within ``rtol`` (the precision law's rounding) where the statuses
-    agree."""
+    threshold, where the two implementations may round to different sides (at most
+    ``max_differ`` such pairs): a pair whose exact parameters (50 digits, from the stages'
+    rounded inputs ``quat``, ``u_even``) have one within ``threshold`` of zero, or whose Q0
+    and Q1 lie within a factor 2 of the classification tolerance from S (POSES_IN_SUBSPACE's
+    test); equal NaN patterns; values within ``rtol`` (the precision law's rounding) where
+    the statuses agree."""
     status = np.asarray(xla["status"])
     differ = np.argwhere(np.asarray(native["status"]) != status)
     assert len(differ) <= max_differ, differ
     for index in differ:
         *b, k = (int(i) for i in index)
-        exact = exact_pair(*(np.asarray(x, np.float64)[(*b, i)] for x, i in
-                              ((quat, 2 * k), (quat, 2 * k + 1), (quat, 2 * k + 2), (u_even, k), (u_even, k + 1))))
-        assert np.min(np.abs(exact)) < threshold, (index, exact)
+        pair = [np.asarray(x, np.float64)[(*b, i)] for x, i in
+                ((quat, 2 * k), (quat, 2 * k + 1), (quat, 2 * k + 2), (u_even, k), (u_even, k + 1))]
+        exact, off_s = exact_pair(*pair), exact_off_subspace(*pair).max()
+        tol_c = _pair.tolerances(quat.dtype)[1]
+        assert np.min(np.abs(exact)) < threshold or tol_c / 2 < off_s < 2 * tol_c, (index, exact, off_s)
         assert {int(native["status"][tuple(index)]), int(status[tuple(index)])} <= {
             PairStatus.OK, PairStatus.DEGENERATE_SUBSPACE, PairStatus.LAMBDA_NONPOSITIVE,
-            PairStatus.SIGMA_NONPOSITIVE, PairStatus.RHO_NONPOSITIVE}
+            PairStatus.SIGMA_NONPOSITIVE, PairStatus.RHO_NONPOSITIVE, PairStatus.POSES_IN_SUBSPACE}
     same = np.asarray(native["status"]) == status
     np.testing.assert_array_equal(np.asarray(native["admissible"])[same], np.asarray(xla["admissible"])[same])
     for name in ("rho1", "sigma0", "sigma2", "lam1", "quat_control", "numerator_control"):
