@@ -270,8 +270,10 @@ def test_evaluation_memory_grows_linearly_in_knots_and_samples(batch):
 
     rows = int(np.prod(batch))
     for quantity in ("pose", "velocity"):
-        small, large = temp(2001, quantity), temp(4001, quantity)  # the binary search
-        assert large < 2.5 * small, (quantity, small, large)
-        assert large < 100 * rows * (4001 + 4000), (quantity, large)
+        # the binary search, over two doublings: XLA 0.6.1's buffer assignment adds 80-144 KB
+        # at one size (4001 knots alone, 2001 in a batch of 3), linear on either side of it
+        small, large = temp(2001, quantity), temp(8001, quantity)
+        assert large < 5 * small, (quantity, small, large)
+        assert large < 100 * rows * (8001 + 8000), (quantity, large)
     for n in (33, 65):  # few knots (counted) and just past that (searched): 50 MB at n = 65 before
         assert temp(n, "pose", 100_000) < 100 * rows * (n + 100_000), n
