@@ -48,7 +48,10 @@ namespace {
 
 // PairStatus codes (jaxmotion/_status.py).
 constexpr int8_t kOk = 0, kFixedAxis = 1, kConstant = 2, kInSubspace = 3, kNonfinite = 4, kDegenerate = 5,
-                 kRhoNonpositive = 6, kLambdaNonpositive = 7, kSigmaNonpositive = 8, kRepeated = 10;
+                 kRhoNonpositive = 6, kLambdaNonpositive = 7, kSigmaNonpositive = 8, kRepeated = 10,
+                 kOutOfRange = 11;
+// PARAMETER_RANGE (jaxmotion/_status.py): an admissible pair's parameters lie in it.
+constexpr double kParamLow = 1e-3, kParamHigh = 1e3;
 
 // The loop runs on packs of W = 32 / sizeof(E) pairs, one pair per lane (GCC/Clang vector
 // extensions: 4 x float64 or 8 x float32, one AVX2 register; SSE2 or NEON halves elsewhere).
@@ -376,6 +379,10 @@ JM_INLINE Pair<E> solve_pair(const V4<typename Lanes<E>::P>& Q0, const V4<typena
   M code = L::sel(is_const, code_of(kConstant),
                   L::sel(is_planar, code_of(kFixedAxis),
                          L::sel(cramer & in_s, code_of(kInSubspace), L::sel(cramer, code_of(kOk), code_of(kDegenerate)))));
+  const P lo = L::splat(E(kParamLow)), hi = L::splat(E(kParamHigh));
+  const M extreme = (out.rho < lo) | (out.lam < lo) | (out.sigma0 < lo) | (out.sigma2 < lo) | (out.rho > hi) |
+                    (out.lam > hi) | (out.sigma0 > hi) | (out.sigma2 > hi);
+  code = L::sel(taken & extreme, code_of(kOutOfRange), code);
   code = L::sel(taken & ((out.sigma0 <= zero) | (out.sigma2 <= zero)), code_of(kSigmaNonpositive), code);
   code = L::sel(taken & (out.lam <= zero), code_of(kLambdaNonpositive), code);
   code = L::sel(taken & (out.rho <= zero), code_of(kRhoNonpositive), code);

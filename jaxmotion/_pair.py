@@ -24,7 +24,7 @@ from jax import lax
 from jaxtyping import Array, Float, Int
 
 from ._small import cdot, components
-from ._status import PairStatus
+from ._status import PARAMETER_RANGE, PairStatus
 
 Vec = tuple[Array, Array, Array, Array]
 
@@ -302,7 +302,11 @@ def pair_fields(
     q01 = tuple(jnp.where(is_const, a, b) for a, b in zip(Q0, q01))
     q12 = tuple(jnp.where(is_const, a, b) for a, b in zip(Q2, q12))
 
-    # Admissibility of what was taken (the closed forms too).
+    # Admissibility of what was taken (the closed forms too): parameters in range, then signs.
+    lo, hi = PARAMETER_RANGE
+    extreme = ((jnp.minimum(jnp.minimum(rho, lam), jnp.minimum(sigma0, sigma2)) < lo)
+               | (jnp.maximum(jnp.maximum(rho, lam), jnp.maximum(sigma0, sigma2)) > hi))
+    code = jnp.where(taken & extreme, jnp.int8(PairStatus.PARAMETER_OUT_OF_RANGE), code)
     code = jnp.where(taken & ((sigma0 <= 0) | (sigma2 <= 0)), jnp.int8(PairStatus.SIGMA_NONPOSITIVE), code)
     code = jnp.where(taken & (lam <= 0), jnp.int8(PairStatus.LAMBDA_NONPOSITIVE), code)
     code = jnp.where(taken & (rho <= 0), jnp.int8(PairStatus.RHO_NONPOSITIVE), code)

@@ -10,7 +10,8 @@ import numpy as np
 class PairStatus(enum.IntEnum):
     """Why a pair (three consecutive poses 2k, 2k+1, 2k+2) is or is not admissible.
 
-    Codes 0-3 are admissible (all of ρ1, σ0, σ2, λ1 positive); codes >= 4 are not, and
+    Codes 0-3 are admissible (all of ρ1, σ0, σ2, λ1 in :data:`PARAMETER_RANGE`, so the
+    motion moves at every knot); codes >= 4 are not, and
     the pair still carries a finite motion through its poses (except for
     ``NONFINITE_INPUT``, where the data themselves are missing).
     """
@@ -43,9 +44,17 @@ class PairStatus(enum.IntEnum):
     """Two consecutive poses of the pair are the same pose (equal positions, quaternions
     equal up to sign within 4 eps): the motion would have to stop there. Remove repeats
     (:func:`jaxmotion.repeated_poses`); the pair carries a finite motion through its poses."""
+    PARAMETER_OUT_OF_RANGE = 11
+    """ρ1, σ0, σ2 and λ1 are positive but one lies outside :data:`PARAMETER_RANGE`
+    ([1e-3, 1e3]): the motion would all but stop (or race) at a knot, and its G1 factors
+    there carry too few digits to be trusted. Tuning repairs such pairs."""
 
 
 ADMISSIBLE_MAX = PairStatus.POSES_IN_SUBSPACE
+
+PARAMETER_RANGE = (1e-3, 1e3)
+"""An admissible pair has ρ1, σ0, σ2 and λ1 in this closed range (with derivative data per
+unit of the knot parameter, as the estimators give it, they are near 1 on smooth data)."""
 
 
 def describe_status(status) -> list[str]:

@@ -12,6 +12,7 @@ from helpers import SmoothMotion, exact_off_subspace, exact_pair, qexp, stage_in
 
 import jaxmotion as jm
 from jaxmotion import PairStatus, _interpolate, _motion, _native, _pair
+from jaxmotion._status import PARAMETER_RANGE
 
 
 def test_the_kernel_is_built():
@@ -83,10 +84,13 @@ def _assert_agree(native, xla, quat, u_even, rtol, max_differ=1, threshold=1e-10
                 ((quat, 2 * k), (quat, 2 * k + 1), (quat, 2 * k + 2), (u_even, k), (u_even, k + 1))]
         exact, off_s = exact_pair(*pair), exact_off_subspace(*pair).max()
         tol_c = _pair.tolerances(quat.dtype)[1]
-        assert np.min(np.abs(exact)) < threshold or tol_c / 2 < off_s < 2 * tol_c, (index, exact, off_s)
+        lo, hi = PARAMETER_RANGE  # the range's ends are thresholds too (relative rounding, 1e-9)
+        at_range_end = np.min(np.abs(np.log(np.abs(exact[np.abs(exact) > 0]) / np.array([[lo], [hi]])))) < 1e-9
+        assert np.min(np.abs(exact)) < threshold or at_range_end or tol_c / 2 < off_s < 2 * tol_c, (index, exact, off_s)
         assert {int(native["status"][tuple(index)]), int(status[tuple(index)])} <= {
             PairStatus.OK, PairStatus.DEGENERATE_SUBSPACE, PairStatus.LAMBDA_NONPOSITIVE,
-            PairStatus.SIGMA_NONPOSITIVE, PairStatus.RHO_NONPOSITIVE, PairStatus.POSES_IN_SUBSPACE}
+            PairStatus.SIGMA_NONPOSITIVE, PairStatus.RHO_NONPOSITIVE, PairStatus.POSES_IN_SUBSPACE,
+            PairStatus.PARAMETER_OUT_OF_RANGE}
     same = np.asarray(native["status"]) == status
     np.testing.assert_array_equal(np.asarray(native["admissible"])[same], np.asarray(xla["admissible"])[same])
     for name in ("rho1", "sigma0", "sigma2", "lam1", "quat_control", "numerator_control"):

@@ -65,9 +65,13 @@ def test_solution_satisfies_the_g1_equation():
     np.testing.assert_allclose(q01, q0 + 0.5 * np.asarray(params["sigma0"])[:, None] * u0, atol=1e-12)
     np.testing.assert_allclose(q12, q2 - 0.5 * np.asarray(params["sigma2"])[:, None] * u2, atol=1e-12)
     ok = np.asarray(status) == PairStatus.OK
-    pos = (np.asarray(params["rho1"]) > 0) & (np.asarray(params["lam1"]) > 0)
-    pos &= (np.asarray(params["sigma0"]) > 0) & (np.asarray(params["sigma2"]) > 0)
-    np.testing.assert_array_equal(ok, pos)
+    x = np.stack([np.asarray(params[k]) for k in ("rho1", "lam1", "sigma0", "sigma2")])
+    positive = np.all(x > 0, axis=0)
+    in_range = np.all((x >= 1e-3) & (x <= 1e3), axis=0)  # PARAMETER_RANGE, as the docs state it
+    np.testing.assert_array_equal(ok, in_range)
+    extreme = positive & ~in_range  # positive, but the motion would all but stop or race at a knot
+    assert extreme.sum() >= 1  # these random tangents make some (3 of 200)
+    np.testing.assert_array_equal(np.asarray(status)[extreme], PairStatus.PARAMETER_OUT_OF_RANGE)
 
 
 def _circle(alphas, axis, q_ref):
