@@ -199,7 +199,7 @@ def retime_or_explain(motion, poses, path: str, reporter: Reporter):
 
 def c0_causes(timed) -> tuple[int, int]:
     """Knots that are only C0, (next to an inadmissible pair, elsewhere): the second are
-    where the retiming's chain restarts at its bound or at an unusable G1 factor."""
+    where a G1 factor is unusable or too far from the ratio of the time steps."""
     c1 = np.asarray(timed.c1)
     seg = np.repeat(np.asarray(timed.motion.admissible), 2, axis=-1)  # the pair of each segment, as _retime does
     near = ~(seg[..., :-1] & seg[..., 1:])  # interior knot j joins segments j-1 and j
@@ -217,19 +217,21 @@ def print_time_summary(timed) -> None:
     c0 = near + elsewhere
     causes = [f"{near} next to inadmissible pairs (--tune makes them admissible)"] if near else []
     if elsewhere:
-        causes.append(f"{elsewhere} where the retiming's chain restarts (one end of a segment over e^6 = 400x "
-                      "faster than the other, or an unusable G1 factor; README 'Time')")
+        causes.append(f"{elsewhere} where a G1 factor is unusable or differs from the ratio of the time steps by "
+                      "more than 64x (README 'Time')")
     print(f"  time: C1 at {knots - c0} of {knots} knots (max relative velocity jump {worst})"
           + (f"; C0 only at {c0} knots: {', '.join(causes)}" if c0 else ""))
 
 
-def build(poses, tune: bool, reporter: Reporter, path: str):
+def build(poses, tune: bool, reporter: Reporter, path: str, timed: bool = False):
+    """The motion of the poses: tuned (with their timestamps when ``timed``) or with the
+    default estimates."""
     import jaxmotion as jm
 
     try:
         if tune:
             with reporter.stage(f"tuning {len(poses.times) // 2} pairs (compiles first, about half a minute)"):
-                return jm.tune(poses.positions, poses.quaternions)
+                return jm.tune(poses.positions, poses.quaternions, times=poses.times if timed else None)
         with reporter.stage(f"interpolating {len(poses.times) // 2} pairs"):
             return jm.interpolate(poses.positions, poses.quaternions)
     except ValueError as err:  # what the readers do not check (they check lines, repeats and norms)
@@ -248,7 +250,7 @@ def _output_kind(path: str, allowed: tuple[str, ...], option: str) -> None:
 # --- commands ---------------------------------------------------------------------------
 def cmd_check(args, reporter: Reporter) -> int:
     poses, fmt = read_poses(args.input, args.format, args.stride, args.trim, reporter, args.drop_repeats)
-    motion = build(poses, args.tune, reporter, args.input)
+    motion = build(poses, args.tune, reporter, args.input, timed=use_time(args, fmt))
     timed = retime_or_explain(motion, poses, args.input, reporter) if use_time(args, fmt) else None
     s = summary(motion, poses.positions, poses.quaternions)
     print_summary(f"{args.input}: {'tuned' if args.tune else 'default estimates'}", s)
@@ -278,7 +280,7 @@ def cmd_interpolate(args, reporter: Reporter) -> int:
         _output_kind(args.plot, (".png", ".pdf", ".svg"), "--plot")
     poses, fmt = read_poses(args.input, args.format, args.stride, args.trim, reporter, args.drop_repeats)
     timed_on = use_time(args, fmt) or args.sample_dt is not None
-    motion = build(poses, args.tune, reporter, args.input)
+    motion = build(poses, args.tune, reporter, args.input, timed=timed_on)
     timed = retime_or_explain(motion, poses, args.input, reporter) if timed_on else None
     with reporter.stage(f"writing {args.output}"):
         write_motion(args.output, motion, poses)

@@ -133,8 +133,9 @@ def test_time_summary_names_why_a_knot_is_only_c0(tum_excerpt, capsys):
 
     from jaxmotion._cli import c0_causes, print_time_summary
 
-    # every pair admissible, one time step 1000x shorter than its neighbours (past e^6): the
-    # chain restarts there, and the summary must not blame inadmissible pairs (or --tune)
+    # every pair admissible, one time step 1000x shorter than its neighbours (the G1 factors
+    # differ from the step ratios by more than 64x there): C0, and the summary must not blame
+    # inadmissible pairs (or --tune)
     pos, quat, _, _ = SmoothMotion(np.random.default_rng(0)).samples(0.15, 13)
     motion = jm.interpolate(pos, quat)
     assert bool(np.all(motion.admissible))
@@ -144,7 +145,7 @@ def test_time_summary_names_why_a_knot_is_only_c0(tum_excerpt, capsys):
     assert c0 > 0 and c0_causes(timed) == (0, c0)
     print_time_summary(timed)
     line = capsys.readouterr().out
-    assert "where the retiming's chain restarts" in line and "inadmissible" not in line, line
+    assert "differs from the ratio of the time steps" in line and "inadmissible" not in line, line
     # real data, default estimates: C0 knots beside inadmissible pairs, counted as such
     poses = jm.read_tum(tum_excerpt)
     timed = jm.retime(jm.interpolate(poses.positions, poses.quaternions), poses.times, warn=False)

@@ -275,7 +275,7 @@ def test_retime_raises_a_named_error_or_is_c1_where_it_says(times):
         return
     assert np.isfinite(times).all() and (np.diff(times) > 0).all()
     assert bool(np.asarray(timed.valid_times).all())
-    for x in (timed.motion.quat_control, timed.motion.numerator_control, timed.log_speed):
+    for x in (timed.motion.quat_control, timed.motion.numerator_control, timed.slopes):
         assert np.isfinite(np.asarray(x)).all()
     left, right = (np.asarray(x) for x in timed.knot_velocities())
     c1 = np.asarray(timed.c1)

@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from helpers import SmoothMotion
+from scipy.interpolate import CubicSpline
 
 import jaxmotion as jm
 from jaxmotion._examples import load_example
@@ -71,47 +72,61 @@ def test_velocities_are_time_derivatives_and_continuous_across_knots():
         assert (np.linalg.norm(above - below, axis=-1) / np.linalg.norm(above, axis=-1)).max() < 1e-5
 
 
-def test_retimed_control_points_are_the_same_motion_of_degree_four():
+def test_timed_motion_is_the_motion_through_monotone_rational_time_maps():
+    """t = j + φ_j(u) with φ_j the rational quadratic of weights 1, w, 1 and control values
+    0, c, 1 (w = (a + b)/2, c = a/(a + b)), written out here from its definition."""
     pos, quat, times = _smooth(seed=3)
     motion = jm.interpolate(pos, quat)
     timed = jm.retime(motion, times)
-    assert timed.motion.quat_control.shape == motion.quat_control.shape  # still quadratic / quartic
-    assert timed.motion.numerator_control.shape == motion.numerator_control.shape
-    u = np.linspace(0.0, 1.0, 11)
-    c = np.exp(np.asarray(timed.log_speed))  # φ_j'(0)
+    assert timed.motion is not motion and np.array_equal(np.asarray(timed.motion.quat_control),
+                                                           np.asarray(motion.quat_control))
+    u = np.linspace(0.0, 1.0, 11)[1:-1]
+    slopes = np.asarray(timed.slopes)
+    assert slopes.min() >= (1 - 1e-12) / 8 and slopes.max() <= 8 * (1 + 1e-12)  # MAX_SLOPE
     for j in range(motion.num_segments):
-        s = c[j] * u / (c[j] * u + 1 - u)  # the Möbius map of segment j
-        np.testing.assert_allclose(np.asarray(timed.motion.position(j + u)), np.asarray(motion.position(j + s)),
-                                   atol=1e-12)
-        np.testing.assert_allclose(np.asarray(timed.motion.rotation(j + u)), np.asarray(motion.rotation(j + s)),
-                                   atol=1e-12)
+        a, b = slopes[j]
+        w, c = 0.5 * (a + b), a / (a + b)
+        b0, b1, b2 = (1 - u) ** 2, 2 * u * (1 - u), u**2
+        s = (w * c * b1 + b2) / (b0 + w * b1 + b2)
+        assert np.all(np.diff(s) > 0)
         tau = times[j] + u * (times[j + 1] - times[j])
-        np.testing.assert_allclose(np.asarray(timed.position(tau[1:-1])), np.asarray(motion.position(j + s[1:-1])),
-                                   atol=1e-12)
+        np.testing.assert_allclose(np.asarray(timed.position(tau)), np.asarray(motion.position(j + s)), atol=1e-12)
+        np.testing.assert_allclose(np.asarray(timed.rotation(tau)), np.asarray(motion.rotation(j + s)), atol=1e-12)
 
 
-def test_free_parameter_keeps_the_maps_closest_to_identity():
-    pos, quat, times = _smooth(seed=4)
-    timed = jm.retime(jm.interpolate(pos, quat), times)
-    ell = np.asarray(timed.log_speed)
-    sign = (-1.0) ** np.arange(ell.size)
-    # any other choice ℓ + x (-1)^j of the free parameter has a larger sum of squares
-    for x in (-0.1, -1e-3, 1e-3, 0.1):
-        assert np.sum((ell + x * sign) ** 2) > np.sum(ell**2)
-    # and the chain satisfies the C1 condition exactly
-    h = np.diff(times)
-    factor = np.asarray(jm.knot_factors(timed.motion))
-    np.testing.assert_allclose(ell[1:] + ell[:-1], np.log(h[1:]) - np.log(h[:-1]) - np.log(factor), atol=1e-12)
-
-
-def test_uniform_times_and_unit_factors_give_the_identity_map():
-    pos, quat, _ = _smooth(seed=5)
+def test_knot_speeds_follow_the_data():
+    """The speed in time at each knot fits the data's velocity there (the C2 cubic splines
+    of positions and quaternions through the poses in time, here from scipy): on smooth data
+    the retimed velocities match them to O(h^2) relative, where the knot parameter scaled to
+    each step (the piecewise-linear time map) is off by O(1) on these uneven steps."""
+    pos, quat, times = _smooth(seed=4, n=41, h=0.05)
     motion = jm.interpolate(pos, quat)
-    timed = jm.retime(motion, 2.0 * np.arange(pos.shape[0]))
-    factor = np.asarray(jm.knot_factors(motion))
-    ell = np.asarray(timed.log_speed)
-    expected_sum = -np.log(factor)  # ℓ_j + ℓ_{j+1} = -log Λ for equal steps
-    np.testing.assert_allclose(ell[1:] + ell[:-1], expected_sum, atol=1e-12)
+    timed = jm.retime(motion, times)
+    spline = CubicSpline(times, pos)(times[1:-1], 1)
+    _, right = (np.asarray(x) for x in timed.knot_velocities())
+    rel = np.linalg.norm(right[:, :3] - spline, axis=-1) / np.linalg.norm(spline, axis=-1)
+    h = np.diff(times)
+    _, plain = (np.asarray(x) for x in motion.knot_derivatives())
+    plain_rel = np.linalg.norm(plain[:, :3] / h[1:, None] - spline, axis=-1) / np.linalg.norm(spline, axis=-1)
+    assert np.median(rel) < 0.03 and np.median(plain_rel) > 0.15  # measured 0.016 against 0.23
+
+
+def test_time_reversal_and_a_change_of_time_units():
+    """Reversing the poses and the times (τ -> -τ) gives the same motion backwards; times in
+    other units and from another origin (τ -> c τ + d) give the same poses, velocities / c."""
+    pos, quat, times = _smooth(seed=5)
+    timed = jm.retime(jm.interpolate(pos, quat), times)
+    back = jm.retime(jm.interpolate(pos[::-1], quat[::-1]), -times[::-1])
+    tau = np.linspace(times[0], times[-1], 57)
+    np.testing.assert_allclose(np.asarray(back.position(-tau)), np.asarray(timed.position(tau)), atol=1e-12)
+    assert _angle(np.asarray(back.quaternion(-tau)), np.asarray(timed.quaternion(tau))).max() < 1e-7
+    np.testing.assert_allclose(np.asarray(back.velocity(-tau)), -np.asarray(timed.velocity(tau)), atol=1e-9)
+    c, d = 1e3, -5e4  # milliseconds, another origin
+    scaled = jm.retime(jm.interpolate(pos, quat), c * times + d)
+    np.testing.assert_allclose(np.asarray(scaled.slopes), np.asarray(timed.slopes), rtol=1e-9)
+    np.testing.assert_allclose(np.asarray(scaled.position(c * tau + d)), np.asarray(timed.position(tau)), atol=1e-11)
+    np.testing.assert_allclose(c * np.asarray(scaled.angular_velocity(c * tau + d)),
+                               np.asarray(timed.angular_velocity(tau)), rtol=1e-8, atol=1e-8)
 
 
 @pytest.mark.parametrize("times,match", [
@@ -160,7 +175,7 @@ def test_bad_times_inside_jit_are_flagged_not_nan():
     timed = jax.jit(jm.retime)(motion, jnp.asarray(bad))
     assert not bool(timed.valid_times[4]) and bool(jnp.all(timed.valid_times.at[4].set(True)))
     assert not bool(timed.c1[3]) and not bool(timed.c1[4])
-    assert np.isfinite(np.asarray(timed.log_speed)).all()
+    assert np.isfinite(np.asarray(timed.slopes)).all()
     assert np.isfinite(np.asarray(timed.position(jnp.linspace(t[0], t[-1], 100)))).all()
 
 
@@ -173,7 +188,7 @@ def test_batched_equals_unbatched():
     tau = np.linspace(100.0, 101.5, 37)
     for k in range(3):
         single = jm.retime(jm.interpolate(pos[k], quat[k]), times[k])
-        np.testing.assert_allclose(np.asarray(batched.log_speed[k]), np.asarray(single.log_speed), atol=1e-13)
+        np.testing.assert_allclose(np.asarray(batched.slopes[k]), np.asarray(single.slopes), atol=1e-13)
         for name in ("position", "quaternion", "velocity", "angular_velocity"):
             np.testing.assert_allclose(np.asarray(getattr(batched, name)(tau))[k],
                                        np.asarray(getattr(single, name)(tau)), atol=1e-11)
@@ -218,7 +233,10 @@ def test_inadmissible_pair_falls_back_to_c0_and_says_so():
     solved = np.repeat(~np.isin(np.asarray(motion.status), [jm.PairStatus.DEGENERATE_SUBSPACE,
                                                           jm.PairStatus.NONFINITE_INPUT]), 2)
     usable = (factor >= np.sqrt(np.finfo(float).eps)) & (factor <= 1 / np.sqrt(np.finfo(float).eps))
-    np.testing.assert_array_equal(c1, usable & solved[:-1] & solved[1:])
+    h = np.diff(poses.times[:n])
+    ratio = np.where(factor > 0, factor * h[:-1] / h[1:], 1.0)
+    reachable = np.abs(np.log(ratio)) <= 2 * np.log(8.0)  # slopes in [1/8, 8] on both sides
+    np.testing.assert_array_equal(c1, usable & solved[:-1] & solved[1:] & reachable)
     # still through every pose at its time (C0), and C1 wherever the factor allows
     np.testing.assert_allclose(np.asarray(timed.position(poses.times[:n])), poses.positions[:n], atol=1e-12)
     left, right = (np.asarray(x) for x in timed.knot_velocities())
