@@ -25,6 +25,7 @@ def interpolate(
     tangents: Float[ArrayLike, "*batch m+1 3"] | None = None,
     quat_tangents: Float[ArrayLike, "*batch m+1 4"] | None = None,
     mid_tangents: Float[ArrayLike, "*batch m 3"] | None = None,
+    numerator_offsets: Float[ArrayLike, "*batch segments 3"] | None = None,
     position_estimator: PositionEstimator = BesselPositions(),
     quaternion_estimator: QuaternionEstimator = ProjectedBessel(),
     throw: bool = True,
@@ -43,6 +44,10 @@ def interpolate(
     - ``mid_tangents (*batch, m, 3)``: v'(j) at the odd poses, from the left (the right
       derivative is λ_j times it). All derivatives are per unit of the knot parameter,
       pose j sitting at t = j.
+    - ``numerator_offsets (*batch, 2m, 3)``: added to the middle control point W_2 of each
+      segment's quartic numerator (default none: the paper's cubic). W_2 moves the
+      trajectory inside the segment and changes neither its ends nor their derivatives;
+      :func:`jaxmotion.tune` with ``times`` sets it (its report holds the offsets).
     - ``position_estimator``, ``quaternion_estimator``: used where data are missing. The
       defaults are Bessel (local parabola) tangents for positions and Bessel tangents of
       the quaternions in R^4 projected onto S^3 (:class:`ProjectedBessel`), both O(h^2) and
@@ -76,7 +81,16 @@ def interpolate(
         positions, quaternions, tangents, quat_tangents, mid_tangents, throw=throw,
         quat_norm_tolerance=quat_norm_tolerance,
     )
-    return _build(pos, quat, t_even, u_even, t_mid, position_estimator, quaternion_estimator)
+    motion = _build(pos, quat, t_even, u_even, t_mid, position_estimator, quaternion_estimator)
+    if numerator_offsets is not None:
+        offsets = jnp.asarray(numerator_offsets, motion.numerator_control.dtype)
+        shape = motion.numerator_control.shape[:-2] + (3,)
+        if offsets.shape[-2:] != shape[-2:]:
+            raise ValueError(f"numerator_offsets: expected shape (..., {shape[-2]}, 3) (one offset per segment), "
+                             f"got {offsets.shape}")
+        numerator = motion.numerator_control.at[..., 2, :].add(jnp.broadcast_to(offsets, shape))
+        motion = eqx.tree_at(lambda mo: mo.numerator_control, motion, numerator)
+    return motion
 
 
 def _build(

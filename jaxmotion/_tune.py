@@ -40,14 +40,18 @@ from ._motion import Motion
 from ._objectives import (
     AccelerationEnergy,
     AdmissibilityBarrier,
+    AngularAcceleration,
     Objective,
     TangentCloseness,
     TuningState,
 )
 from ._quaternion import align_quaternions
+from ._retime import _check_time_rounding, _check_times
 from ._small import scaled_norm
+from ._spline import angular_velocities, velocity_estimates
 from ._status import PairStatus
-from ._validate import QUAT_NORM_TOLERANCE, first_hit, host_blocks, prepare_inputs
+from ._timing import midpoint_offsets, rotation_timing, timed_tangents
+from ._validate import QUAT_NORM_TOLERANCE, as_float_array, first_hit, host_blocks, prepare_inputs
 
 
 class TuningReport(eqx.Module):
@@ -61,10 +65,12 @@ class TuningReport(eqx.Module):
     - ``admissible_estimates``: share of admissible pairs with the initial estimates;
     - ``step_fraction``: 1 when the solver's result was kept, less when it was shortened
       to keep admissible pairs admissible (0: tuning step dropped, phase 1 kept);
-    - ``tangents (m+1, 3)``, ``mid_tangents (m, 3)``, ``quat_tangents (m+1, 4)``: the tuned
-      derivative data in :func:`jaxmotion.interpolate`'s convention (for the quaternions
-      as passed in), so ``interpolate(..., tangents=..., quat_tangents=...,
-      mid_tangents=...)`` rebuilds the tuned motion.
+    - ``tangents (m+1, 3)``, ``mid_tangents (m, 3)``, ``quat_tangents (m+1, 4)``,
+      ``numerator_offsets (2m, 3)``: the tuned derivative data in
+      :func:`jaxmotion.interpolate`'s convention (for the quaternions as passed in), so
+      ``interpolate(..., tangents=..., quat_tangents=..., mid_tangents=...,
+      numerator_offsets=...)`` rebuilds the tuned motion (the offsets are zero without
+      ``times``).
     """
 
     successful: Bool[Array, "*batch"]
@@ -76,6 +82,7 @@ class TuningReport(eqx.Module):
     tangents: Float[Array, "*batch m+1 3"]
     mid_tangents: Float[Array, "*batch m 3"]
     quat_tangents: Float[Array, "*batch m+1 4"]
+    numerator_offsets: Float[Array, "*batch segments 3"]
 
 
 def default_solver() -> optx.LevenbergMarquardt:
@@ -85,8 +92,15 @@ def default_solver() -> optx.LevenbergMarquardt:
     return optx.LevenbergMarquardt(rtol=1e-4, atol=1e-8, linear_solver=lx.Normal(lx.Cholesky()))
 
 
-def default_objectives() -> tuple[Objective, ...]:
-    """Acceleration energy (weight 1, normalised), barrier (1e-2), closeness (1e-2)."""
+def default_objectives(times: bool = False) -> tuple[Objective, ...]:
+    """Without times: acceleration energy (weight 1, normalised), barrier (1e-2), closeness
+    (1e-2). With times (``tune(..., times=...)``, where the position tangents follow from
+    the timing and are not tuned): angular acceleration (weight 1, normalised), barrier
+    (1e-2) and closeness to the estimates in time (1e-1); on the bundled TUM data they gave
+    rotations 4-6% closer to held-out poses than the defaults without times
+    (benchmarks/bench_accuracy.py's protocol, strides 1 and 10)."""
+    if times:
+        return (AngularAcceleration(), AdmissibilityBarrier(), TangentCloseness(weight=0.1))
     return (AccelerationEnergy(), AdmissibilityBarrier(), TangentCloseness())
 
 
@@ -94,6 +108,7 @@ def tune(
     positions: Float[ArrayLike, "*batch n 3"],
     quaternions: Float[ArrayLike, "*batch n 4"],
     *,
+    times: Float[ArrayLike, "*batch n"] | None = None,
     objectives: Sequence[Objective] | None = None,
     solver: optx.AbstractLeastSquaresSolver | optx.AbstractMinimiser | None = None,
     max_steps: int = 20,
@@ -114,6 +129,18 @@ def tune(
 
     Same inputs and output as :func:`jaxmotion.interpolate` (the motion passes through
     every pose exactly), plus:
+
+    - ``times (*batch, n)``: the poses' timestamps (seconds, strictly increasing; checked
+      as :func:`jaxmotion.retime` checks them). With them the motion is made right in time
+      for ``retime(motion, times)``: the quaternion tangents are estimated in time (the C2
+      cubic spline of the quaternions' components), tuned for admissibility and smoothness,
+      and then the position tangents and the middle numerator control points are set so
+      that, retimed through ``times``, the motion moves at the data's velocity (the C2
+      cubic spline's) at every knot and passes that spline's position halfway through every
+      segment in time; its rotation keeps the timing of its own angular speed fitted to the
+      data's. Given ``tangents`` or ``mid_tangents`` are then replaced (the time
+      parametrisation decides them). Without ``times`` the knots are uniform and the
+      tangents are per unit of the knot parameter.
 
     - ``objectives``: :class:`~jaxmotion.Objective` terms to minimise (default
       :func:`default_objectives`); keep an :class:`~jaxmotion.AdmissibilityBarrier` among
@@ -140,13 +167,16 @@ def tune(
     subspace that the sweep could not leave).
     """
     if lengths is not None:
+        if times is not None:
+            raise ValueError("times: not supported together with lengths (ragged batches) yet; tune the motions "
+                             "one length at a time")
         lengths, positions, quaternions = _pad_ragged(lengths, positions, quaternions)
     pos, quat, t_even, u_even, t_mid = prepare_inputs(
         positions, quaternions, tangents, quat_tangents, mid_tangents, throw=throw,
         quat_norm_tolerance=quat_norm_tolerance, lengths=lengths,
     )
     if objectives is None:
-        objectives = default_objectives()
+        objectives = default_objectives(times is not None)
     objectives = tuple(objectives)
     if not objectives or not all(isinstance(o, Objective) for o in objectives):
         raise TypeError(f"objectives must be a non-empty sequence of jaxmotion.Objective, got {objectives!r}")
@@ -161,6 +191,11 @@ def tune(
             f"need window >= 1, passes >= 0, max_steps >= 1, chunk >= 1; got {window}, {passes}, {max_steps}, {chunk}"
         )
     batch = pos.shape[:-2]
+    if times is not None:
+        _check_time_rounding(times, pos.dtype)
+        times = as_float_array(times, "times", pos.dtype)
+        _check_times(times, pos.shape[-2])
+        times = jnp.broadcast_to(times, batch + (pos.shape[-2],))
     bshape = lambda x, tail: None if x is None else jnp.broadcast_to(x, batch + x.shape[-tail:])  # noqa: E731
     t_even, u_even, t_mid = bshape(t_even, 2), bshape(u_even, 2), bshape(t_mid, 2)
     config = _Config(
@@ -176,7 +211,7 @@ def tune(
     )
     n = pos.shape[-2]
     lengths = jnp.full(batch, n, jnp.int32) if lengths is None else jnp.broadcast_to(lengths, batch)
-    return _tune_batch(pos, quat, t_even, u_even, t_mid, lengths, config)
+    return _tune_batch(pos, quat, t_even, u_even, t_mid, lengths, times, config)
 
 
 def _pad_ragged(lengths, positions, quaternions):
@@ -230,7 +265,7 @@ class _Config(eqx.Module):
     quaternion_estimator: QuaternionEstimator
 
 
-def _tune_batch(pos, quat, t_even, u_even, t_mid, lengths, config: _Config) -> Motion:
+def _tune_batch(pos, quat, t_even, u_even, t_mid, lengths, times, config: _Config) -> Motion:
     """Tune a batch of motions in stages: the set-up per motion (vmapped), then per pass the
     windows of every motion gathered, solved ``config.chunk`` at a time and scattered back,
     then the final check per motion.
@@ -242,13 +277,13 @@ def _tune_batch(pos, quat, t_even, u_even, t_mid, lengths, config: _Config) -> M
     """
     batch = pos.shape[:-2]
     flat = lambda x: None if x is None else x.reshape((-1,) + x.shape[len(batch) :])  # noqa: E731
-    args = (flat(pos), flat(quat), flat(t_even), flat(u_even), flat(t_mid), lengths.reshape(-1))
+    args = (flat(pos), flat(quat), flat(t_even), flat(u_even), flat(t_mid), lengths.reshape(-1), flat(times))
     traced = any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(args))
     n = pos.shape[-2]
     m = n // 2
     width = min(config.window, m)
     passes = config.passes if m > width else min(config.passes, 1)
-    solving = _Solving(config.objectives, config.solver, config.max_steps)
+    solving = _Solving(config.objectives, config.solver, config.max_steps, times is None)
 
     setup = _setup_all(args, (config.position_estimator, config.quaternion_estimator), config.bound)
     size = setup.valid_pairs.shape[0]
@@ -269,6 +304,7 @@ class _Solving(eqx.Module):
     objectives: tuple[Objective, ...]
     solver: optx.AbstractLeastSquaresSolver | optx.AbstractMinimiser
     max_steps: int = eqx.field(static=True)
+    positions: bool = eqx.field(static=True)  # the position tangents are unknowns (False with times)
 
 
 def _each_motion(f, *args):
@@ -313,7 +349,8 @@ def _finish_all(setup: _Setup, t, u, steps, ok, objectives: tuple[Objective, ...
 
 
 def _solve_one(window, solving: _Solving):
-    return _solve_window(*window, objectives=solving.objectives, solver=solving.solver, max_steps=solving.max_steps)
+    return _solve_window(*window, objectives=solving.objectives, solver=solving.solver, max_steps=solving.max_steps,
+                         positions=solving.positions)
 
 
 _solve_single = eqx.filter_jit(_solve_one)
@@ -377,11 +414,13 @@ class _Setup(eqx.Module):
     valid_pairs: Array  # ()
     start_admissible: Array  # (m,) after phase 1
     estimates_admissible: Array  # (m,) with the estimates
+    times: Array | None  # (n,) or None: uniform knots
+    data: Array | None  # (n, 6): the data's velocity (V, Ω) in time, with times
 
 
-def _setup(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, length, estimators, bound: float) -> _Setup:
+def _setup(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, length, times, estimators, bound: float) -> _Setup:
     """Estimates and phase 1 for one motion: pos (n, 3), quat (n, 4) as given, the first
-    ``length`` poses valid."""
+    ``length`` poses valid; ``times (n,)`` or None (uniform knots)."""
     n = pos.shape[0]
     m = n // 2
     last = length - 1
@@ -393,9 +432,18 @@ def _setup(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, length, estimator
     pos = _extend_past(pos, last)
     quat_ext = _extend_past(quat, last)
     position_estimator, quaternion_estimator = estimators
-    t_est = position_estimator(pos)
-    u_est = quaternion_estimator(quat_ext)
-    quat = quat_ext / jnp.linalg.norm(quat_ext, axis=-1, keepdims=True)
+    quat_unit = quat_ext / jnp.linalg.norm(quat_ext, axis=-1, keepdims=True)
+    if times is None:
+        t_est = position_estimator(pos)
+        u_est = quaternion_estimator(quat_ext)
+        data = None
+    else:  # derivatives in time, per unit of the knot parameter (the mean of the two steps at a pose)
+        velocity, dq = velocity_estimates(times, pos, quat_unit)
+        h = jnp.diff(times)
+        scale = (0.5 * (jnp.concatenate([h[:1], h]) + jnp.concatenate([h, h[-1:]])))[:, None]
+        t_est, u_est = scale * velocity, scale * dq
+        data = jnp.concatenate([velocity, angular_velocities(quat_unit, dq)], axis=-1)
+    quat = quat_unit
     if u_even_fixed is not None:
         u_ref = align_quat_tangents(u_even_fixed, signs, norm)
     else:
@@ -415,7 +463,7 @@ def _setup(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, length, estimator
     t_ref = _interleave(t_ref_even, t_est[1::2] if t_mid_fixed is None else t_mid_fixed)
     t_start = _interleave(t_ref_even, t_mids[-1])
 
-    fixed_t = jnp.zeros((n,), bool)
+    fixed_t = jnp.full((n,), times is not None)  # with times, positions follow from the timing (_finish)
     if t_even_fixed is not None:
         fixed_t = fixed_t.at[::2].set(True)
     if t_mid_fixed is not None:
@@ -439,6 +487,8 @@ def _setup(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, length, estimator
         valid_pairs=valid_pairs,
         start_admissible=motions.admissible[-1],
         estimates_admissible=motions.admissible[0],
+        times=times,
+        data=data,
     )
 
 
@@ -468,6 +518,16 @@ def _finish(setup: _Setup, t, u, steps, ok, objectives: tuple[Objective, ...]) -
         return sum(o.value(state) for o in objectives)
 
     objective = jax.vmap(total)(jnp.stack([fractions.shape[0], pick]))
+    offsets = jnp.zeros(motion.numerator_control.shape[:-2] + (3,), s.pos.dtype)
+    if s.times is not None:  # positions right in time (the rotation, hence every status, unchanged)
+        velocity = s.data[:, :3]
+        slopes, _ = rotation_timing(motion, s.times, s.data)
+        t_even, t_mid = timed_tangents(motion, s.times, velocity, slopes, t[::2], t[1::2])
+        timed, _ = assemble(s.pos, s.quat, t_even, u, t_mid)
+        offsets = midpoint_offsets(timed, s.times, s.pos, velocity, slopes)
+        numerator = timed.numerator_control.at[:, 2, :].add(offsets)
+        motion = eqx.tree_at(lambda mo: mo.numerator_control, motion, numerator)
+        t = _interleave(t_even, t_mid)
     report = TuningReport(
         successful=ok,
         steps=steps,
@@ -478,6 +538,7 @@ def _finish(setup: _Setup, t, u, steps, ok, objectives: tuple[Objective, ...]) -
         tangents=t[::2],
         mid_tangents=t[1::2],
         quat_tangents=u * (s.signs[::2] * s.norm[::2, 0])[:, None],
+        numerator_offsets=offsets,
     )
     return eqx.tree_at(lambda mo: mo.tuning, motion, report, is_leaf=lambda x: x is None)
 
@@ -580,16 +641,17 @@ def _state(pos, quat, t, u, t_ref, u_ref, scales, pair_mask) -> TuningState:
     return TuningState(motion, quat, t, u, t_ref, u_ref, *scales, pair_mask)
 
 
-def _solve_window(pos, quat, t0, u0, t_ref, u_ref, free_t, free_u, pair_mask, scales, *, objectives, solver, max_steps):
+def _solve_window(pos, quat, t0, u0, t_ref, u_ref, free_t, free_u, pair_mask, scales, *, objectives, solver, max_steps,
+                  positions=True):
     ft = free_t[:, None].astype(pos.dtype)
     fu = free_u[:, None].astype(pos.dtype)
     data = (pos, quat, t0, u0, t_ref, u_ref, ft, fu, scales, pair_mask)
-    x0 = (jnp.zeros_like(t0), jnp.zeros_like(u0))
+    x0 = (jnp.zeros_like(t0), jnp.zeros_like(u0)) if positions else (jnp.zeros_like(u0),)
     z0, unravel = jax.flatten_util.ravel_pytree(x0)  # the solver works on one flat vector
 
     def tangents(z, data):
         _, _, t0, u0, _, _, ft, fu, (s_t, s_u), _ = data
-        xt, xu = unravel(z)
+        xt, xu = unravel(z) if positions else (jnp.zeros_like(t0), *unravel(z))
         return t0 + ft * s_t * xt, u0 + fu * s_u * xu
 
     def state(z, data):
