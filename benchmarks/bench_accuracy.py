@@ -184,15 +184,15 @@ def print_orders(rows: dict) -> None:
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--quick", action="store_true", help="a 401-pose excerpt, strides 1 and 5; two step sizes")
+    parser.add_argument("--quick", action="store_true", help="a 201-pose excerpt at stride 5; two step sizes, one curve")
     parser.add_argument("--strides", type=int, nargs="*", default=None)
     parser.add_argument("--out", default="bench_accuracy.json")
     args = parser.parse_args(argv)
     poses = load_example()
     times, positions, quaternions = poses.times, poses.positions, poses.quaternions
     if args.quick:
-        times, positions, quaternions = times[:401], positions[:401], quaternions[:401]
-    strides = args.strides if args.strides is not None else ([1, 5] if args.quick else [1, 2, 5, 10, 20])
+        times, positions, quaternions = times[:201], positions[:201], quaternions[:201]
+    strides = args.strides if args.strides is not None else ([5] if args.quick else [1, 2, 5, 10, 20])
     print(f"device: {jax.devices()[0].platform}; float64; jaxmotion {jm.__version__}")
     out = {"data": {}, "synthetic": {}}
     for k in strides:
@@ -201,7 +201,7 @@ def main(argv=None) -> dict:
         print_table(result)
         out["data"][str(k)] = result
     hs = [0.1, 0.05] if args.quick else [0.1, 0.05, 0.025]
-    out["synthetic"] = synthetic(hs, seeds=range(2 if args.quick else 5))
+    out["synthetic"] = synthetic(hs, seeds=range(1 if args.quick else 5))
     print_orders(out["synthetic"])
     Path(args.out).write_text(json.dumps(out, indent=1))
     print(f"\nwrote {args.out}")

@@ -95,3 +95,15 @@ def test_precision_benchmark_measures_both_dtypes(tmp_path):
     for r in rows:  # float64 close to its prediction's scale, float32 far coarser, both finite
         assert 0 <= r["param_err_f64_median"] < 1e-6 and np.isfinite(r["param_err_f32_median"])
         assert r["g1_defect_f64_median"] < 1e-10
+
+
+def test_bench_accuracy_prints_its_tables_and_writes_json(tmp_path):
+    out = _run(tmp_path, "bench_accuracy.py", "--quick", "--out", "acc.json")
+    assert "TUM freiburg1_xyz, stride 5" in out and "synthetic smooth motions" in out
+    data = json.loads((tmp_path / "acc.json").read_text())
+    rows = data["data"]["5"]["methods"]
+    assert set(rows) == {"scipy", "lerp+slerp", "interpolate+retime", "tune+retime"}
+    for key in ("position", "rotation"):
+        assert 0 < rows["scipy"][key]["median"] <= rows["scipy"][key]["p95"] <= rows["scipy"][key]["max"]
+    assert rows["tune+retime"]["admissible"] == 1.0 and "path_rotation" in rows["tune+retime"]
+    assert set(data["synthetic"]) == {"0.1", "0.05"}
