@@ -16,6 +16,12 @@ Two phases, both inside one jit-compiled function per input shape:
 Interpolation of the poses is built in. A final check keeps every pair that was
 admissible after phase 1 admissible: if the solver's step lost one, the step is shortened
 (halved up to four times, else dropped).
+
+With ``times``, the estimates are derivatives in time (:mod:`._spline`), only the
+quaternion tangents are unknowns, and a last step (:mod:`._timing`) sets the position
+tangents and the middle numerator control points from the rotation's timing, so that the
+motion retimed through ``times`` moves at the data's velocity at every knot and passes the
+C2 cubic spline's position halfway through every segment in time.
 """
 
 from __future__ import annotations
