@@ -165,8 +165,8 @@ def synthetic(hs, seeds, span: float = 4.0) -> dict:
             r = evaluate(f"h={h}", build, held)
             for key, row in r["methods"].items():
                 per.setdefault(key, []).append((row["position"]["median"], row["rotation"]["median"]))
-        rows[str(h)] = {k: {"position": float(np.median([a for a, _ in v])), "rotation": float(np.median([b for _, b in v]))}
-                        for k, v in per.items()}
+        rows[str(h)] = {k: {"position": float(np.median([a for a, _ in v])),
+                            "rotation": float(np.median([b for _, b in v]))} for k, v in per.items()}
     return rows
 
 
@@ -184,7 +184,8 @@ def print_orders(rows: dict) -> None:
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--quick", action="store_true", help="a 201-pose excerpt at stride 5; two step sizes, one curve")
+    parser.add_argument("--quick", action="store_true",
+                        help="a 201-pose excerpt at stride 5; two step sizes, one curve")
     parser.add_argument("--strides", type=int, nargs="*", default=None)
     parser.add_argument("--out", default="bench_accuracy.json")
     args = parser.parse_args(argv)
