@@ -14,8 +14,6 @@ import jax.numpy as jnp
 from jax import lax
 from jaxtyping import Array, Float
 
-from ._quaternion import conjugate, multiply
-
 
 def spline_derivatives(
     times: Float[Array, "*batch n"], values: Float[Array, "*batch n d"]
@@ -56,15 +54,6 @@ def spline_derivatives(
     upper = jnp.concatenate([d0, hl, zero], axis=-2)[..., 0]  # row j: coefficient of m_{j+1}
     lower = jnp.concatenate([zero, hr, d1], axis=-2)[..., 0]  # row j: coefficient of m_{j-1}
     return lax.linalg.tridiagonal_solve(lower, diag, upper, rhs)
-
-
-def angular_velocities(
-    quaternions: Float[Array, "*batch n 4"], derivatives: Float[Array, "*batch n 4"]
-) -> Float[Array, "*batch n 3"]:
-    """ω = 2 vec(q' q̄) / |q|^2, the angular velocity in the fixed frame, from unit or
-    non-unit quaternions (scalar first) and their derivatives."""
-    r = jnp.sum(quaternions * quaternions, axis=-1, keepdims=True)
-    return 2.0 * multiply(derivatives, conjugate(quaternions))[..., 1:] / r
 
 
 def velocity_estimates(

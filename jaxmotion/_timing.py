@@ -13,7 +13,7 @@ from jaxtyping import Array
 from . import _bernstein as bz
 from ._motion import Motion, _angular_velocity, _pieces, _velocity
 from ._quaternion import align_quaternions
-from ._spline import angular_velocities, velocity_estimates
+from ._spline import velocity_estimates
 from ._status import PairStatus
 
 MAX_SLOPE = 8.0
@@ -99,7 +99,7 @@ def data_velocities(times: Array, positions: Array, quaternions: Array) -> Array
     """(V, Ω) at every pose (…, n, 6): spline velocity of the positions and angular velocity
     (fixed frame) of the unit, sign-aligned quaternions, in the units of ``times``."""
     velocity, dq = velocity_estimates(times, positions, quaternions)
-    return jnp.concatenate([velocity, angular_velocities(quaternions, dq)], axis=-1)
+    return jnp.concatenate([velocity, _angular_velocity(quaternions, dq)], axis=-1)
 
 
 def metric_of(data: Array) -> Array:
@@ -153,15 +153,18 @@ def knot_rates(rates: Array, factor: Array, may_c1: Array, h: Array, fallback: t
     return jnp.stack([start, end], axis=-1), c1
 
 
-
-
 def timing(motion: Motion, times: Array) -> tuple[Array, Array]:
     """Slopes (…, 2m, 2) and C1 (…, 2m-1) of the time maps of ``motion`` through ``times``:
     one rate per knot fitted to the data's velocity (:func:`jaxmotion.retime`)."""
     h, valid = steps(times)
     positions, quaternions = knot_poses(motion)
     data = data_velocities(usable_times(times, valid), positions, quaternions)  # (…, n, 6)
-    metric = metric_of(data)
+    return _fitted_slopes(motion, h, valid, data, metric_of(data))
+
+
+def _fitted_slopes(motion: Motion, h: Array, valid: Array, data: Array, metric) -> tuple[Array, Array]:
+    """Slopes and C1 from the rates that fit the motion's velocity at each knot, κ X'(j±),
+    to ``data (…, n, 6)`` in ``metric`` (weights of the six components)."""
     start, end = segment_ends(motion)  # (…, 2m, 6)
     right = fit_rate(start, data[..., :-1, :], metric)  # knots 0..2m-1, from the right
     left = fit_rate(end, data[..., 1:, :], metric)  # knots 1..2m, from the left
@@ -192,13 +195,8 @@ def rotation_timing(motion: Motion, times: Array, data: Array) -> tuple[Array, A
     and rotation together) returns these same rates: with positions matched exactly, the
     rotation's own rate is the only fixed point of that fit."""
     h, valid = steps(times)
-    start, end = segment_ends(motion)
-    right = fit_rate(start[..., 3:], data[..., :-1, 3:], 1.0)
-    left = fit_rate(end[..., 3:], data[..., 1:, 3:], 1.0)
-    rates = jnp.concatenate([right, left[..., -1:]], axis=-1)
-    factor = knot_factors_of(motion)
-    c1_able = may_be_c1(motion, factor) & valid[..., :-1] & valid[..., 1:]
-    return knot_rates(rates, factor, c1_able, h, (right, left))
+    rotation_only = jnp.broadcast_to(jnp.asarray([0.0, 0.0, 0.0, 1.0, 1.0, 1.0], data.dtype), data[..., :1, :].shape)
+    return _fitted_slopes(motion, h, valid, data, rotation_only)
 
 
 def timed_tangents(motion: Motion, times: Array, velocity: Array, slopes: Array, t_even: Array, t_mid: Array):

@@ -42,7 +42,7 @@ from jaxtyping import Array, ArrayLike, Bool, Float, Int
 from ._estimate import BesselPositions, PositionEstimator, ProjectedBessel, QuaternionEstimator, _ghosts
 from ._feasibility import sweep_quat_tangents
 from ._interpolate import align_quat_tangents, assemble
-from ._motion import Motion
+from ._motion import Motion, _angular_velocity
 from ._objectives import (
     AccelerationEnergy,
     AdmissibilityBarrier,
@@ -54,7 +54,7 @@ from ._objectives import (
 from ._quaternion import align_quaternions
 from ._retime import _check_time_rounding, _check_times
 from ._small import scaled_norm
-from ._spline import angular_velocities, velocity_estimates
+from ._spline import velocity_estimates
 from ._status import PairStatus
 from ._timing import midpoint_offsets, rotation_timing, timed_tangents
 from ._validate import QUAT_NORM_TOLERANCE, as_float_array, first_hit, host_blocks, prepare_inputs
@@ -448,7 +448,7 @@ def _setup(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, length, times, es
         h = jnp.diff(times)
         scale = (0.5 * (jnp.concatenate([h[:1], h]) + jnp.concatenate([h, h[-1:]])))[:, None]
         t_est, u_est = scale * velocity, scale * dq
-        data = jnp.concatenate([velocity, angular_velocities(quat_unit, dq)], axis=-1)
+        data = jnp.concatenate([velocity, _angular_velocity(quat_unit, dq)], axis=-1)
     quat = quat_unit
     if u_even_fixed is not None:
         u_ref = align_quat_tangents(u_even_fixed, signs, norm)
