@@ -62,7 +62,7 @@ def _bessel(x: Float[Array, "*batch n d"]) -> Float[Array, "*batch n d"]:
     At the ends the same central rule is applied to a ghost sample extrapolated by the
     cubic through the four end samples: m_0 = (-4 x_0 + 7 x_1 - 4 x_2 + x_3) / 2. Its error
     has the same leading term as the interior rule; the classic end m_0 = 2Δ_0 - m_1 does
-    not, and leaves about half of the end pairs inadmissible on smooth data (README).
+    not, and leaves about half of the end pairs inadmissible on smooth data (docs/guide.md).
 
     Where a sample the rule needs is NaN/inf (a missing pose), the one-sided three-point
     rule away from it is used instead (also O(h^2)), so a missing pose spoils only the

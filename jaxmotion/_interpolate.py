@@ -53,7 +53,7 @@ def interpolate(
       the quaternions in R^4 projected onto S^3 (:class:`ProjectedBessel`), both O(h^2) and
       on the same parameter values, so the ratio |t| : |u| is consistent. ProjectedBessel
       was picked over the log-map :class:`LogBessel` by measured admissibility: equal on
-      the TUM data, better at the end pairs of smooth data (README, "Tangent estimates").
+      the TUM data, better at the end pairs of smooth data (docs/guide.md, "Tangent estimates").
       Missing odd-pose tangents are t_j = κ T_j, κ the ratio of the solved quaternion
       speed to the estimated one at pose j (NOTES), so v and q share the parametrisation.
     - ``throw``: with concrete inputs, raise ``ValueError`` naming the argument and index
@@ -62,7 +62,7 @@ def interpolate(
       that repeats the one before it. Under ``jax.jit`` (or ``throw=False``) nothing is
       raised: the affected pairs get ``status`` ``NONFINITE_INPUT`` or ``REPEATED_POSE``,
       every quaternion is normalised, and the other pairs are computed as without them
-      (README, "What happens with bad input").
+      (docs/guide.md, "What happens with bad input").
 
     **Returns:** a :class:`Motion` with batch shape ``*batch``. Pairs are solved
     independently; an inadmissible pair still carries a finite motion through its poses,
@@ -70,7 +70,7 @@ def interpolate(
     construction runs as a compiled inputs stage and a compiled C++ kernel for the pairs and
     the motion (``JAXMOTION_NATIVE=0`` or a build without a compiler: three pure-JAX stages);
     traced (``jit``, ``vmap``, ``grad``), on GPU or on sharded inputs, as JAX stages or one
-    program. They agree to rounding, not bit for bit (README, "Speed").
+    program. They agree to rounding, not bit for bit (docs/guide.md, "Speed").
 
     The numerator w_j is the paper's cubic, built in a frame centred at the midpoint of
     the segment's two positions (the paper uses the world origin, which makes its scheme
@@ -112,7 +112,7 @@ def _build(
     :func:`fence_array` there). Compiled apart, the kernel writes its 17 fields once
     (:func:`pair_fields`) and the motion stage reads them from memory: 1.4-1.5x faster than
     the one program at 10^5-10^6 pairs on CPU (2-3x before the pair kernel computed its branch
-    once; README, "Speed"). The two round differently (XLA
+    once; docs/guide.md, "Speed"). The two round differently (XLA
     contracts multiply-adds per fusion): they agree to rounding, each is bit-reproducible.
     """
     args = (pos, quat, t_even, u_even, t_mid)

@@ -5,7 +5,7 @@ quaternion chord between neighbouring poses, |Q_{j+1} - Q_j| (half the rotation 
 knot for small steps). Measured against a 50-digit solution (``benchmarks/precision.py``,
 smooth motions, h_q from 0.9 down to 0.009), the median relative error of the pair
 parameters (ρ1, σ0, σ2, λ1) is ``ERROR_CONSTANT * eps * h_q^-ERROR_EXPONENT`` in float32
-and float64 alike, the 95th percentile 10-20x that (README, "Precision").
+and float64 alike, the 95th percentile 10-20x that (docs/guide.md, "Precision").
 """
 
 from __future__ import annotations
@@ -126,7 +126,7 @@ def warn_float32_positions(pos: Array, stacklevel: int = 3) -> None:
             f"distance {float(dist):.2g}: rounding changes its steps by {float(rel):.1g}, relative; float32 "
             f"delivers {FLOAT32_WARN_ERROR:g} up to a distance of {_FLOAT32_WARN_DISTANCE:.0f} steps). "
             "Subtract an origin near the data first (positions - positions[..., :1, :], added back to "
-            "evaluated positions), or use float64; README, 'Precision'",
+            "evaluated positions), or use float64; docs/guide.md, 'Precision'",
             PrecisionWarning,
             stacklevel=stacklevel,
         )
@@ -149,7 +149,7 @@ def warn_float32(quat: Array, stacklevel: int = 3) -> None:
             f"float32: {int(count)} of {math.prod(pairs)} pairs rotate too little per pose for float32 (worst: pair "
             f"{tuple(int(i) for i in worst)}, quaternion step {float(step):.2g}, predicted relative error of "
             f"its parameters {predicted:.1g}; float32 delivers 1e-3 down to a step of 0.13). Use float64 "
-            "(jax.config.update('jax_enable_x64', True) and float64 inputs); README, 'Precision'",
+            "(jax.config.update('jax_enable_x64', True) and float64 inputs); docs/guide.md, 'Precision'",
             PrecisionWarning,
             stacklevel=stacklevel,
         )
