@@ -6,6 +6,7 @@ import numpy as np
 import optimistix as optx
 import pytest
 from helpers import SmoothMotion, check_grads
+from reference_objectives import reference_acceleration_energy, reference_barrier
 
 import jaxmotion as jm
 from jaxmotion import _tune
@@ -60,14 +61,28 @@ def test_tuning_keeps_admissible_pairs_and_reduces_its_objective(tum):
     assert np.all(np.asarray(rep.step_fraction) > 0)
 
 
-def test_reported_tangents_rebuild_the_tuned_motion(tum):
+def test_reported_tangents_rebuild_the_tuned_motion_in_the_signs_passed_in(tum):
     p, q, mo = tum
     rep = mo.tuning
-    # the report speaks of the quaternions as passed in: flip some signs to check that
     again = jm.interpolate(p, q, tangents=rep.tangents, quat_tangents=rep.quat_tangents,
                            mid_tangents=rep.mid_tangents)
     for field in ("quat_control", "numerator_control", "sigma0", "lam1", "rho1"):
         np.testing.assert_allclose(getattr(again, field), getattr(mo, field), rtol=1e-9, atol=1e-12)
+    # The report speaks of the quaternions as passed in: flip some (the first, even and odd
+    # ones), and the same rotations get the same motion, with the flipped poses' reported
+    # tangents flipped too, which rebuild it from the flipped data.
+    flip = np.ones(N)
+    flip[[0, 3, 10, 11, 24]] = -1
+    flipped = jm.tune(p, q * flip[None, :, None])
+    frep = flipped.tuning
+    np.testing.assert_allclose(flipped.quat_control, -mo.quat_control, rtol=1e-9, atol=1e-12)  # pose 0 flipped
+    np.testing.assert_allclose(flipped.numerator_control, mo.numerator_control, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(frep.quat_tangents, rep.quat_tangents * flip[None, ::2, None], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(frep.tangents, rep.tangents, rtol=1e-9, atol=1e-12)
+    rebuilt = jm.interpolate(p, q * flip[None, :, None], tangents=frep.tangents, quat_tangents=frep.quat_tangents,
+                             mid_tangents=frep.mid_tangents)
+    np.testing.assert_allclose(rebuilt.quat_control, flipped.quat_control, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(rebuilt.numerator_control, flipped.numerator_control, rtol=1e-9, atol=1e-12)
 
 
 def test_batched_tuning_equals_tuning_each_motion_alone(tum, tum_single):
@@ -80,7 +95,7 @@ def test_batched_tuning_equals_tuning_each_motion_alone(tum, tum_single):
 
 
 
-def test_chunked_and_traced_tuning_equal_the_default(tum):
+def test_chunked_and_traced_plumbing_equal_the_default_with_one_cheap_objective(tum):
     # chunk > 1 (the default off CPU): windows solved vmapped, chunks of 4 with the last one
     # padded with copies (6 and 9 windows in the two passes); under jit: all one program,
     # the windows in a loop. The plumbing does not depend on the objective: closeness alone
@@ -143,23 +158,40 @@ def test_fixed_derivative_data_is_kept(tum_single):
 
 
 def test_smooth_data_gets_smoother():
-    # noise-free data where the estimates are already admissible: smoothness energy drops
+    # noise-free data where the estimates are already admissible: the smoothness energy drops,
+    # measured by the reference written from its definition (tests/reference_objectives.py)
     # (9 poses: windows of 4 pairs, whose solver the yaw fixture below compiles too)
     rng = np.random.default_rng(3)
     p, q, _, _ = SmoothMotion(rng).samples(0.2, 9)
-    assert np.all(np.asarray(jm.interpolate(p, q).admissible))
-    objective = jm.AccelerationEnergy()
-    mo = jm.tune(p, q, objectives=(objective, jm.AdmissibilityBarrier(), jm.TangentCloseness()))
+    estimates = jm.interpolate(p, q)
+    assert np.all(np.asarray(estimates.admissible))
+    mo = jm.tune(p, q, objectives=(jm.AccelerationEnergy(), jm.AdmissibilityBarrier(), jm.TangentCloseness()))
     assert np.all(np.asarray(mo.admissible))
-    assert float(mo.tuning.objective_final) < float(mo.tuning.objective_initial)
+    energy = [reference_acceleration_energy(m, 1.0, 4) for m in (estimates, mo)]
+    assert energy[1] < 0.9 * energy[0], energy  # measured 0.85
+    # the report's objective, unnormalised: energy + barrier + closeness, the last >= 0 and
+    # small here (the start's mid tangents differ from the estimates by the construction's
+    # choice: 5e-4 of the total at the start, 2.5e-3 at the end)
+    rep = mo.tuning
+    for value, motion, e, closeness in ((rep.objective_initial, estimates, energy[0], 1e-3),
+                                        (rep.objective_final, mo, energy[1], 5e-3)):
+        known = e + reference_barrier(motion)
+        assert known <= float(value) <= (1 + closeness) * known, (float(value), known)
+    assert float(rep.objective_final) < 0.9 * float(rep.objective_initial)
 
 
 def test_minimisers_plug_in():
     rng = np.random.default_rng(4)
     p, q, _, _ = SmoothMotion(rng).samples(0.3, 7)
+    estimates = jm.interpolate(p, q)
     mo = jm.tune(p, q, solver=optx.BFGS(rtol=1e-6, atol=1e-8), max_steps=20)
-    assert float(mo.tuning.objective_final) <= float(mo.tuning.objective_initial)
     assert np.all(np.asarray(mo.admissible))
+    # BFGS moved, and downhill: objective 0.975x and energy 0.974x the start's in 20 steps
+    # (Levenberg-Marquardt reaches 0.78x in 12)
+    assert int(mo.tuning.steps) == 20 and float(mo.tuning.step_fraction) == 1.0
+    assert float(mo.tuning.objective_final) < 0.99 * float(mo.tuning.objective_initial)
+    energy = [reference_acceleration_energy(m, 1.0, 4) for m in (estimates, mo)]
+    assert energy[1] < 0.99 * energy[0], energy
 
 
 def _yaw_motions(count: int, n: int = 9, seed: int = 0):
