@@ -11,7 +11,7 @@ import pytest
 
 import jaxmotion as jm
 from jaxmotion._cli import detect_format, main
-from jaxmotion._examples import cube_poses, example_path
+from jaxmotion._examples import cube_poses, example_path, load_example
 from jaxmotion._storage import read_motion
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -27,6 +27,18 @@ def tum_excerpt(tmp_path_factory):
     path = tmp_path_factory.mktemp("tum") / "excerpt.txt"
     path.write_text("\n".join(header + data) + "\n")
     return path
+
+
+def summary_rows(text):
+    """The (poses, pairs, admissible, share %) rows of the command's summary tables."""
+    rows = re.findall(r"^\s+(\d+)\s+(\d+)\s+(\d+) \(\s*([\d.]+)%\)", text, flags=re.MULTILINE)
+    return [(int(a), int(b), int(c), float(d)) for a, b, c, d in rows]
+
+
+def all_admissible(poses: int):
+    """The summary row of a motion through ``poses`` poses whose pairs are all admissible."""
+    pairs = (poses - 1) // 2
+    return (poses, pairs, pairs, 100.0)
 
 
 def _euroc_file(path, poses):
@@ -47,10 +59,12 @@ def test_interpolate_tum_file_end_to_end(tum_excerpt, tmp_path, capsys):
                "--plot", str(fig)])
     assert rc == 0
     text = capsys.readouterr().out
-    assert "101      50" in text and "status:" in text
     stored = read_motion(out)
     poses = jm.read_tum(tum_excerpt)
     ref = jm.interpolate(poses.positions, poses.quaternions)
+    n, admissible = len(poses.times), int(np.asarray(ref.admissible).sum())
+    assert summary_rows(text) == [(n, (n - 1) // 2, admissible, round(100 * admissible / ((n - 1) // 2), 1))]
+    assert "status:" in text
     t = np.linspace(0, 100, 257)
     for a, b in zip(_eval(stored.motion, t), _eval(ref, t)):
         np.testing.assert_array_equal(a, b)
@@ -161,15 +175,16 @@ def test_check_exit_codes_and_tuning(tum_excerpt, capsys):
     report = capsys.readouterr().out
     assert "LAMBDA_NONPOSITIVE" in report or "SIGMA_NONPOSITIVE" in report
     assert main(["check", str(tum_excerpt), "--tune"]) == 0
-    report = capsys.readouterr().out
-    assert "50 (100.0%)" in report
+    assert summary_rows(capsys.readouterr().out) == [all_admissible(len(jm.read_tum(tum_excerpt).times))]
 
 
 def test_demo_writes_the_figures(tmp_path, capsys):
     assert main(["demo", "-o", str(tmp_path)]) == 0
-    text = capsys.readouterr().out
-    assert text.count("3 (100.0%)") == 2  # both cube motions: all pairs admissible
-    assert "50 (100.0%)" in text  # the tuned TUM excerpt
+    rows = summary_rows(capsys.readouterr().out)
+    cube = [all_admissible(len(cube_poses(f).times)) for f in (2, 3)]  # both cube motions: all pairs admissible
+    n = min(101, len(load_example(10).times))  # the demo's TUM excerpt: estimates, then tuned
+    assert len(rows) == 4 and rows[:2] == cube and rows[2][:2] == (n, (n - 1) // 2)
+    assert rows[2][2] < rows[2][1] and rows[3] == all_admissible(n)
     for name in ("cube_fig2.png", "cube_fig3.png", "tum_default.png", "tum_tuned.png"):
         assert (tmp_path / name).read_bytes()[:8] == PNG
 
