@@ -184,3 +184,25 @@ def closest_distance(curve, t_centre, target, *, rounds: int = 6, k: int = 41):
         best = np.take_along_axis(grid, dist.argmin(axis=-1)[..., None], axis=-1)[..., 0]
         centre, half = best, 2 * half / (k - 1)
     return dist.min(axis=-1)
+
+
+class CompileCounter:
+    """Counts the programs JAX traces and compiles inside a ``with`` block (jax.monitoring's
+    compile events): ``traces`` and ``compiles``, zero when every call hit a compiled program."""
+
+    _TRACE = "/jax/core/compile/jaxpr_trace_duration"
+    _COMPILE = "/jax/core/compile/backend_compile_duration"
+
+    def __enter__(self) -> CompileCounter:
+        self.traces = self.compiles = 0
+        jax.monitoring.register_event_duration_secs_listener(self._listen)
+        return self
+
+    def _listen(self, event: str, duration: float, **kwargs) -> None:
+        self.traces += event == self._TRACE
+        self.compiles += event == self._COMPILE
+
+    def __exit__(self, *exc) -> None:
+        from jax._src import monitoring
+
+        monitoring.unregister_event_duration_listener(self._listen)

@@ -5,10 +5,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import SmoothMotion
+from helpers import CompileCounter, SmoothMotion
 
 import jaxmotion as jm
-from jaxmotion import _native
 
 
 def _motion(seed=0, n=9, h=0.2):
@@ -124,25 +123,28 @@ def test_motion_is_a_pytree_through_jit_and_grad():
 
 
 def test_eager_evaluation_takes_lists_and_compiles_once_per_shape():
-    """Eager calls run one jitted program per method: Python lists and scalars are accepted
-    as arrays, and new parameter values of the same shape reuse the compiled program."""
-    from jaxmotion import _motion as kernels
-
+    """Eager calls accept Python lists and scalars as arrays; new parameter values of a shape
+    already seen trace and compile nothing (every call hits a compiled program), a new shape
+    compiles."""
     motion, _, _ = _motion()
     np.testing.assert_array_equal(np.asarray(motion.position([0.5, 1.5])),
                                   np.asarray(motion.position(jnp.asarray([0.5, 1.5]))))
     np.testing.assert_array_equal(np.asarray(motion.points((0.5, 1.5), [[1.0, 0.0, 0.0]])),
                                   np.asarray(motion.points(jnp.asarray([0.5, 1.5]), jnp.asarray([[1.0, 0.0, 0.0]]))))
     np.testing.assert_array_equal(np.asarray(motion.velocity(2.5)), np.asarray(motion.velocity(jnp.asarray(2.5))))
-    # eagerly on CPU the compiled evaluation kernel's program of each mode runs
-    programs = [kernels._position_at, kernels._points_at, kernels._pose_at,
-                *(_native._eager_evaluation(mode) for mode in ("position", "points", "pose"))]
-    for method, args in [(motion.position, ()), (motion.points, (np.ones((2, 3)),)), (motion.pose, ())]:
-        method(jnp.zeros((3, 4)), *args)
-        sizes = [p._cache_size() for p in programs]
-        for value in (0.25, 3.5, 7.0):
-            method(jnp.zeros((3, 4)) + value, *args)
-        assert [p._cache_size() for p in programs] == sizes
+    body = jnp.ones((2, 3))
+    values = [jnp.full((3, 4), v) for v in (0.0, 0.25, 3.5, 7.0)]  # made before counting
+    new_shape = jnp.full((5, 2), 0.5)
+    for method, args in [(motion.position, ()), (motion.points, (body,)), (motion.pose, ()),
+                         (motion.velocity, ()), (motion.angular_velocity, ())]:
+        jax.block_until_ready(method(values[0], *args))
+        with CompileCounter() as same:
+            for t in values[1:]:
+                jax.block_until_ready(method(t, *args))
+        with CompileCounter() as other:
+            jax.block_until_ready(method(new_shape, *args))
+        assert (same.traces, same.compiles) == (0, 0), method.__name__
+        assert other.compiles > 0, method.__name__  # the counter sees compiles
 
 
 @pytest.mark.parametrize("shape", [(4,), (2, 2), ()])
