@@ -19,7 +19,9 @@ is from the motion's path (the nearest point of its segment), which tells the sh
 from the timing along it. Synthetic motions (tests/helpers.py's smooth curves, known truth,
 uniform times) give the same errors at the time midpoints and their order as h halves.
 
-Prints one table per data set and writes ``bench_accuracy.json``.
+Prints one table per data set and writes ``bench_accuracy.json``. Its one time,
+``seconds_ours`` per data set, is one first call of both of ours (compile included,
+``timer.call_timed`` beside this script); no peer is timed, so it is not a comparison.
 """
 
 from __future__ import annotations
@@ -27,7 +29,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 import warnings
 from pathlib import Path
 
@@ -43,6 +44,7 @@ from jaxmotion._examples import load_example  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from helpers import SmoothMotion  # noqa: E402
+from timer import call_timed  # noqa: E402  (beside this script)
 
 
 def angle(q: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -115,9 +117,7 @@ def evaluate(name: str, build, held) -> dict:
     rows = {}
     for key, (p, q) in peers(build, th).items():
         rows[key] = {"position": summary(np.linalg.norm(p - ch, axis=-1)), "rotation": summary(angle(q, qh))}
-    start = time.perf_counter()
-    timed = ours(build)
-    elapsed = time.perf_counter() - start
+    timed, elapsed = call_timed(lambda: ours(build))  # one first call (compile included); no peer is timed
     for key, tm in timed.items():
         p, q = (np.asarray(x) for x in tm.pose(th - tb[0]))
         dp, dr = path_distance(tm, th - tb[0], ch, qh)

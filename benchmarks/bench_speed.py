@@ -5,7 +5,13 @@
     python benchmarks/bench_speed.py --sizes 1000 30000   # any pairs N
 
 Every figure is measured in this one run, side by side (the calls of one row interleaved,
-medians; compile time reported apart, never included):
+medians; compile time reported apart, never included), with ``timer.py`` beside this
+script: ours and each peer get the same warm-up call and the same number of timed calls,
+interleaved, JAX results waited for and NumPy ones not. Ours runs on every CPU of the
+process (XLA's intra-op thread pool, which the kernel uses too), NumPy and scipy on one
+thread; each row says so (``threads``) and measures it (``cores_busy``, CPU seconds per
+wall second). Each row has its ``dtype`` (ours), ``numpy_qr_dtype`` (the same) and
+``scipy_dtype`` (float64, the only one ``Rotation`` holds):
 
 - construction: ``jm.interpolate(positions, quaternions, throw=False)`` called eagerly on
   one motion of 2N+1 poses (default estimates; on CPU the compiled kernel, which makes its
@@ -17,7 +23,9 @@ medians; compile time reported apart, never included):
   (``JAXMOTION_NATIVE=0``), and ``jax.jit(jm.interpolate)``, the construction as one
   program (as inside a user's jit);
 - vs the paper's QR route for the pair step written straightforwardly in NumPy (batched
-  ``np.linalg.qr`` / ``det``; rotation parameters only, so it does less work than ours);
+  ``np.linalg.qr`` / ``det``; rotation parameters only, so it does less work than ours), in
+  ours' dtype, interleaved with ours (``x``; ``ratio_numpy_qr_row`` divides by our time in
+  the row instead);
 - vs scipy ``RotationSpline`` built on the same 2N+1 key rotations (rotations only; ours
   builds full rigid motions), the two calls interleaved with each other (``x/key``); ``row``
   divides by our time in the row above instead, where the calls between ours allocate
@@ -28,12 +36,13 @@ medians; compile time reported apart, never included):
   custom call in the jitted program), and the jitted JAX program that runs elsewhere (GPU,
   several devices, ``JAXMOTION_NATIVE=0``; ``_motion._pose_at``), vs a copy
   of as many bytes as its parameters and outputs (the control points it reads come on top)
-  into a fresh and into a warm buffer, and vs ``RotationSpline(t)`` (rotations only),
-  samples per second;
+  into a fresh and into a warm buffer, and vs ``RotationSpline(t)`` (rotations only; in
+  the same interleaved rounds), samples per second;
 - body-point trajectories: ``motion.points(t, corners)`` for the 8 corners of a box at the
   same 2N samples, eagerly, jitted and as the JAX program, vs a copy of as many bytes (output, parameters,
   points) into a fresh and into a warm buffer, and vs scipy (a ``CubicSpline`` of the
-  positions plus ``RotationSpline(t).as_matrix()`` applied with ``np.einsum``);
+  positions plus ``RotationSpline(t).as_matrix()`` applied with ``np.einsum``, in the same
+  interleaved rounds);
 - peak memory: XLA's buffer assignment (temporaries) of the largest stage and of the
   one-program construction, which should grow linearly in N;
 - construction on a batch of motions (float64): B motions of n = 3, 5, 21, 201 poses
@@ -52,7 +61,6 @@ import argparse
 import json
 import os
 import platform
-import time
 import warnings
 
 import jax
@@ -60,35 +68,10 @@ import jax
 jax.config.update("jax_enable_x64", True)  # float32 runs pass float32 arrays explicitly
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+from timer import call_timed, compare, cpu_count, median_time, side_by_side  # noqa: E402  (beside this script)
 
 import jaxmotion as jm  # noqa: E402
 from jaxmotion import _motion, _native  # noqa: E402
-
-
-def median_time(fn, *args, repeat: int = 7, block=jax.block_until_ready) -> float:
-    block(fn(*args))
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        block(fn(*args))
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
-
-
-def side_by_side(fns: dict, rounds: int = 5, repeat: int = 3) -> dict:
-    """Median time of each zero-argument callable, the callables interleaved round by round
-    (this machine is shared: a slow spell then hits all of them, not one)."""
-    for fn in fns.values():
-        jax.block_until_ready(fn())
-    samples: dict = {k: [] for k in fns}
-    for _ in range(rounds):
-        for k, fn in fns.items():
-            for _ in range(repeat):
-                t0 = time.perf_counter()
-                jax.block_until_ready(fn())
-                samples[k].append(time.perf_counter() - t0)
-    return {k: float(np.median(v)) for k, v in samples.items()}
-
 
 _copy = jax.jit(lambda x: x * 1)
 """The memory-copy baseline into a fresh buffer."""
@@ -180,6 +163,13 @@ def kernel_use() -> str:
     return "compiled CPU kernel used"
 
 
+THREADS = {"ours": cpu_count(), "numpy": 1, "scipy": 1}
+"""Threads each side may use: ours XLA's intra-op thread pool (the compiled kernel's tasks run
+on it too), one thread per CPU of this process; the peers NumPy's loops (batched ``linalg``
+over 4x3 and 4x4 matrices, whose LAPACK calls are too small for OpenBLAS to thread) on the
+calling thread. Each row's ``cores_busy`` (CPU seconds per wall second of a call) measures
+what each side used."""
+
 BODY = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.3, 0.3) for z in (-0.2, 0.2)])
 """The body points of the trajectory benchmark: the 8 corners of a box."""
 
@@ -204,6 +194,10 @@ def run(sizes, dtypes, results):
             print("(float32: the data rotate 0.015 per pose, too little for float32's accuracy; its "
                   "PrecisionWarning is silenced here, the timings stand)")
             warnings.filterwarnings("ignore", category=jm.PrecisionWarning)
+        name = np.dtype(dtype).name
+        print(f"dtype: ours {name} on {THREADS['ours']} CPU(s); NumPy QR route {name}, {THREADS['numpy']} thread; "
+              f"scipy float64 (its only dtype), {THREADS['scipy']} thread; each peer interleaved with ours, "
+              "the same warm-up and calls")
         print(f"{'pairs N':>9} {'compile s':>9} {'build ms':>9} {'copy ms':>8} {'/copy':>6} {'warm ms':>8} "
               f"{'/warm':>6} {'Mpairs/s':>8} {'checked':>7} {'tangents':>8} {'stages':>7} {'1-prog':>7} "
               f"{'numpyQR ms':>10} {'x':>6} {'scipy ms':>9} {'beside':>7} {'x/key':>6} {'row':>6} "
@@ -213,10 +207,8 @@ def run(sizes, dtypes, results):
             pos_np, quat_np = poses(n, dtype)
             pos, quat = jnp.asarray(pos_np), jnp.asarray(quat_np)
             jax.clear_caches()
-            t0 = time.perf_counter()
-            motion = jax.block_until_ready(jm.interpolate(pos, quat, throw=False))  # compiles the stages
-            jax.block_until_ready(stages_only(pos, quat))
-            first_s = time.perf_counter() - t0
+            # the first calls, which compile the stages (the kernel's and the pure-JAX ones)
+            (motion, _), first_s = call_timed(lambda: (jm.interpolate(pos, quat, throw=False), stages_only(pos, quat)))
             compiled = build.lower(pos, quat).compile()
             out_bytes = sum(x.nbytes for x in jax.tree_util.tree_leaves(motion))
             nbytes = pos.nbytes + quat.nbytes + out_bytes
@@ -242,47 +234,50 @@ def run(sizes, dtypes, results):
             t_alone = median_time(ours, repeat=7)
             compile_s = max(first_s - t_build, 0.0)
 
-            # NumPy QR route on the same pairs, with our estimated quaternion tangents.
-            q_al = np.asarray(quat_np, np.float64)
-            u = np.gradient(q_al, axis=0)[::2]  # tangent data of the right size and scale
-            args = (q_al[0:-2:2], q_al[1::2], q_al[2::2], u[:-1], u[1:])
-            t_np = median_time(numpy_qr_pairs, *args, repeat=3, block=lambda x: x)
+            rounds = 3 if n >= 10**6 else 5
+            # NumPy QR route on the same pairs, in the same dtype, interleaved with ours (the
+            # same warm-up and calls); tangent data of the right size and scale
+            u = np.gradient(quat_np, axis=0)[::2]
+            args = (quat_np[0:-2:2], quat_np[1::2], quat_np[2::2], u[:-1], u[1:])
+            qr = compare({"build": ours, "numpy_qr": lambda: numpy_qr_pairs(*args)}, rounds=rounds, repeat=1)
+            t_np, t_build_qr = qr["numpy_qr"].median, qr["build"].median
 
+            q64 = np.asarray(quat_np, np.float64)  # scipy's Rotation holds float64 only
             knots = np.arange(2 * n + 1, dtype=np.float64)
-            rot = Rotation.from_quat(np.roll(q_al, -1, axis=-1))  # scipy is scalar last
+            rot = Rotation.from_quat(np.roll(q64, -1, axis=-1))  # scipy is scalar last
             # scipy and ours side by side, interleaved (the row above interleaves ours with
             # calls that allocate gigabytes, whose freed memory the next call faults in again)
-            pair = side_by_side({"build": ours, "scipy": lambda: RotationSpline(knots, rot)},
-                                rounds=3 if n >= 10**6 else 5, repeat=1)
-            t_sp, t_build_pair = pair["scipy"], pair["build"]
+            pair = compare({"build": ours, "scipy": lambda: RotationSpline(knots, rot)}, rounds=rounds, repeat=1)
+            t_sp, t_build_pair = pair["scipy"].median, pair["build"].median
             ts = np.linspace(0.0, 2 * n, 2 * n, endpoint=False) + 0.37
             spline = RotationSpline(knots, rot)
-            t_sp_eval = median_time(lambda: spline(ts), repeat=3, block=lambda x: x)
             ts_j = jnp.asarray(ts, dtype)
             # evaluation, eagerly (the kernel on CPU) and jitted, vs a copy of its parameters
-            # and outputs (positions and quaternions)
+            # and outputs (positions and quaternions), and vs scipy's spline in the same rounds
             ev_bytes = ts_j.nbytes + sum(x.nbytes for x in motion.pose(ts_j))
             ev_buf = jnp.zeros(ev_bytes // np.dtype(dtype).itemsize, dtype)
-            ev = side_by_side({"eager": lambda: motion.pose(ts_j), "jit": lambda: evaluate_jit(motion, ts_j),
-                               "programs": lambda: evaluate_programs(motion, ts_j),
-                               "copy": lambda: copy(ev_buf), "warm": copier_into_warm(ev_buf)},
-                              rounds=3 if n >= 10**6 else 5)
-            t_eval = ev["eager"]
+            ev_t = compare({"eager": lambda: motion.pose(ts_j), "jit": lambda: evaluate_jit(motion, ts_j),
+                            "programs": lambda: evaluate_programs(motion, ts_j),
+                            "copy": lambda: copy(ev_buf), "warm": copier_into_warm(ev_buf),
+                            "scipy": lambda: spline(ts)}, rounds=rounds)
+            ev = {k: v.median for k, v in ev_t.items()}
+            t_eval, t_sp_eval = ev["eager"], ev["scipy"]
             # body-point trajectories: the box's 8 corners at the same 2N parameters, vs a
             # copy of as many bytes (output, parameters, points) and vs scipy + NumPy
             body = jnp.asarray(BODY, dtype)
             pts_bytes = motion.points(ts_j, body).nbytes + ts_j.nbytes + body.nbytes
             pts_buf = jnp.zeros(pts_bytes // np.dtype(dtype).itemsize, dtype)
-            pts = side_by_side({"points": lambda: motion.points(ts_j, body),
-                                "jit": lambda: points_jit(motion, ts_j, body), "copy": lambda: copy(pts_buf),
-                                "programs": lambda: points_programs(motion, ts_j, body),
-                                "warm": copier_into_warm(pts_buf)}, rounds=3 if n >= 10**6 else 5)
             pos_spline = CubicSpline(knots, np.asarray(pos_np, np.float64))
 
             def scipy_points():  # what a scipy user writes: a C2 spline of positions, rotation matrices
                 return pos_spline(ts)[:, None, :] + np.einsum("tij,pj->tpi", spline(ts).as_matrix(), BODY)
 
-            t_sp_pts = median_time(scipy_points, repeat=3, block=lambda x: x)
+            pts_t = compare({"points": lambda: motion.points(ts_j, body),
+                             "jit": lambda: points_jit(motion, ts_j, body), "copy": lambda: copy(pts_buf),
+                             "programs": lambda: points_programs(motion, ts_j, body),
+                             "warm": copier_into_warm(pts_buf), "scipy": scipy_points}, rounds=rounds)
+            pts = {k: v.median for k, v in pts_t.items()}
+            t_sp_pts = pts["scipy"]
             mem = peak_bytes(compiled)
             stage_temp = stage_temp_bytes(pos, quat)
             row = {
@@ -293,7 +288,9 @@ def run(sizes, dtypes, results):
                 "ratio_copy_tangents": times["tangents"] / t_copy, "stages_s": times["stages"],
                 "ratio_copy_stages": times["stages"] / t_copy, "one_program_s": times["program"],
                 "ratio_copy_one_program": times["program"] / t_copy,
-                "numpy_qr_s": t_np, "ratio_numpy_qr": t_np / t_build,
+                "numpy_qr_dtype": np.dtype(dtype).name, "scipy_dtype": "float64",
+                "numpy_qr_s": t_np, "build_beside_numpy_qr_s": t_build_qr, "ratio_numpy_qr": t_np / t_build_qr,
+                "ratio_numpy_qr_row": t_np / t_build,
                 "scipy_build_s": t_sp, "build_beside_scipy_s": t_build_pair, "build_back_to_back_s": t_alone,
                 "ratio_scipy_build_per_key_back_to_back": t_sp / t_alone,
                 "ratio_scipy_build_per_key": t_sp / t_build_pair, "ratio_scipy_build_per_key_row": t_sp / t_build,
@@ -310,6 +307,15 @@ def run(sizes, dtypes, results):
                 "scipy_points_s": t_sp_pts, "ratio_scipy_points": t_sp_pts / pts["points"],
                 "stage_temp_bytes": stage_temp,
                 "one_program_memory_bytes": mem,
+                "threads": THREADS,
+                "cores_busy": {"build_beside_numpy_qr": qr["build"].cores_busy, "numpy_qr": qr["numpy_qr"].cores_busy,
+                               "build_beside_scipy": pair["build"].cores_busy, "scipy_build": pair["scipy"].cores_busy,
+                               "eval": ev_t["eager"].cores_busy, "scipy_eval": ev_t["scipy"].cores_busy,
+                               "points": pts_t["points"].cores_busy, "scipy_points": pts_t["scipy"].cores_busy},
+                "peer_timings": {"build_beside_numpy_qr": qr["build"].as_dict(), "numpy_qr": qr["numpy_qr"].as_dict(),
+                                 "build_beside_scipy": pair["build"].as_dict(), "scipy_build": pair["scipy"].as_dict(),
+                                 "eval": ev_t["eager"].as_dict(), "scipy_eval": ev_t["scipy"].as_dict(),
+                                 "points": pts_t["points"].as_dict(), "scipy_points": pts_t["scipy"].as_dict()},
             }
             results.append(row)
             print(f"{n:>9} {compile_s:>9.2f} {1e3 * t_build:>9.2f} {1e3 * t_copy:>8.2f} {t_build / t_copy:>6.2f} "
@@ -317,7 +323,7 @@ def run(sizes, dtypes, results):
                   f"{n / t_build / 1e6:>8.2f} {times['checked'] / t_copy:>7.1f} {times['tangents'] / t_copy:>8.1f} "
                   f"{times['stages'] / t_copy:>7.1f} "
                   f"{times['program'] / t_copy:>7.1f} "
-                  f"{1e3 * t_np:>10.1f} {t_np / t_build:>6.1f} {1e3 * t_sp:>9.1f} {1e3 * t_build_pair:>7.2f} "
+                  f"{1e3 * t_np:>10.1f} {t_np / t_build_qr:>6.1f} {1e3 * t_sp:>9.1f} {1e3 * t_build_pair:>7.2f} "
                   f"{t_sp / t_build_pair:>6.1f} {t_sp / t_build:>6.1f} {1e3 * t_alone:>7.2f} {t_sp / t_alone:>6.1f} "
                   f"{stage_temp / 1e6:>8.1f} {mem.get('temp', 0) / 1e6:>9.1f}",
                   flush=True)
@@ -359,7 +365,7 @@ def run_batches(totals, results, motion_poses=BATCH_POSES) -> None:
                 "stages": lambda: stages_only(pos, quat),
             }, rounds=3 if total >= 10**6 else 5)
             t_build, t_copy = times["build"], times["copy"]
-            row = {"pairs": motions * m, "motions": motions, "poses": n_poses, "bytes": int(nbytes),
+            row = {"dtype": "float64", "pairs": motions * m, "motions": motions, "poses": n_poses, "bytes": int(nbytes),
                    "build_s": t_build, "copy_s": t_copy, "copy_warm_s": times["warm"],
                    "checked_s": times["checked"], "stages_s": times["stages"],
                    "ratio_copy": t_build / t_copy, "ratio_copy_warm": t_build / times["warm"],

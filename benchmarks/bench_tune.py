@@ -18,6 +18,11 @@ All figures come from this one run: ``interpolate`` (default estimates) and ``tu
   program, side by side.
 - Timings (compile apart): 1000 motions of 21 poses in one batched call; one motion of
   2001 poses.
+
+Every time here is one call of ours, its result waited for (``timer.call_timed``, beside
+this script): the first call of a shape (compile included; the compile figures are the
+first call less the second) or the second (the run). No peer is timed here. The TUM
+table's ``time s`` is the first call at that stride (a new shape: compile included).
 """
 
 from __future__ import annotations
@@ -25,7 +30,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
 import jax
@@ -33,6 +37,7 @@ import jax
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+from timer import call_timed  # noqa: E402  (beside this script)
 
 import jaxmotion as jm  # noqa: E402
 from jaxmotion._examples import load_example  # noqa: E402
@@ -61,12 +66,6 @@ def held_out(motion: jm.Motion, positions: np.ndarray, quaternions: np.ndarray) 
     return float(np.median(pe)), float(np.median(ang))
 
 
-def timed(f):
-    t0 = time.perf_counter()
-    out = jax.block_until_ready(f())
-    return out, time.perf_counter() - t0
-
-
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
@@ -77,11 +76,11 @@ def main() -> None:
     print("Compile (first calls; TUM stride 10, 41 poses, then 21 poses)")
     excerpt = load_example(10)
     p41, q41 = np.asarray(excerpt.positions[:41]), np.asarray(excerpt.quaternions[:41])
-    _, first = timed(lambda: jm.tune(p41, q41).quat_control)
-    _, again = timed(lambda: jm.tune(p41, q41).quat_control)
-    _, other = timed(lambda: jm.tune(p41[:21], q41[:21]).quat_control)
-    _, other_again = timed(lambda: jm.tune(p41[:21], q41[:21]).quat_control)
-    _, whole = timed(lambda: jax.jit(lambda p, q: jm.tune(p, q, throw=False))(p41, q41).quat_control)
+    _, first = call_timed(lambda: jm.tune(p41, q41).quat_control)
+    _, again = call_timed(lambda: jm.tune(p41, q41).quat_control)
+    _, other = call_timed(lambda: jm.tune(p41[:21], q41[:21]).quat_control)
+    _, other_again = call_timed(lambda: jm.tune(p41[:21], q41[:21]).quat_control)
+    _, whole = call_timed(lambda: jax.jit(lambda p, q: jm.tune(p, q, throw=False))(p41, q41).quat_control)
     results["compile"] = dict(first_s=first - again, new_shape_s=other - other_again, one_program_s=whole - again,
                               run_41_s=again, run_21_s=other_again)
     print(f"  first tune in the process: {first - again:.1f} s (solver stage + this shape's stages; run {again:.2f} s)")
@@ -95,7 +94,7 @@ def main() -> None:
         poses = load_example(stride)
         p, q = poses.positions, poses.quaternions
         before = float(np.mean(np.asarray(jm.interpolate(p, q).admissible)))
-        mo, secs = timed(lambda: jm.tune(p, q))
+        mo, secs = call_timed(lambda: jm.tune(p, q))
         err = max(float(jnp.max(e)) for e in jm.interpolation_error(mo, p, q))
         row = dict(stride=stride, pairs=mo.num_pairs, before=before, after=float(np.mean(np.asarray(mo.admissible))),
                    interpolation_error=err, g1_defect=g1_defect_between_admissible(mo), seconds=secs,
@@ -151,8 +150,8 @@ def main() -> None:
     starts = 2 * np.arange(count)
     idx = starts[:, None] + np.arange(21)[None]
     bp, bq = np.asarray(full.positions)[idx], np.asarray(full.quaternions)[idx]
-    _, first = timed(lambda: jm.tune(bp, bq).quat_control)
-    _, second = timed(lambda: jm.tune(bp, bq).quat_control)
+    _, first = call_timed(lambda: jm.tune(bp, bq).quat_control)
+    _, second = call_timed(lambda: jm.tune(bp, bq).quat_control)
     pairs = count * 10
     results["timing"]["batch"] = dict(motions=count, poses=21, first_call_s=first, run_s=second,
                                       compile_s=first - second, per_motion_ms=1e3 * second / count,
@@ -161,8 +160,8 @@ def main() -> None:
           f"{1e3 * second / pairs:.3f} ms/pair), compile {first - second:.1f} s")
     n = 2001
     lp, lq = np.asarray(full.positions)[:n], np.asarray(full.quaternions)[:n]
-    _, first = timed(lambda: jm.tune(lp, lq).quat_control)
-    _, second = timed(lambda: jm.tune(lp, lq).quat_control)
+    _, first = call_timed(lambda: jm.tune(lp, lq).quat_control)
+    _, second = call_timed(lambda: jm.tune(lp, lq).quat_control)
     results["timing"]["long"] = dict(poses=n, first_call_s=first, run_s=second, compile_s=first - second,
                                      per_pair_ms=1e3 * second / (n // 2))
     print(f"  1 motion x {n} poses: run {second:.2f} s ({1e3 * second / (n // 2):.2f} ms/pair), "

@@ -47,6 +47,15 @@ def test_bench_speed_prints_its_tables_and_writes_json_and_a_plot(tmp_path, nati
                     "scipy_points_s", "ratio_copy", "ratio_scipy_build_per_key", "ratio_scipy_eval", "ratio_eval_copy"):
             assert np.isfinite(r[key]) and r[key] > 0, (r["dtype"], key, r[key])
         assert r["eval_samples"] == 200 and r["body_points"] == 8
+        # the peers in ours' dtype where they have it (NumPy), scipy in its only one; threads stated and measured
+        assert r["numpy_qr_dtype"] == r["dtype"] and r["scipy_dtype"] == "float64"
+        assert r["threads"] == {"ours": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+                                else os.cpu_count(), "numpy": 1, "scipy": 1}
+        assert all(v > 0 for v in r["cores_busy"].values()) and r["build_beside_numpy_qr_s"] > 0
+        for key in ("numpy_qr", "build_beside_numpy_qr", "scipy_build", "build_beside_scipy"):  # the same calls
+            assert (r["peer_timings"][key]["warmup"], r["peer_timings"][key]["repeat"]) == (1, 5), key
+        for key in ("eval", "scipy_eval", "points", "scipy_points"):
+            assert (r["peer_timings"][key]["warmup"], r["peer_timings"][key]["repeat"]) == (1, 15), key
         # the copy baseline's bytes: 2N+1 poses of 7 numbers in; per pair 2 segments of 12 + 15
         # control points, 4 parameters, a flag and a status byte out
         size = np.dtype(r["dtype"]).itemsize
@@ -56,6 +65,7 @@ def test_bench_speed_prints_its_tables_and_writes_json_and_a_plot(tmp_path, nati
     batches = data["batches"]  # B motions of n poses, B·m = 100 pairs in all
     assert [(b["motions"], b["poses"], b["pairs"]) for b in batches] == [(100, 3, 100), (1, 201, 100)]
     for b in batches:
+        assert b["dtype"] == "float64"
         for key in ("build_s", "copy_s", "copy_warm_s", "checked_s", "stages_s", "ratio_copy", "ratio_copy_checked"):
             assert np.isfinite(b[key]) and b[key] > 0, (b["poses"], key, b[key])
         assert b["bytes"] == 8 * (7 * b["motions"] * b["poses"] + (24 + 30 + 4) * 100) + 2 * 100
@@ -68,6 +78,10 @@ def test_bench_contact_agrees_with_numpy_roots(tmp_path):
     assert (data["points"], data["planes"]) == (10_000, 10)
     assert data["agree_with_numpy"] == 1.0 and data["max_diff_vs_numpy"] < 1e-9
     assert 0 < data["contact_share"] <= 1 and data["point_plane_queries_per_s"] > 0
+    assert data["dtype"] == data["numpy_dtype"] == data["dense64_dtype"] == "float64"
+    assert data["threads"]["numpy"] == 1 and data["ours_includes_point_bezier"] and data["point_bezier_s"] > 0
+    timings = data["timings"]  # ours and both peers: one warm-up, the same interleaved calls
+    assert {(timings[k]["warmup"], timings[k]["repeat"]) for k in ("ours", "numpy", "dense")} == {(1, 3)}
 
 
 def test_bench_large_file_runs_the_cli_on_a_written_file(tmp_path):
@@ -82,6 +96,9 @@ def test_cores_benchmark_pins_one_worker_and_times_both_and_scipy(tmp_path):
     data = json.loads((tmp_path / "cores.json").read_text())
     assert data["worker_cpus"] == {"all": data["cpus"], "one": 1}
     assert len(data["turns"]) == 2 and all(v > 0 for t in data["turns"] for v in t.values())
+    # scipy gets the same warm-up and calls a turn as ours, in float64 like ours, on one thread
+    assert (data["calls"], data["warmup"], data["dtype"]) == (3, 1, {"ours": "float64", "scipy": "float64"})
+    assert data["threads"] == {"all": data["cpus"], "one": 1, "scipy": 1}
     summary = data["summary"]
     assert summary["2nd core"]["median"] == pytest.approx(
         np.median([t["one"] / t["all"] for t in data["turns"]]))
@@ -93,7 +110,8 @@ def test_precision_benchmark_measures_both_dtypes(tmp_path):
     rows = json.loads((tmp_path / "precision.json").read_text())
     assert len(rows) >= 3 and all(r["pairs"] == 20 for r in rows)
     for r in rows:  # float64 close to its prediction's scale, float32 far coarser, both finite
-        assert 0 <= r["param_err_f64_median"] < 1e-6 and np.isfinite(r["param_err_f32_median"])
+        # measured need: median at most 2.1e-9 (h = 0.005; 1.3e-12 at h = 0.4), --motions 2, seed 0
+        assert 0 <= r["param_err_f64_median"] < 2e-8 and np.isfinite(r["param_err_f32_median"])
         assert r["g1_defect_f64_median"] < 1e-10
 
 
@@ -107,3 +125,73 @@ def test_bench_accuracy_prints_its_tables_and_writes_json(tmp_path):
         assert 0 < rows["scipy"][key]["median"] <= rows["scipy"][key]["p95"] <= rows["scipy"][key]["max"]
     assert rows["tune+retime"]["admissible"] == 1.0 and "path_rotation" in rows["tune+retime"]
     assert set(data["synthetic"]) == {"0.1", "0.05"}
+
+
+def _timer():
+    """benchmarks/timer.py, the benchmarks' one timing helper, imported from its file."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_timer", BENCHMARKS / "timer.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclass looks its module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_timer_gives_each_side_the_same_warm_up_calls_and_blocking():
+    """Ours and a peer timed side by side: the same warm-up and timed calls, interleaved
+    (order reversed every other round), every result passed to ``block`` inside the timed
+    region; ``time_calls`` the same back to back."""
+    import time
+
+    timer = _timer()
+    log, blocked = [], []
+
+    def fake(name):
+        def fn():
+            log.append(name)
+            return name
+        return fn
+
+    def slow_block(x):  # inside the timed region: each call takes at least this sleep
+        blocked.append(x)
+        time.sleep(0.002)
+        return x
+
+    t = timer.compare({"ours": fake("ours"), "peer": fake("peer")}, rounds=3, repeat=2, warmup=1, block=slow_block)
+    assert log.count("ours") == log.count("peer") == 1 + 3 * 2
+    assert log == ["ours", "peer"] + ["ours"] * 2 + ["peer"] * 4 + ["ours"] * 4 + ["peer"] * 2
+    assert blocked == log  # every call, warm-ups included, waited for
+    for timing in t.values():
+        assert (timing.warmup, timing.repeat) == (1, 6)
+        assert timing.min >= 0.002 and timing.min <= timing.median <= timing.max and timing.cores_busy >= 0
+        assert set(timing.as_dict()) == {"median_s", "min_s", "max_s", "repeat", "warmup", "cores_busy"}
+    assert timer.side_by_side({"a": fake("a")}, rounds=2, repeat=1)["a"] > 0
+    log.clear()
+    blocked.clear()
+    one = timer.time_calls(fake("x"), repeat=4, warmup=2, block=slow_block)
+    assert log == ["x"] * 6 and blocked == log and (one.warmup, one.repeat) == (2, 4) and one.min >= 0.002
+    assert timer.median_time(lambda a, b: a + b, 1, 2, repeat=3) > 0
+
+
+def test_timer_block_waits_for_jax_results_and_passes_numpy_through():
+    import jax
+    import jax.numpy as jnp
+
+    timer = _timer()
+    host = np.ones(3)
+    assert timer.block(host) is host and timer.block(("a", host)) == ("a", host)
+    waited = []
+    out = timer.block({"x": jnp.arange(3.0) * 2})
+    assert isinstance(out["x"], jax.Array) and out["x"].is_ready()
+    original = jax.block_until_ready
+    try:
+        jax.block_until_ready = lambda x: waited.append(x) or x
+        tree = (jnp.ones(2), host)
+        assert timer.block(tree) is tree and waited == [tree]
+        timer.block(host)
+        assert waited == [tree]  # NumPy: not waited for
+    finally:
+        jax.block_until_ready = original
+    result, seconds = timer.call_timed(lambda: jnp.ones(4) + 1)
+    assert seconds > 0 and result.is_ready()
