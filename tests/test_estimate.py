@@ -48,6 +48,7 @@ def test_quaternion_estimates_are_tangent_to_the_sphere(estimator):
 @pytest.mark.parametrize("missing", [0, 4, 7, 12, 16])
 def test_a_missing_quaternion_spoils_only_the_pairs_that_contain_it(estimator, missing):
     p, q, _, _ = SmoothMotion(np.random.default_rng(5)).samples(0.1, 17)  # 8 pairs
+    clean = jm.interpolate(p, q, quaternion_estimator=estimator, throw=False)
     q = q.copy()
     q[missing] = np.nan
     motion = jm.interpolate(p, q, quaternion_estimator=estimator, throw=False)
@@ -58,6 +59,17 @@ def test_a_missing_quaternion_spoils_only_the_pairs_that_contain_it(estimator, m
     for k in set(range(8)) - containing:  # the others are solved from finite data
         assert np.isfinite(np.asarray(motion.quat_control[2 * k : 2 * k + 2])).all()
         assert np.isfinite(np.asarray(motion.numerator_control[2 * k : 2 * k + 2])).all()
+    # pairs whose poses' estimates (windows of 5 poses) do not reach the missing one are the
+    # clean data's, to the bit; the pairs beside it use one-sided estimates at their shared pose, which
+    # may change their status (measured: a missing middle pose 7 leaves pairs 2 and 4
+    # inadmissible with both projected estimators)
+    far = [k for k in range(8) if min(abs(j - missing) for j in (2 * k, 2 * k + 1, 2 * k + 2)) > 2]
+    assert far, missing
+    for k in far:
+        np.testing.assert_array_equal(status[k], np.asarray(clean.status)[k])
+        for field in ("quat_control", "numerator_control"):
+            np.testing.assert_array_equal(np.asarray(getattr(motion, field))[2 * k : 2 * k + 2],
+                                          np.asarray(getattr(clean, field))[2 * k : 2 * k + 2])
 
 
 def _first_finite_rows(ext: np.ndarray, rules) -> np.ndarray:

@@ -13,9 +13,10 @@ def test_tum_reader_converts_scalar_last_to_scalar_first():
     poses = jm.read_tum(jm._examples.example_path())
     # first data row of the bundled file, checked by hand:
     # 1305031098.6659 1.3563 0.6305 1.6380 0.6132 0.5962 -0.3311 -0.3986
-    np.testing.assert_allclose(poses.times[0], 1305031098.6659)
-    np.testing.assert_allclose(poses.positions[0], [1.3563, 0.6305, 1.6380])
-    np.testing.assert_allclose(poses.quaternions[0], [-0.3986, 0.6132, 0.5962, -0.3311])
+    # (the numbers as Python parses them: a time off by one ulp, 2.4e-7 s, fails)
+    np.testing.assert_array_equal(poses.times[0], 1305031098.6659)
+    np.testing.assert_array_equal(poses.positions[0], [1.3563, 0.6305, 1.6380])
+    np.testing.assert_array_equal(poses.quaternions[0], [-0.3986, 0.6132, 0.5962, -0.3311])
 
 
 def test_euroc_reader(tmp_path):
@@ -26,9 +27,11 @@ def test_euroc_reader(tmp_path):
         "1403636579763555584,4.688177,-1.786770,0.787350,0.534640,-0.152990,-0.826976,-0.082863,0.1\n"
     )
     poses = jm.read_euroc(f)
-    np.testing.assert_allclose(poses.times, [1403636579.758555392, 1403636579.763555584])
-    np.testing.assert_allclose(poses.positions[1], [4.688177, -1.786770, 0.787350])
-    np.testing.assert_allclose(poses.quaternions[0], [0.534108, -0.153029, -0.827383, -0.082152])
+    # the float64 nearest to ns / 10^9 (the test below), the other numbers as Python parses them
+    np.testing.assert_array_equal(poses.times, [float(Fraction(1403636579758555392, 10**9)),
+                                                float(Fraction(1403636579763555584, 10**9))])
+    np.testing.assert_array_equal(poses.positions[1], [4.688177, -1.786770, 0.787350])
+    np.testing.assert_array_equal(poses.quaternions[0], [0.534108, -0.153029, -0.827383, -0.082152])
     f.write_text("1403636579758555392,4.688319,-1.786938\n")
     with pytest.raises(ValueError, match=r"data.csv:1: expected at least 8"):
         jm.read_euroc(f)
@@ -49,16 +52,17 @@ def test_euroc_nanoseconds_become_the_nearest_seconds(tmp_path):
 
 
 @pytest.mark.parametrize("header,row", [
-    ("t,x,y,z,qw,qx,qy,qz", "0.5,1,2,3,0.5,0.5,-0.5,0.5"),
-    ("x,y,z,qx,qy,qz,qw,time", "1,2,3,0.5,-0.5,0.5,0.5,0.5"),
+    ("t,x,y,z,qw,qx,qy,qz", "2.5,1,2,3,0.9,0.1,-0.3,0.3"),
+    ("x,y,z,qx,qy,qz,qw,time", "1,2,3,0.1,-0.3,0.3,0.9,2.5"),
 ])
 def test_csv_reader_by_header(tmp_path, header, row):
+    # every number distinct up to sign: a column taken from the wrong place fails
     f = tmp_path / "poses.csv"
     f.write_text(header + "\n" + row + "\n")
     poses = jm.read_csv(f)
-    np.testing.assert_allclose(poses.times, [0.5])
-    np.testing.assert_allclose(poses.positions, [[1, 2, 3]])
-    np.testing.assert_allclose(poses.quaternions, [[0.5, 0.5, -0.5, 0.5]])
+    np.testing.assert_array_equal(poses.times, [2.5])
+    np.testing.assert_array_equal(poses.positions, [[1, 2, 3]])
+    np.testing.assert_array_equal(poses.quaternions, [[0.9, 0.1, -0.3, 0.3]])
 
 
 def test_csv_reader_reads_spreadsheet_and_ros_exports(tmp_path):
