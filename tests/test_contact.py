@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from helpers import SmoothMotion
+from scipy.optimize import brentq
 
 import jaxmotion as jm
 from jaxmotion._roots import bernstein_to_power, roots_unit_interval
@@ -16,6 +17,7 @@ from jaxmotion._roots import bernstein_to_power, roots_unit_interval
 # compiled once per degree and batch shape; called eagerly, each of its operations (the
 # refinement loops included) would be compiled on its own for every new shape
 roots_jit = jax.jit(roots_unit_interval)
+_EPS = np.finfo(np.float64).eps
 
 
 def _bernstein_from_roots(roots, lead=1.0):
@@ -24,20 +26,23 @@ def _bernstein_from_roots(roots, lead=1.0):
     return np.array([sum(comb(k, i) / comb(d, i) * a[i] for i in range(k + 1)) for k in range(d + 1)])
 
 
-@pytest.mark.parametrize("roots,expected,direction", [
-    ([0.1, 0.3, 0.6, 0.9], [0.1, 0.3, 0.6, 0.9], [-1, 1, -1, 1]),
-    ([0.5, 0.5, 2.0, 3.0], [0.5], [0]),                       # double root: tangential
-    ([0.2, 0.2, 0.7, 0.7], [0.2, 0.7], [0, 0]),
-    ([-1.0, 2.0, 3.0, 4.0], [], []),                          # no root in [0, 1]
-    ([0.0, 0.3, 1.5, -0.5], [0.0, 0.3], [1, -1]),             # root at an end
-    ([0.5, 0.5, 0.5, 2.0], [0.5], [0]),                       # triple root: crossing, slope 0
-    ([0.11, 0.12, 0.13, 0.14, 0.5, 0.51, 0.9, 0.99], [0.11, 0.12, 0.13, 0.14, 0.5, 0.51, 0.9, 0.99], None),
+# atol: 10x the measured error (rtol 0). Simple roots: 6.8e-15 measured; the cluster of 8:
+# 3.1e-12. Double and triple roots: measured 0 to 3e-16, but the rounded coefficients only
+# determine such a root to ~sqrt(eps) = 1.5e-8, hence 1e-7.
+@pytest.mark.parametrize("roots,expected,direction,atol", [
+    ([0.1, 0.3, 0.6, 0.9], [0.1, 0.3, 0.6, 0.9], [-1, 1, -1, 1], 7e-14),
+    ([0.5, 0.5, 2.0, 3.0], [0.5], [0], 1e-7),                       # double root: tangential
+    ([0.2, 0.2, 0.7, 0.7], [0.2, 0.7], [0, 0], 1e-7),
+    ([-1.0, 2.0, 3.0, 4.0], [], [], 0.0),                           # no root in [0, 1]
+    ([0.0, 0.3, 1.5, -0.5], [0.0, 0.3], [1, -1], 7e-14),            # root at an end
+    ([0.5, 0.5, 0.5, 2.0], [0.5], [0], 1e-7),                       # triple root: crossing, slope 0
+    ([0.11, 0.12, 0.13, 0.14, 0.5, 0.51, 0.9, 0.99], [0.11, 0.12, 0.13, 0.14, 0.5, 0.51, 0.9, 0.99], None, 3e-11),
 ])
-def test_roots_of_known_polynomials(roots, expected, direction):
+def test_roots_of_known_polynomials(roots, expected, direction, atol):
     c = jnp.asarray(_bernstein_from_roots(roots, lead=3.0))
     r, d = roots_jit(c)
     got = np.asarray(r)[~np.isnan(np.asarray(r))]
-    np.testing.assert_allclose(got, expected, atol=1e-7 if direction == [0] or direction == [0, 0] else 1e-12)
+    np.testing.assert_allclose(got, expected, rtol=0, atol=atol)
     if direction is not None:
         assert list(np.asarray(d)[: len(expected)]) == direction
 
@@ -56,7 +61,7 @@ def test_random_polynomials_all_roots_found_and_exclusion_is_sound():
             got = np.sort(ri[~np.isnan(ri)])
             count += real.size
             found += got.size
-            np.testing.assert_allclose(got, real, atol=1e-9)
+            np.testing.assert_allclose(got, real, rtol=0, atol=1e-11)  # measured 1.4e-12 (degree 8)
         # exclusion (all coefficients of one sign) only where no root exists
         one_sign = np.all(c > 0, -1) | np.all(c < 0, -1)
         assert np.all(np.isnan(r[one_sign]))
@@ -72,85 +77,102 @@ def _random_motion(seed, h=0.35, n=9, batch=()):
     return jm.interpolate(pos, quat, throw=False)
 
 
-def _dense_crossings(values, t):
-    """Brackets [t_i, t_{i+1}] of the sign changes of dense samples (..., T)."""
+def _sign_changes(values):
+    """Indices i where dense samples (T,) change sign between values[i] and values[i + 1]."""
     s = np.sign(values)
-    return [np.flatnonzero(s[k, :-1] * s[k, 1:] < 0) for k in range(values.shape[0])]
+    return np.flatnonzero(s[:-1] * s[1:] < 0)
 
 
-def _bisect(f, lo, hi, iters=80):
-    flo = f(lo)
-    for _ in range(iters):
-        mid = 0.5 * (lo + hi)
-        fm = f(mid)
-        lo, hi, flo = (mid, hi, fm) if np.sign(fm) == np.sign(flo) else (lo, mid, flo)
-    return 0.5 * (lo + hi)
+def _check_against_reference(t, dist, distance_at, found, first, atol):
+    """Crossings ``found`` and first contacts ``first (P,)`` of P points against a reference
+    that shares no code with the root finder: the signed distances ``dist (P, T)`` at the
+    dense parameters ``t`` bracket every root (asserted: away from its sign changes, the
+    local minima of a point's |distance| exceed two of its largest steps between samples,
+    so no tangency or pair of roots hides between two samples), and scipy's brentq on
+    ``distance_at(p, x)`` (point p at parameter x, through the motion's public evaluation)
+    finds the root in each bracket. The first contact is then bracketed from both sides: no
+    dense sample before it has changed sign, and it is brentq's first root; +inf where no
+    sample changes sign. Returns the number of roots."""
+    assert np.asarray(found.valid).all()
+    ts, ds = np.asarray(found.t), np.asarray(found.direction)
+    j = np.arange(ts.shape[-2])[:, None]
+    # segment j reports its roots in (j, j + 1] (segment 0 in [0, 1]), NaN after them
+    in_segment = ((ts > j) | ((j == 0) & (ts >= 0))) & (ts <= j + 1)
+    assert np.all(np.isnan(ts) | in_segment)
+    assert np.all(np.isnan(ts[..., :-1]) <= np.isnan(ts[..., 1:]))
+    assert np.all(ds[np.isnan(ts)] == 0)
+    total = 0
+    for p in range(first.shape[0]):
+        idx = _sign_changes(dist[p])
+        size = np.abs(dist[p])
+        dips = np.flatnonzero((size <= np.r_[np.inf, size[:-1]]) & (size <= np.r_[size[1:], np.inf]))
+        dips = np.setdiff1d(dips, np.r_[idx, idx + 1])  # local minima of |distance| off the sign changes
+        assert np.all(size[dips] > 2 * np.abs(np.diff(dist[p])).max()), (p, t[dips], size[dips])
+        keep = ~np.isnan(ts[p].ravel())
+        got, direction = ts[p].ravel()[keep], ds[p].ravel()[keep]
+        refs = np.array([brentq(lambda x: distance_at(p, x), t[i], t[i + 1], xtol=1e-15, rtol=4 * _EPS)
+                         for i in idx])
+        assert got.size == refs.size, (p, got, refs)  # none missed, none extra
+        np.testing.assert_allclose(got, refs, rtol=0, atol=atol, err_msg=f"point {p}")
+        np.testing.assert_array_equal(direction, np.sign(dist[p, idx + 1]), err_msg=f"point {p}")
+        assert np.all(np.sign(dist[p, t < first[p]]) == np.sign(dist[p, 0])), (p, first[p])
+        if idx.size:
+            assert abs(first[p] - refs[0]) <= atol, (p, first[p], refs[0])
+        else:
+            assert first[p] == np.inf, (p, first[p])
+        total += idx.size
+    return total
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_moving_points_against_dense_sampling(seed):
+def test_moving_points_against_dense_sampling_and_brentq(seed):
     motion = _random_motion(seed)
     rng = np.random.default_rng(100 + seed)
     points = rng.normal(size=(24, 3))
     normal = rng.normal(size=3)
     centre = np.asarray(motion.position(jnp.asarray([motion.num_segments / 2.0])))[0]
     offset = float(normal @ centre + 0.3 * rng.normal())
-    c = jm.crossings(motion, points, normal, offset)
     t = np.linspace(0.0, motion.num_segments, 40001)
-    dist = np.asarray(motion.points(t, points)) @ normal - offset  # (T, P)
-    brackets = _dense_crossings(dist.T, t)
-    total = 0
-    for p, idx in enumerate(brackets):
-        got = np.sort(np.asarray(c.t[p]).ravel())
-        got = got[~np.isnan(got)]
-        assert got.size >= idx.size, (p, got, t[idx])  # no crossing missed
-        for i in idx:
-            f = lambda x: float(np.asarray(motion.points(jnp.asarray([x]), points[p : p + 1]))[0, 0] @ normal - offset)
-            ref = _bisect(f, t[i], t[i + 1])
-            assert np.min(np.abs(got - ref)) <= 1e-10
-            total += 1
-        # reported directions agree with the sign change
-        for tr, dr in zip(np.asarray(c.t[p]).ravel(), np.asarray(c.direction[p]).ravel()):
-            if not np.isnan(tr) and dr != 0:
-                k = np.searchsorted(t, tr)
-                if 0 < k < t.size - 1:
-                    assert np.sign(dist[min(k + 1, t.size - 1), p] - dist[k - 1, p]) == dr
-    assert total >= 8
+    dist = (np.asarray(motion.points(t, points)) @ normal - offset).T  # (P, T)
+
+    def distance_at(p, x):
+        return float(np.asarray(motion.points(np.array([x]), points[p : p + 1]))[0, 0] @ normal - offset)
+
+    found = jm.crossings(motion, points, normal, offset)
     first = np.asarray(jm.first_contact(motion, points, normal, offset))
-    for p, idx in enumerate(brackets):
-        if idx.size == 0 and np.isinf(first[p]):
-            continue
-        assert first[p] <= t[idx[0] + 1] if idx.size else np.isfinite(first[p])
+    # roots exact to rounding: measured 2.2e-15 (2.5 ulp of t ~ 6) over seeds 0-2
+    total = _check_against_reference(t, dist, distance_at, found, first, atol=2e-14)
+    assert total >= 20
+    assert np.isinf(first).sum() >= {0: 0, 1: 6, 2: 1}[seed]  # points that never reach the plane
 
 
-def test_moving_plane_against_dense_sampling():
+def test_moving_plane_against_dense_sampling_and_brentq():
     motion = _random_motion(3)
     rng = np.random.default_rng(7)
     normal, offset = np.array([0.3, -0.5, 0.8]), 0.2
     centres = np.asarray(motion.position(jnp.linspace(0, motion.num_segments, 9)))
     points = centres + rng.normal(scale=1.0, size=centres.shape)
-    c = jm.crossings_moving_plane(motion, normal, offset, points)
     t = np.linspace(0.0, motion.num_segments, 40001)
     rot, v = np.asarray(motion.rotation(t)), np.asarray(motion.position(t))
     n_world = np.einsum("tij,j->ti", rot, normal)
+    reach = np.einsum("ti,pi->pt", n_world, points) - np.sum(n_world * v, -1)[None]  # (P, T): distance + offset
 
-    def distance(tt, x):
-        r = np.asarray(motion.rotation(jnp.asarray([tt])))[0] @ normal
-        return float(r @ (x - np.asarray(motion.position(jnp.asarray([tt])))[0]) - offset)
+    def at(offset):
+        def distance_at(p, x):
+            r = np.asarray(motion.rotation(np.array([x])))[0] @ normal
+            return float(r @ (points[p] - np.asarray(motion.position(np.array([x])))[0]) - offset)
+        return distance_at
 
-    dist = np.einsum("ti,pi->pt", n_world, points) - np.sum(n_world * v, -1)[None] - offset
-    total = 0
-    for p, idx in enumerate(_dense_crossings(dist, t)):
-        got = np.asarray(c.t[p]).ravel()
-        got = got[~np.isnan(got)]
-        assert got.size >= idx.size
-        for i in idx:
-            ref = _bisect(lambda x: distance(x, points[p]), t[i], t[i + 1])
-            assert np.min(np.abs(got - ref)) <= 1e-10
-            total += 1
-    assert total >= 3
+    found = jm.crossings_moving_plane(motion, normal, offset, points)
     first = np.asarray(jm.first_contact_moving_plane(motion, normal, offset, points))
-    assert first.shape == (9,) and np.all((first >= 0) | np.isinf(first))
+    # degree-8 roots: measured 1.1e-14 (point 7, slope -2.5)
+    assert _check_against_reference(t, reach - offset, at(offset), found, first, atol=1e-13) >= 11
+    # an offset beyond every point: the plane never reaches one (all +inf, no crossings)
+    far = float(np.abs(reach).max()) + 0.5
+    found = jm.crossings_moving_plane(motion, normal, far, points)
+    first = np.asarray(jm.first_contact_moving_plane(motion, normal, far, points))
+    assert _check_against_reference(t, reach - far, at(far), found, first, atol=1e-13) == 0
+    assert np.isinf(first).all()
 
 
 def test_tangential_contact_and_contact_at_a_knot():
@@ -161,19 +183,26 @@ def test_tangential_contact_and_contact_at_a_knot():
     t = np.linspace(0.0, motion.num_segments, 200001)
     z = np.asarray(motion.position(t))[:, 2]
     interior = np.flatnonzero(np.diff(np.sign(np.diff(z))) != 0)[0] + 1
-    f = lambda x: float(np.asarray(motion.velocity(jnp.asarray([x])))[0, 2])
-    t_touch = _bisect(f, t[interior - 1], t[interior + 1])
-    z_touch = float(np.asarray(motion.position(jnp.asarray([t_touch])))[0, 2])
+    f = lambda x: float(np.asarray(motion.velocity(np.array([x])))[0, 2])
+    t_touch = brentq(f, t[interior - 1], t[interior + 1], xtol=1e-15, rtol=4 * _EPS)
+    z_touch = float(np.asarray(motion.position(np.array([t_touch])))[0, 2])
     c = jm.crossings(motion, point, normal, z_touch)
     got = np.asarray(c.t[0]).ravel()
+    assert np.sum(~np.isnan(got)) == 1  # touched once, not split into two crossings
     k = np.nanargmin(np.abs(got - t_touch))
-    assert abs(got[k] - t_touch) <= 1e-6  # a double root is determined to ~sqrt(eps)
+    # the level z_touch is z(t_touch) to rounding (1e-16), which moves a double root by
+    # ~sqrt(1e-16 / z'') ~ 1e-8 (measured here: 0, the finder lands on the extremum)
+    assert abs(got[k] - t_touch) <= 1e-7
     assert np.asarray(c.direction[0]).ravel()[k] == 0
-    # on the plane exactly at knot 2: reported once, at t = 2
-    z_knot = float(np.asarray(motion.position(jnp.asarray([2.0])))[0, 2])
+    assert abs(float(jm.first_contact(motion, point, normal, z_touch)[0]) - t_touch) <= 1e-7
+    # on the plane exactly at knot 2 (crossing upwards): reported once, at t = 2, and first
+    z_knot = float(np.asarray(motion.position(np.array([2.0])))[0, 2])
+    assert np.all(z[t < 2.0] < z_knot)
     c = jm.crossings(motion, point, normal, z_knot)
     got = np.asarray(c.t[0]).ravel()
-    assert np.sum(np.abs(got - 2.0) <= 1e-9) == 1
+    at_knot = np.abs(got - 2.0) <= 1e-14  # measured: exactly 2
+    assert np.sum(at_knot) == 1 and np.asarray(c.direction[0]).ravel()[at_knot][0] == 1
+    assert abs(float(jm.first_contact(motion, point, normal, z_knot)[0]) - 2.0) <= 1e-14
 
 
 def test_batched_equals_unbatched_and_jit():
@@ -185,25 +214,43 @@ def test_batched_equals_unbatched_and_jit():
         alone = jm.crossings(jax.tree.map(lambda x: x[b], motion), points, normal, offset)
         np.testing.assert_array_equal(np.asarray(batched.t[b]), np.asarray(alone.t))
         np.testing.assert_array_equal(np.asarray(batched.direction[b]), np.asarray(alone.direction))
+    first = np.asarray(jm.first_contact(motion, points, normal, offset))
+    # the earliest crossing of each motion and point, +inf where there is none (measured: equal)
+    earliest = np.min(np.nan_to_num(np.asarray(batched.t), nan=np.inf), axis=(-1, -2))
+    assert np.isinf(earliest).sum() == 5 and np.isfinite(earliest).sum() == 10
+    np.testing.assert_allclose(first, earliest, rtol=0, atol=1e-14)
     jitted = jax.jit(jm.first_contact)(motion, points, normal, offset)
-    np.testing.assert_allclose(np.asarray(jitted), np.asarray(jm.first_contact(motion, points, normal, offset)),
-                               rtol=0, atol=1e-12)  # jit fuses differently: equal to rounding
+    np.testing.assert_allclose(np.asarray(jitted), first, rtol=0, atol=1e-14)  # jit fuses differently (measured: equal)
     planes = jax.vmap(jm.first_contact, in_axes=(None, None, 0, 0))(motion, points, np.eye(3), np.zeros(3))
     assert planes.shape == (3, 3, 5)
+    for k in range(3):  # each plane as its own query (measured: equal)
+        alone = jm.first_contact(motion, points, np.eye(3)[k], 0.0)
+        np.testing.assert_allclose(np.asarray(planes[k]), np.asarray(alone), rtol=0, atol=1e-14)
 
 
-def test_a_tuned_motion_shares_the_compiled_query_of_its_shape():
+def test_a_tuned_motion_reuses_the_query_traced_for_the_bare_motion(monkeypatch):
     """The query does not read the tuning report, so a motion that carries one (here a
-    stand-in pytree of arrays) reuses the program compiled for the bare motion."""
+    stand-in pytree of arrays) runs the program traced and compiled for the bare motion:
+    a counter in the traced polynomial set-up (it runs once per trace, never when a
+    compiled program is reused) sees one trace for both calls."""
     from jaxmotion import _contact
 
+    traces = []
+    original = _contact._point_plane_coefficients
+
+    def counted(*args):
+        traces.append(args[0])
+        return original(*args)
+
+    monkeypatch.setattr(_contact, "_point_plane_coefficients", counted)
     motion = _random_motion(5)
     points, normal = np.random.default_rng(2).normal(size=(3, 3)), np.array([0.0, 0.0, 1.0])
     bare = jm.first_contact(motion, points, normal, 0.1)
-    size = _contact._query._cache_size()
+    assert len(traces) == 1 and traces[0].tuning is None
     tuned = dataclasses.replace(motion, tuning={"objective": jnp.ones(4), "tangents": jnp.zeros((2, 3))})
     np.testing.assert_array_equal(np.asarray(jm.first_contact(tuned, points, normal, 0.1)), np.asarray(bare))
-    assert _contact._query._cache_size() == size
+    jm.first_contact(motion, points, normal, 0.2)  # another plane: the same program too
+    assert len(traces) == 1
 
 
 def test_bad_inputs_name_the_argument():
@@ -218,6 +265,10 @@ def test_bad_inputs_name_the_argument():
         jm.first_contact(motion, np.array([[0, 0, np.nan]]), np.ones(3), 0.0)
     with pytest.raises(ValueError, match="offset: expected a scalar"):
         jm.first_contact_moving_plane(motion, np.ones(3), np.zeros(2), np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="normal, offset: expected finite values"):
+        jm.crossings(motion, np.zeros((2, 3)), np.array([0.0, np.inf, 1.0]), 0.0)
+    with pytest.raises(ValueError, match="normal, offset: expected finite values"):
+        jm.crossings_moving_plane(motion, np.ones(3), np.nan, np.zeros((2, 3)))
 
 
 def test_a_root_within_rounding_of_an_end_is_not_excluded():

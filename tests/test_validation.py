@@ -131,7 +131,8 @@ def test_throw_false_gives_status_eagerly():
     p, q = _poses()
     q[3] = np.nan
     motion = jm.interpolate(p, q, throw=False)
-    assert np.asarray(motion.status)[1] == jm.PairStatus.NONFINITE_INPUT
+    # pose 3 (odd) belongs to pair 1 alone
+    np.testing.assert_array_equal(np.asarray(motion.status) == jm.PairStatus.NONFINITE_INPUT, [False, True, False])
     assert jm.describe_status(motion.status)[1] == "NONFINITE_INPUT"
 
 
@@ -139,6 +140,9 @@ def test_integer_inputs_are_promoted():
     p, q = _poses()
     motion = jm.interpolate(np.round(p * 10).astype(int), q)
     assert motion.quat_control.dtype == jnp.float64
+    same = jm.interpolate(np.round(p * 10), q)  # the same numbers as floats: the same motion
+    for a, b in zip(jax.tree_util.tree_leaves(motion), jax.tree_util.tree_leaves(same)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def test_half_precision_bool_complex_and_text_are_rejected():
@@ -379,22 +383,35 @@ def test_retime_and_contact_name_a_wrong_motion_argument():
 def test_contact_through_missing_data_is_unknown_not_absent():
     p, q = _poses(9)
     motion = jm.interpolate(p, q)
-    z = np.asarray(motion.position(jnp.linspace(0.0, 8.0, 81)))[:, 2]
-    points = np.zeros((1, 3))
+    t = np.linspace(0.0, 8.0, 8001)
+    z = np.asarray(motion.position(t))[:, 2]
+    points, up = np.zeros((1, 3)), [0.0, 0.0, 1.0]
+    # the origin's height rises until t ~ 3.5 and then falls below its start: the level it
+    # has at t = 2.5 is first reached there, that of the middle of its range after t = 5
+    before = float(np.asarray(motion.position(np.array([2.5])))[0, 2])
+    assert np.all(z[t < 2.5] < before) and np.all(np.diff(z[(t > 2.0) & (t < 3.0)]) > 0)
     level = 0.5 * (z.min() + z.max())
-    first = float(jm.first_contact(motion, points, [0.0, 0.0, 1.0], level)[0])
-    assert 0.0 < first < 8.0
-    p[6, 2] = np.nan  # pair 3 (segments 6, 7) unknown
+    after = float(jm.first_contact(motion, points, up, level)[0])
+    assert np.all(z[t < 5.0] > level) and 5.0 < after < 8.0
+    assert abs(float(jm.first_contact(motion, points, up, before)[0]) - 2.5) <= 1e-14  # measured 1.8e-15
+    p[6, 2] = np.nan  # pair 3 (segments 6, 7) unknown, and segment 5 with it
     holey = jm.interpolate(p, q, throw=False)
-    got = np.asarray(jm.first_contact(holey, points, [0.0, 0.0, 1.0], level))
-    if first < 5.0:  # a contact before the hole is still found
-        np.testing.assert_allclose(got, first, rtol=1e-12)
-    never = np.asarray(jm.first_contact(holey, points, [0.0, 0.0, 1.0], 1e3))
-    assert np.isnan(never).all()  # not +inf: segments 5-7 are unknown
-    assert np.isinf(np.asarray(jm.first_contact(motion, points, [0.0, 0.0, 1.0], 1e3))).all()
-    found = jm.crossings(holey, points, [0.0, 0.0, 1.0], level)
+    # a contact before the hole is still found: segments 0-3 are the clean motion's, bit for bit
+    for a, b in ((holey.quat_control, motion.quat_control), (holey.numerator_control, motion.numerator_control)):
+        np.testing.assert_array_equal(np.asarray(a)[:4], np.asarray(b)[:4])
+    np.testing.assert_array_equal(np.asarray(jm.first_contact(holey, points, up, before)),
+                                  np.asarray(jm.first_contact(motion, points, up, before)))
+    # ... and one after it is unknown (NaN), as is "never" (not +inf: segments 5-7 are unknown)
+    assert np.isnan(np.asarray(jm.first_contact(holey, points, up, level))).all()
+    never = np.asarray(jm.first_contact(holey, points, up, 1e3))
+    assert np.isnan(never).all()
+    assert np.isinf(np.asarray(jm.first_contact(motion, points, up, 1e3))).all()
+    found = jm.crossings(holey, points, up, before)
     np.testing.assert_array_equal(np.asarray(found.valid)[0], [True] * 5 + [False] * 3)  # segment 4 is finite
-    assert np.isnan(np.asarray(found.t)[0, 5:]).all()
+    crossed = np.asarray(found.t)[0]
+    assert np.isnan(crossed[5:]).all()
+    np.testing.assert_array_equal(crossed[:4], np.asarray(jm.crossings(motion, points, up, before).t)[0, :4])
+    assert np.sum(np.abs(crossed[:4] - 2.5) <= 1e-14) == 1
 
 
 def test_tune_checks_its_inputs_like_interpolate_before_compiling():
