@@ -140,7 +140,8 @@ def first_contact(motion: Motion, points: Float[ArrayLike, "P 3"], normal: Float
     ``normal · x = offset``; +inf where it never does, NaN where the motion has a
     non-finite (``NONFINITE_INPUT``) segment before any contact. Shape ``(*batch, P)``.
     Differentiable in every input (the implicit-function rule at the root,
-    :func:`._roots.roots_unit_interval`); 0 where there is no contact or it is tangential."""
+    :func:`._roots.roots_unit_interval`); the derivative is 0 where there is no contact or
+    the contact is tangential."""
     return _query(_point_plane_coefficients, _first, *_checked(motion, points, normal, offset))
 
 
