@@ -1,13 +1,13 @@
 """Fuzzing with hypothesis: adversarial poses through interpolate (under jit and eagerly),
 tune, retime and the readers. Examples per test: the ``ci`` profile (tests/conftest.py) here,
-``HYPOTHESIS_PROFILE=long`` for the long runs quoted in the README.
+``HYPOTHESIS_PROFILE=long`` for the long runs quoted in docs/guide.md.
 
 What every example asserts: no crash; no NaN outside a pair flagged NONFINITE_INPUT, and
 that flag only where the pair's own data are non-finite or a quaternion is zero; the status
 of every pair is consistent with its parameters (admissible iff all four are positive, each
 inadmissible code names a parameter that is not); every pose is interpolated, admissible or
 not; a valid motion batched with the adversarial one is bit-identical to it alone (tune:
-equal to 1e-9). For tune also: pairs that the estimates make clearly admissible stay so.
+equal to 1e-14). For tune also: pairs that the estimates make clearly admissible stay so.
 """
 
 from __future__ import annotations
@@ -153,12 +153,13 @@ def _check_motion(motion, p, q, info):
     knots = jnp.arange(N, dtype=jnp.float64)
     pos = np.asarray(motion.position(knots))
     quat = np.asarray(motion.quaternion(knots))
+    # to rounding: needed 5.9e-16 of the largest |C| and 2.2e-16 (the ci examples and 370 random ones)
     size = np.abs(p[ok_pose]).max() if ok_pose.any() else 1.0
-    assert (np.abs(pos - p)[ok_pose] <= 1e-12 * size).all(), f"positions not interpolated: {info}"
+    assert (np.abs(pos - p)[ok_pose] <= 5e-15 * size).all(), f"positions not interpolated: {info}"
     unit_q = _unit(quat[ok_pose])
     given_q = _unit(q[ok_pose])
     dist = np.minimum(np.abs(unit_q - given_q).max(-1), np.abs(unit_q + given_q).max(-1))
-    assert (dist <= 1e-12).all(), f"orientations not interpolated (max {dist.max():.2g}): {info}"
+    assert (dist <= 2e-15).all(), f"orientations not interpolated (max {dist.max():.2g}): {info}"
 
 
 @given(adversarial_motions())
@@ -182,7 +183,12 @@ def _tuned_reference():
 
 def _well_conditioned(q) -> bool:
     """Every pose usable and both rotation steps of every pair large enough for float64 to
-    decide its admissibility: predicted parameter error (jm.precision_estimate) below 1e-8."""
+    decide a clearly admissible pair's admissibility: predicted parameter error
+    (jm.precision_estimate, relative) below 1e-3, so that no parameter above the 1e-3 margin
+    of ``clear`` can change sign. (Measured on 300 random examples of this strategy, 191 with
+    clear pairs: tune lost none, at predicted errors up to 1e226 (constant orientations,
+    repeated poses), so the gate is the argument's bound, not a measured need; it was 1e-8,
+    which left 57 of those 191 unchecked.)"""
     norm = np.linalg.norm(q, axis=-1, keepdims=True)
     if not (np.isfinite(q).all() and (norm > 1e-6).all()):
         return False
@@ -190,11 +196,11 @@ def _well_conditioned(q) -> bool:
     a, b = unit[1:], unit[:-1]
     chord = np.minimum(np.linalg.norm(a - b, axis=-1), np.linalg.norm(a + b, axis=-1))
     step = np.minimum(chord[0::2], chord[1::2])  # the smaller chord: a near-repeat is ill-conditioned
-    return bool(np.all(jm.precision_estimate(step, np.float64) < 1e-8))
+    return bool(np.all(jm.precision_estimate(step, np.float64) < 1e-3))
 
 
 @given(adversarial_motions())
-def test_tune_never_lets_nan_escape_keeps_admissible_pairs_and_leaves_its_neighbour_alone(case):
+def test_tune_never_lets_nan_escape_keeps_clearly_admissible_pairs_and_leaves_its_neighbour_alone(case):
     p, q, info = case
     note(info)
     ref_p, ref_q, _ = _reference()
@@ -210,7 +216,8 @@ def test_tune_never_lets_nan_escape_keeps_admissible_pairs_and_leaves_its_neighb
         lost = clear & ~np.asarray(first.admissible)
         assert not lost.any(), f"tune lost admissible pairs {np.flatnonzero(lost)}: {info}"
     for a, b in zip(jax.tree_util.tree_leaves(batch), _tuned_reference()):  # the valid motion: as alone
-        np.testing.assert_allclose(np.asarray(a)[1], np.asarray(b), rtol=1e-9, atol=1e-12, err_msg=info)
+        # (needed 1.6e-15 relative, 3.3e-16 absolute, over the ci examples and 120 random ones)
+        np.testing.assert_allclose(np.asarray(a)[1], np.asarray(b), rtol=1e-14, atol=1e-15, err_msg=info)
 
 
 ARGUMENTS = ("positions", "quaternions", "tangents", "quat_tangents", "mid_tangents")
@@ -281,7 +288,7 @@ def test_retime_raises_a_named_error_or_is_c1_where_it_says(times):
     c1 = np.asarray(timed.c1)
     scale = np.maximum(np.abs(left), np.abs(right)).max(-1)
     jump = np.abs(left - right).max(-1) / np.maximum(scale, 1e-300)
-    assert (jump[c1] <= 1e-7).all(), (jump[c1].max(), times)
+    assert (jump[c1] <= 1e-14).all(), (jump[c1].max(), times)  # need 1.7e-15 (88 examples that get this far)
     # under jit: flags instead of errors, never NaN in the motion
     flagged = jax.jit(jm.retime)(motion, times)
     assert np.isfinite(np.asarray(flagged.motion.numerator_control)).all()

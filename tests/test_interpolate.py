@@ -35,15 +35,16 @@ def test_interpolates_every_pose(exact):
     motion = jm.interpolate(p, q, quat_norm_tolerance=None, **kw)
     assert motion.admissible.all()
     pos_err, rot_err = jm.interpolation_error(motion, p, q)
-    assert float(pos_err.max()) <= 1e-12 and float(rot_err.max()) <= 1e-12
+    assert float(pos_err.max()) <= 3e-15 and float(rot_err.max()) <= 5e-15  # needs 2.3e-16, 5.4e-16
     np.testing.assert_allclose(np.asarray(motion.rotation(_knots(motion))),
-                               np.asarray(jm.rotation_matrix(q)), atol=1e-12)
+                               np.asarray(jm.rotation_matrix(q)), rtol=0, atol=2e-15)  # need 2.2e-16
 
 
 def _parallel_positive(a, b):
-    """b = c a with c > 0, up to 1e-10 relative."""
+    """b = c a with c > 0, up to 1e-14 of the largest |b| (need 1.6e-15)."""
     c = np.sum(a * b, -1) / np.sum(a * a, -1)
-    np.testing.assert_allclose(b, c[..., None] * a, atol=1e-10 * np.abs(b).max())
+    np.testing.assert_allclose(b, c[..., None] * a, rtol=0, atol=1e-14 * np.abs(b).max())
+    assert np.all(c > 0), c
     return c
 
 
@@ -60,12 +61,12 @@ def test_interpolates_tangent_directions_with_positive_factors():
     sig_q = _parallel_positive(np.asarray(kw["quat_tangents"]), np.asarray(dq))
     sig_v = _parallel_positive(np.asarray(kw["tangents"]), np.asarray(motion.velocity(even)))
     # one σ for rotation and translation
-    np.testing.assert_allclose(sig_q, sig_v, rtol=1e-10)
-    np.testing.assert_allclose(sig_q[:-1], np.asarray(motion.sigma0), rtol=1e-10)
-    np.testing.assert_allclose(sig_q[-1], np.asarray(motion.sigma2)[-1], rtol=1e-10)
-    # the odd tangents are matched exactly from the left
+    np.testing.assert_allclose(sig_q, sig_v, rtol=5e-14)  # need 5.7e-15
+    np.testing.assert_allclose(sig_q[:-1], np.asarray(motion.sigma0), rtol=2e-15)  # need 2.2e-16
+    np.testing.assert_allclose(sig_q[-1], np.asarray(motion.sigma2)[-1], rtol=2e-15)
+    # the odd tangents are matched exactly from the left (1e-9 before the knot: need 1.2e-8)
     odd = jnp.arange(1, motion.num_segments, 2, dtype=jnp.float64) - 1e-9
-    np.testing.assert_allclose(np.asarray(motion.velocity(odd)), kw["mid_tangents"], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(motion.velocity(odd)), kw["mid_tangents"], rtol=1e-7)
 
 
 @pytest.mark.parametrize("exact", [False, True])
@@ -77,23 +78,25 @@ def test_g1_with_one_factor_for_rotation_and_translation(exact):
     left, right = np.asarray(left), np.asarray(right)
     lam_v = np.sum(left[:, :3] * right[:, :3], -1) / np.sum(left[:, :3] ** 2, -1)
     lam_r = np.sum(left[:, 3:] * right[:, 3:], -1) / np.sum(left[:, 3:] ** 2, -1)
-    np.testing.assert_allclose(lam_v, lam_r, rtol=1e-10)
+    np.testing.assert_allclose(lam_v, lam_r, rtol=1e-13)  # need 1.6e-14
     assert np.all(lam_v > 0)
     check = jm.g1_check(motion)
-    assert float(check.defect.max()) <= 1e-10
+    assert float(check.defect.max()) <= 2e-13  # need 2e-14
     # odd knots: λ_{2k+1}; even knots between pairs: σ0(k) / σ2(k-1)
-    np.testing.assert_allclose(np.asarray(check.factor)[0::2], np.asarray(motion.lam1), rtol=1e-10)
+    np.testing.assert_allclose(np.asarray(check.factor)[0::2], np.asarray(motion.lam1), rtol=3e-14)  # need 4e-15
     np.testing.assert_allclose(np.asarray(check.factor)[1::2],
-                               np.asarray(motion.sigma0[1:] / motion.sigma2[:-1]), rtol=1e-10)
+                               np.asarray(motion.sigma0[1:] / motion.sigma2[:-1]), rtol=3e-14)  # need 3.4e-15
 
 
-def test_g1_check_detects_a_kink():
+def test_g1_check_detects_a_kink_at_its_knot_and_only_there():
     p, q, _ = _data()
     motion = jm.interpolate(p, q)
-    nc = motion.numerator_control.at[2, 1].add(0.3)  # move an inner control point
+    nc = motion.numerator_control.at[2, 1].add(0.3)  # move an inner control point of segment 2
     bent = jm.Motion(motion.quat_control, nc, motion.rho1, motion.sigma0, motion.sigma2, motion.lam1,
                      motion.admissible, motion.status)
-    assert float(jm.g1_check(bent).defect[1]) > 1e-3
+    defect = np.asarray(jm.g1_check(bent).defect)
+    assert defect[1] > 0.3, defect  # 0.94 (0.85-0.995 on seeds 0-2); knot 2, where segment 2 starts
+    assert np.delete(defect, 1).max() <= 3e-14, defect  # the others as G1 as before (need 2.6e-15)
 
 
 @pytest.mark.parametrize("scale", [1e-200, 1e200])
@@ -103,11 +106,11 @@ def test_diagnostics_hold_at_extreme_position_scales(scale):
     p, q, _ = _data()
     motion = jm.interpolate(scale * p, q)
     check = jm.g1_check(motion)
-    assert float(check.defect.max()) <= 1e-10
-    np.testing.assert_allclose(np.asarray(check.factor)[0::2], np.asarray(motion.lam1), rtol=1e-10)
+    assert float(check.defect.max()) <= 2e-13  # need 2.1e-14
+    np.testing.assert_allclose(np.asarray(check.factor)[0::2], np.asarray(motion.lam1), rtol=2e-14)  # need 2.3e-15
     pos_err, rot_err = jm.interpolation_error(motion, scale * p, q)
     assert np.isfinite(np.asarray(pos_err)).all()
-    assert float(pos_err.max()) <= 1e-13 * scale and float(rot_err.max()) <= 1e-12
+    assert float(pos_err.max()) <= 2e-15 * scale and float(rot_err.max()) <= 4e-15  # needs 2e-16 scale, 4.2e-16
 
 
 def _random_unit_quaternion(rng):
@@ -127,16 +130,18 @@ def test_equivariant_under_rigid_change_of_fixed_frame():
     kw2 = dict(tangents=kw["tangents"] @ rg.T, mid_tangents=kw["mid_tangents"] @ rg.T,
                quat_tangents=qmul(np.broadcast_to(g, kw["quat_tangents"].shape), kw["quat_tangents"]))
     moved = jm.interpolate(p2, q2, **kw2)
-    np.testing.assert_allclose(np.asarray(moved.status), np.asarray(motion.status))
+    np.testing.assert_array_equal(np.asarray(moved.status), np.asarray(motion.status))
+    # needs: parameters 2.9e-12 relative; positions (|C| up to 12) 1.3e-13, rotations 2e-13
     for name in ("rho1", "sigma0", "sigma2", "lam1"):
-        np.testing.assert_allclose(np.asarray(getattr(moved, name)), np.asarray(getattr(motion, name)), rtol=1e-9)
+        np.testing.assert_allclose(np.asarray(getattr(moved, name)), np.asarray(getattr(motion, name)), rtol=3e-11)
     t = jnp.linspace(0, motion.num_segments, 97)
-    np.testing.assert_allclose(np.asarray(moved.position(t)), np.asarray(motion.position(t)) @ rg.T + c, atol=1e-10)
-    np.testing.assert_allclose(np.asarray(moved.rotation(t)), rg @ np.asarray(motion.rotation(t)), atol=1e-10)
-    # default estimates are equivariant too
+    np.testing.assert_allclose(np.asarray(moved.position(t)), np.asarray(motion.position(t)) @ rg.T + c, rtol=0,
+                               atol=1e-12)
+    np.testing.assert_allclose(np.asarray(moved.rotation(t)), rg @ np.asarray(motion.rotation(t)), rtol=0, atol=2e-12)
+    # default estimates are equivariant too (needs 1.5e-13, 1.3e-13)
     a, b = jm.interpolate(p, q), jm.interpolate(p2, q2)
-    np.testing.assert_allclose(np.asarray(b.position(t)), np.asarray(a.position(t)) @ rg.T + c, atol=1e-10)
-    np.testing.assert_allclose(np.asarray(b.rotation(t)), rg @ np.asarray(a.rotation(t)), atol=1e-10)
+    np.testing.assert_allclose(np.asarray(b.position(t)), np.asarray(a.position(t)) @ rg.T + c, rtol=0, atol=1.5e-12)
+    np.testing.assert_allclose(np.asarray(b.rotation(t)), rg @ np.asarray(a.rotation(t)), rtol=0, atol=1.5e-12)
 
 
 def test_time_reversal_gives_the_reversed_motion():
@@ -145,10 +150,11 @@ def test_time_reversal_gives_the_reversed_motion():
     rev = jm.interpolate(p[::-1], q[::-1])
     n = fwd.num_segments
     t = jnp.linspace(0, n, 101)
-    np.testing.assert_allclose(np.asarray(rev.position(n - t)), np.asarray(fwd.position(t)), atol=1e-11)
-    np.testing.assert_allclose(np.asarray(rev.rotation(n - t)), np.asarray(fwd.rotation(t)), atol=1e-11)
-    np.testing.assert_allclose(np.asarray(rev.lam1[::-1]), 1 / np.asarray(fwd.lam1), rtol=1e-9)
-    np.testing.assert_allclose(np.asarray(rev.sigma0[::-1]), np.asarray(fwd.sigma2), rtol=1e-9)
+    # needs: positions and rotations 4.4e-14 and 8e-14, parameters 1.3e-12 and 9.5e-13
+    np.testing.assert_allclose(np.asarray(rev.position(n - t)), np.asarray(fwd.position(t)), rtol=0, atol=5e-13)
+    np.testing.assert_allclose(np.asarray(rev.rotation(n - t)), np.asarray(fwd.rotation(t)), rtol=0, atol=5e-13)
+    np.testing.assert_allclose(np.asarray(rev.lam1[::-1]), 1 / np.asarray(fwd.lam1), rtol=1e-11)
+    np.testing.assert_allclose(np.asarray(rev.sigma0[::-1]), np.asarray(fwd.sigma2), rtol=1e-11)
 
 
 @pytest.mark.parametrize("batch", [(), (1,), (3, 2)])
@@ -163,10 +169,10 @@ def test_batch_axes_equal_one_motion_at_a_time(batch):
     t = jnp.array([[0.0, 0.5], [3.3, 6.0]])
     out = np.asarray(motion.position(t)).reshape((count, 2, 2, 3))
     rot = np.asarray(motion.rotation(t)).reshape((count, 2, 2, 3, 3))
-    for i, (pi, qi, _) in enumerate(rows):
+    for i, (pi, qi, _) in enumerate(rows):  # need 0 (bit-identical, also with JAXMOTION_NATIVE=0): a few ulps
         single = jm.interpolate(pi, qi)
-        np.testing.assert_allclose(out[i], np.asarray(single.position(t)), rtol=1e-13, atol=1e-14)
-        np.testing.assert_allclose(rot[i], np.asarray(single.rotation(t)), rtol=1e-13, atol=1e-14)
+        np.testing.assert_allclose(out[i], np.asarray(single.position(t)), rtol=2e-15, atol=1e-15)
+        np.testing.assert_allclose(rot[i], np.asarray(single.rotation(t)), rtol=2e-15, atol=1e-15)
 
 
 def test_vmap_and_jit_match_leading_axes():
@@ -176,19 +182,19 @@ def test_vmap_and_jit_match_leading_axes():
     direct = jm.interpolate(p, q)  # eagerly: three compiled stages
     vm = jax.vmap(jm.interpolate)(p, q)  # traced: one program
     jt = jax.jit(jm.interpolate)(p, q)
-    for a, b in zip(jax.tree_util.tree_leaves(vm), jax.tree_util.tree_leaves(jt)):
-        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-13, atol=1e-15)
-    # The stages and the one program round differently (XLA contracts multiply-adds per
-    # fusion): they agree to the parameters' rounding error, which the precision law predicts.
-    step = np.linalg.norm(np.diff(np.asarray(jm.interpolate(p, q).quat_control[..., 0, :]), axis=-2), axis=-1)
-    rtol = 20 * float(np.max(jm.precision_estimate(np.min(step), np.float64)))
-    assert rtol < 1e-9
+    for a, b in zip(jax.tree_util.tree_leaves(vm), jax.tree_util.tree_leaves(jt)):  # need 0: a few ulps
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=2e-15, atol=1e-15)
+    # The eager construction (the compiled kernel) and the one program round differently
+    # (XLA contracts multiply-adds per fusion): they agree to the parameters' rounding error.
+    # Needed here 3.0e-12 (the precision law at the median step, 5.2e-12, is of that order;
+    # over 9 other sets of 4 seeds 2.2e-13-1.1e-12, and one at 2.5e-10, a near-singular pair).
+    rtol = 1e-11
     np.testing.assert_array_equal(np.asarray(direct.status), np.asarray(jt.status))
     for a, b in zip(jax.tree_util.tree_leaves(direct), jax.tree_util.tree_leaves(jt)):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=rtol, atol=rtol * np.abs(np.asarray(b)).max())
     t = jnp.linspace(0, 8, 5)
     np.testing.assert_allclose(np.asarray(jax.vmap(lambda mo: mo.position(t))(direct)),
-                               np.asarray(direct.position(t)), rtol=1e-14)
+                               np.asarray(direct.position(t)), rtol=2e-15)  # need 0
 
 
 @settings(max_examples=30, deadline=None)
@@ -203,7 +209,7 @@ def test_property_smooth_samples_interpolate_and_are_g1(seed, h, pairs, batch):
     q = np.stack([d[1] for d in data]).reshape(batch + (n, 4))
     motion = jm.interpolate(p, q)
     pos_err, rot_err = jm.interpolation_error(motion, p, q)
-    assert float(pos_err.max()) <= 1e-12 and float(rot_err.max()) <= 1e-12
+    assert float(pos_err.max()) <= 1e-14 and float(rot_err.max()) <= 5e-15  # needs 1.3e-15, 7.9e-16 (30 examples)
     assert np.isfinite(np.asarray(motion.quat_control)).all()
     assert np.isfinite(np.asarray(motion.numerator_control)).all()
     adm = np.asarray(motion.admissible)
@@ -212,7 +218,7 @@ def test_property_smooth_samples_interpolate_and_are_g1(seed, h, pairs, batch):
     defect = np.asarray(jm.g1_check(motion).defect).reshape((count, 2 * pairs - 1))
     ok = np.repeat(adm.reshape(count, pairs), 2, axis=-1)
     knot_ok = ok[:, :-1] & ok[:, 1:]
-    assert np.all(defect[knot_ok] <= 1e-9)
+    assert np.all(defect[knot_ok] <= 3e-13)  # need 3.4e-14
 
 
 def _curve_distance(curve, points, s0, steps=6, d=1e-4):
@@ -251,13 +257,18 @@ def _max_errors(seed, h, exact):
     return pos_err, rot_err, body_err
 
 
-def test_float32_smoke():
+def test_float32_inputs_give_a_float32_motion_through_the_poses_to_float32_rounding():
+    """Coarse data (h_q ~ 0.45, no PrecisionWarning). Needed: positions 0.31 eps |C| (<= 1.61
+    over seeds 1-7), rotations 1.2 eps (<= 2.3), eps = float32's."""
     p, q, _ = _data(h=0.3)
-    motion = jm.interpolate(np.float32(p), np.float32(q))
-    assert motion.quat_control.dtype == jnp.float32
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        motion = jm.interpolate(np.float32(p), np.float32(q))
+    assert motion.quat_control.dtype == jnp.float32 and motion.numerator_control.dtype == jnp.float32
     assert motion.admissible.all()
+    eps = float(np.finfo(np.float32).eps)
     pos_err, rot_err = jm.interpolation_error(motion, p, q)
-    assert float(pos_err.max()) <= 1e-5 and float(rot_err.max()) <= 1e-3
+    assert float(pos_err.max()) <= 2 * eps * np.abs(p).max() and float(rot_err.max()) <= 4 * eps
 
 
 def test_constant_orientation_gives_cubic_hermite_positions():
@@ -266,10 +277,19 @@ def test_constant_orientation_gives_cubic_hermite_positions():
     motion = jm.interpolate(p, q)
     assert np.all(np.asarray(motion.status) == PairStatus.CONSTANT_ORIENTATION)
     t = jnp.linspace(0, 6, 31)
-    np.testing.assert_allclose(np.asarray(motion.quaternion(t)), np.broadcast_to(q[0], (31, 4)), atol=1e-15)
+    np.testing.assert_allclose(np.asarray(motion.quaternion(t)), np.broadcast_to(q[0], (31, 4)), rtol=0,
+                               atol=1e-15)  # need 2.2e-16
     pos_err, _ = jm.interpolation_error(motion, p, q)
-    assert float(pos_err.max()) <= 1e-13
-    assert float(jm.g1_check(motion).defect.max()) <= 1e-12
+    assert float(pos_err.max()) <= 3e-15  # need 2.5e-16
+    assert float(jm.g1_check(motion).defect.max()) <= 5e-14  # need 7.3e-15
+    # the closed form (docs/guide.md): σ = λ = ρ1 = 1 and positions cubic in each segment: a
+    # constant quaternion (equal control points, so |q|^2 constant) over a quartic numerator
+    # whose control points' fourth difference vanishes (need 3.9e-16; third ones: 3e-4)
+    for name in ("rho1", "sigma0", "sigma2", "lam1"):
+        np.testing.assert_array_equal(np.asarray(getattr(motion, name)), 1.0)
+    qc, w = np.asarray(motion.quat_control), np.asarray(motion.numerator_control)
+    np.testing.assert_array_equal(qc, np.broadcast_to(qc[:, :1], qc.shape))
+    assert np.abs(w[:, 0] - 4 * w[:, 1] + 6 * w[:, 2] - 4 * w[:, 3] + w[:, 4]).max() <= 4e-15
 
 
 def test_fixed_axis_motion_rotates_about_that_axis():
@@ -282,10 +302,10 @@ def test_fixed_axis_motion_rotates_about_that_axis():
     assert np.all(np.asarray(motion.status) == PairStatus.FIXED_AXIS)
     t = jnp.linspace(0, 8, 81)
     rot = np.asarray(motion.rotation(t))
-    np.testing.assert_allclose(rot @ axis, np.broadcast_to(axis, (81, 3)), atol=1e-13)
+    np.testing.assert_allclose(rot @ axis, np.broadcast_to(axis, (81, 3)), rtol=0, atol=3e-15)  # need 3.3e-16
     _, rot_err = jm.interpolation_error(motion, p, q)
-    assert float(rot_err.max()) <= 1e-13
-    assert float(jm.g1_check(motion).defect.max()) <= 1e-10
+    assert float(rot_err.max()) <= 3e-15  # need 2.5e-16
+    assert float(jm.g1_check(motion).defect.max()) <= 3e-14  # need 2.8e-15
 
 
 def test_poses_in_subspace_motion():
@@ -296,8 +316,8 @@ def test_poses_in_subspace_motion():
     motion = jm.interpolate(p, q)
     assert np.all(np.asarray(motion.status) == PairStatus.POSES_IN_SUBSPACE)
     pos_err, rot_err = jm.interpolation_error(motion, p, q)
-    assert float(max(pos_err.max(), rot_err.max())) <= 1e-12
-    assert float(jm.g1_check(motion).defect.max()) <= 1e-10
+    assert float(max(pos_err.max(), rot_err.max())) <= 5e-15  # need 5e-16
+    assert float(jm.g1_check(motion).defect.max()) <= 2e-14  # need 2e-15
 
 
 def test_inadmissible_pair_still_interpolates_and_is_flagged():
@@ -308,7 +328,7 @@ def test_inadmissible_pair_still_interpolates_and_is_flagged():
     assert not bool(motion.admissible[0]) and not bool(motion.admissible[1])
     assert bool(motion.admissible[2])
     pos_err, rot_err = jm.interpolation_error(motion, p, q)
-    assert float(max(pos_err.max(), rot_err.max())) <= 1e-12
+    assert float(max(pos_err.max(), rot_err.max())) <= 5e-15  # need 4.9e-16
     assert np.isfinite(np.asarray(motion.position(jnp.linspace(0, 8, 41)))).all()
 
 
@@ -375,13 +395,18 @@ def test_eager_stages_and_one_program_agree_on_every_kind_of_pair(data):
     np.testing.assert_array_equal(status, np.asarray(one.status))
     assert (status[1] == PairStatus.FIXED_AXIS).all() and (status[2] == PairStatus.CONSTANT_ORIENTATION).all()
     assert (status[4, 1] == PairStatus.NONFINITE_INPUT) and (status[4, [0, 2, 3]] != PairStatus.NONFINITE_INPUT).all()
-    step = np.linalg.norm(np.diff(q, axis=0), axis=-1).min()  # the finest rotation step of the batch
-    rtol = 20 * float(jm.precision_estimate(step, pos.dtype))
-    assert rtol < (0.1 if data == "float32" else 1e-10)
+    # values to rounding: the parameters' and the controls' (relative to the largest) needs
+    # here, with (in brackets) the largest over seeds 1-3; the precision law at the generic
+    # motion's median step (9.7e-13 in float64, 5.2e-4 in float32) is of the parameters' order
+    rtol, control_rtol = {
+        "estimated": (1e-11, 8e-13),  # needs 3.4e-12 (6.5e-12), 1e-13 (1e-13)
+        "all tangents": (3e-12, 1.5e-13),  # 4.9e-13 (1.9e-12), 2e-14 (3e-14)
+        "float32": (5e-3, 5e-4),  # 1.3e-3 (4.4e-3), 8e-5 (1e-4)
+    }[data]
     ok = status != PairStatus.NONFINITE_INPUT
     for name in ("rho1", "sigma0", "sigma2", "lam1"):
         np.testing.assert_allclose(np.asarray(getattr(staged, name))[ok], np.asarray(getattr(one, name))[ok], rtol=rtol)
     seg_ok = np.repeat(ok, 2, axis=-1)
     for name in ("quat_control", "numerator_control"):
         a, b = np.asarray(getattr(staged, name))[seg_ok], np.asarray(getattr(one, name))[seg_ok]
-        np.testing.assert_allclose(a, b, rtol=rtol, atol=rtol * np.abs(b).max())
+        np.testing.assert_allclose(a, b, rtol=control_rtol, atol=control_rtol * np.abs(b).max())

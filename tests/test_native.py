@@ -17,7 +17,7 @@ from jaxmotion._status import PARAMETER_RANGE
 
 def test_the_kernel_is_built():
     """CI builds the extensions; a build without a C++ compiler falls back to the stages
-    (README, "Speed") and to Python for the host helpers, and must say so by setting
+    (docs/guide.md, "Speed") and to Python for the host helpers, and must say so by setting
     JAXMOTION_NATIVE=0 to run this suite (the tests of the helpers would skip otherwise)."""
     if os.environ.get("JAXMOTION_NATIVE") == "0":
         pytest.skip("JAXMOTION_NATIVE=0: the pure-JAX stages are tested instead")
@@ -105,12 +105,11 @@ def _assert_agree(native, xla, quat, u_even, rtol, max_differ=1, threshold=1e-10
     return status
 
 
-def _law_rtol(quats, dtype):
-    """20x the precision law's error for the finest rotation step of well-sampled motions."""
-    step = np.linalg.norm(np.diff(quats, axis=-2), axis=-1).min()
-    rtol = 20 * float(jm.precision_estimate(step, dtype))
-    assert rtol < (0.1 if dtype == np.float32 else 1e-10)
-    return rtol
+EVERY_KIND_RTOL = {np.float64: 1e-12, np.float32: 3e-3}
+"""The kernel against the stages on _every_kind(): needed 2.0e-13 and 7.0e-4 (seeds 1-3 of
+_every_kind: <= 7.7e-13, <= 9.6e-4), either data. The precision law at the generic motion's
+median step, 9.6e-13 and 5.2e-4, is of that order, but scatters more against the need
+(0.013-0.21 and 0.08-1.3 of it over seeds 0-3) than the need itself does."""
 
 
 @pytest.mark.skipif(not _native.available(), reason="kernel not built")
@@ -124,7 +123,7 @@ def test_kernel_matches_the_stages_on_every_kind_of_pair(dtype, data):
                         mid_tangents=np.broadcast_to(dp[1::2], (len(pos),) + dp[1::2].shape).astype(dtype))
     xla, native, (quat, u_even) = _stages(pos.astype(dtype), quats.astype(dtype), **tangents)
     # (one pair on a threshold here: the neighbour of the repeated pose, exact λ1 = 1.9e-14)
-    status = _assert_agree(native, xla, quat, u_even, _law_rtol(quats[0], dtype))
+    status = _assert_agree(native, xla, quat, u_even, EVERY_KIND_RTOL[dtype])
     kinds = {int(s) for s in status.ravel()}
     expected = {PairStatus.OK, PairStatus.FIXED_AXIS, PairStatus.CONSTANT_ORIENTATION, PairStatus.NONFINITE_INPUT,
                 PairStatus.REPEATED_POSE}
@@ -132,22 +131,45 @@ def test_kernel_matches_the_stages_on_every_kind_of_pair(dtype, data):
     assert kinds - expected, kinds  # and at least one inadmissible or in-subspace kind besides
 
 
-def _raw_poses(dtype, n, count, seed):
+def _raw_poses(dtype, n, count, seed, clean=False):
     """``count`` motions of n poses as users pass them: quaternions of any norm and either
     sign, a NaN, inf or zero pose at the ends and inside (the estimators' one-sided rules
-    and ghost poses), and the kinds of _every_kind when n = 9."""
+    and ghost poses; none if ``clean``), and the kinds of _every_kind when n = 9."""
     rng = np.random.default_rng(seed)
     rows = [SmoothMotion(rng).samples(0.2, n)[:2] for _ in range(count)]
     pos = np.stack([r[0] for r in rows])
     quat = np.stack([r[1] for r in rows]) * rng.uniform(0.5, 2.0, (count, n, 1)) * rng.choice([-1, 1], (count, n, 1))
     bad = [(1, 0, "pos", np.nan), (2, n - 1, "quat", np.nan), (3, n // 2, "pos", np.inf), (4, 1, "quat", 0.0),
            (5, n - 2, "pos", np.nan)]
-    for b, j, which, value in bad[: count - 1]:
+    for b, j, which, value in [] if clean else bad[: count - 1]:
         (pos if which == "pos" else quat)[b, j] = value
     if n == 9:
         extra_pos, extra_quat, _ = _every_kind(n)
         pos, quat = np.concatenate([pos, extra_pos]), np.concatenate([quat, extra_quat])
     return pos.astype(dtype), quat.astype(dtype)
+
+
+def _assert_in_subspace_pairs_agree(dtype, n, count):
+    """n = 3 in float32, clean poses (the same shapes): where the kernel and the stages both
+    find POSES_IN_SUBSPACE, their closed form's values agree to float32 rounding (needed
+    3.1e-5 here, up to 7e-5 over 10 seeds); elsewhere one side or both solve a system that
+    is singular but for rounding, with one of the statuses such a pair can get (the kernel
+    finds the 3-space in 24 of the 49 pairs, of 60 over 10 seeds, where the stages do)."""
+    pos, quat = _raw_poses(dtype, n, count, seed=2, clean=True)
+    inputs = stage_inputs(pos, quat)
+    xla = _stage_motion(inputs)
+    native = _native.construct_estimated(jnp.asarray(pos), jnp.asarray(quat))
+    a, b = np.asarray(xla["status"]), np.asarray(native.status)
+    both = (a == PairStatus.POSES_IN_SUBSPACE) & (b == PairStatus.POSES_IN_SUBSPACE)
+    assert both.sum() >= 2, (a, b)
+    possible = [PairStatus.POSES_IN_SUBSPACE, PairStatus.OK, PairStatus.DEGENERATE_SUBSPACE,
+                PairStatus.LAMBDA_NONPOSITIVE, PairStatus.SIGMA_NONPOSITIVE, PairStatus.RHO_NONPOSITIVE]
+    assert np.isin(a, possible).all() and np.isin(b, possible).all(), (a, b)
+    for name in ("rho1", "sigma0", "sigma2", "lam1", "quat_control", "numerator_control"):
+        x, y = np.asarray(getattr(native, name)), np.asarray(xla[name])
+        mask = both if x.ndim == both.ndim else np.repeat(both, 2, axis=-1)
+        x, y = x[mask], y[mask]
+        np.testing.assert_allclose(x, y, rtol=1e-4, atol=1e-4 * np.abs(y).max(), err_msg=name)
 
 
 @pytest.mark.skipif(not _native.available(), reason="kernel not built")
@@ -166,13 +188,19 @@ def test_the_kernel_with_its_own_estimates_matches_the_stages(dtype, n, count):
     status = np.asarray(xla["status"])
     if n > 3 or dtype == np.float64:
         # threshold pairs: the repeated pose's neighbour (n = 9) and, in float32, pairs with
-        # a parameter within float32's reach of zero
-        rtol, threshold = (1e-9, 1e-10) if dtype == np.float64 else (0.05, 1e-3)
+        # a parameter within float32's reach of zero. Values: needed 5.8e-14, 3.7e-13,
+        # 2.2e-13, 7.6e-13, 2.9e-11 in float64 and -, 9.9e-5, 1.1e-4, 3.1e-4, 0.025 in
+        # float32 (n = 3 ... 41); seeds n + 100, n + 200 needed up to 70x more where a pair
+        # lies near a decision threshold, or as little
+        rtol = {np.float64: {3: 5e-13, 5: 2e-12, 7: 1.5e-12, 9: 4e-12, 41: 2e-10},
+                np.float32: {5: 5e-4, 7: 5e-4, 9: 2e-3, 41: 0.1}}[dtype][n]
+        threshold = 1e-10 if dtype == np.float64 else 1e-3
         _assert_agree(native, xla, inputs[1], inputs[3], rtol, max_differ=2, threshold=threshold)
     else:  # n = 3 in float32: estimates from the three poses themselves put every pair
         # in a 3-space of R^4 (POSES_IN_SUBSPACE or degenerate), each side of it by rounding
         differ = np.asarray(native["status"]) != status
         assert differ.sum() <= 2, (np.asarray(native["status"]), status)
+        _assert_in_subspace_pairs_agree(dtype, n, count)
     bad = {PairStatus.NONFINITE_INPUT}
     flagged = np.isin(np.asarray(native["status"]), list(bad))
     np.testing.assert_array_equal(flagged, np.isin(status, list(bad)))  # the same missing poses, either way
@@ -185,8 +213,8 @@ def test_the_kernel_with_its_own_estimates_matches_the_stages(dtype, n, count):
         good = clean.all(axis=-1)
         norm = np.linalg.norm(quat, axis=-1, keepdims=True)
         pos_err, rot_err = jm.interpolation_error(motion, pos, quat / np.where(norm > 0, norm, 1.0))
-        assert float(np.asarray(pos_err)[good].max(initial=0)) < 1e-12
-        assert float(np.asarray(rot_err)[good].max(initial=0)) < 1e-12
+        assert float(np.asarray(pos_err)[good].max(initial=0)) < 5e-14  # need <= 8e-15 (n = 41)
+        assert float(np.asarray(rot_err)[good].max(initial=0)) < 5e-15  # need <= 7.2e-16
 
 
 @pytest.mark.skipif(not _native.available(), reason="kernel not built")
@@ -226,9 +254,7 @@ def test_interpolate_uses_the_kernel_eagerly_and_the_switch_turns_it_off(batch, 
     stages = jm.interpolate(p, q)
     assert calls == ["construct_estimated"]
     np.testing.assert_array_equal(np.asarray(with_kernel.status), np.asarray(stages.status))
-    steps = np.linalg.norm(np.diff(q, axis=-2), axis=-1)
-    rtol = 20 * float(jm.precision_estimate(steps.min(), np.float64)) if count else 0.0  # rounding (precision law)
-    assert rtol < 1e-9
+    rtol = 2e-11  # rounding: needed 4.0e-12 (one motion) and 3.6e-12 (3 x 2); seeds 2-4: <= 8.8e-12
     for name in ("quat_control", "numerator_control", "rho1", "sigma0", "sigma2", "lam1", "admissible", "status"):
         a, b = getattr(with_kernel, name), getattr(stages, name)
         assert a.shape == b.shape and a.dtype == b.dtype, name
@@ -236,7 +262,15 @@ def test_interpolate_uses_the_kernel_eagerly_and_the_switch_turns_it_off(batch, 
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=rtol, atol=atol, err_msg=name)
     if count:  # every pose interpolated (inadmissible pairs too)
         pos_err, rot_err = jm.interpolation_error(with_kernel, p, q)
-        assert float(pos_err.max()) < 1e-12 and float(rot_err.max()) < 1e-12
+        assert float(pos_err.max()) < 5e-15 and float(rot_err.max()) < 5e-15  # needs 8.3e-16, 5.1e-16
+
+
+RTOL_GIVEN = {"quat_control": 2e-14, "numerator_control": 2e-14, "rho1": 2e-13, "sigma0": 2e-13, "sigma2": 2e-13,
+              "lam1": 2e-13}
+"""The kernel against the stages from the same complete inputs (tangent data or other
+estimators), relative to each field's largest value: needed <= 2e-15 for the controls and
+<= 2.8e-14 for the parameters over the five cases (seeds 5 and 6 of the same data: up to
+3e-13 and 9e-13, where a pair is worse conditioned)."""
 
 
 class _ShiftedBessel(jm.BesselPositions):
@@ -262,8 +296,9 @@ def test_tangent_data_or_other_estimators_use_the_inputs_stage_and_then_the_kern
     monkeypatch.setenv("JAXMOTION_NATIVE", "0")
     stages = jm.interpolate(p, q, **kwargs)
     np.testing.assert_array_equal(np.asarray(with_kernel.status), np.asarray(stages.status))
-    np.testing.assert_allclose(np.asarray(with_kernel.numerator_control), np.asarray(stages.numerator_control),
-                               rtol=1e-9, atol=1e-9)
+    for name in ("quat_control", "numerator_control", "rho1", "sigma0", "sigma2", "lam1"):
+        a, b = np.asarray(getattr(with_kernel, name)), np.asarray(getattr(stages, name))
+        np.testing.assert_allclose(a, b, rtol=0, atol=RTOL_GIVEN[name] * np.abs(b).max(), err_msg=name)
 
 
 @pytest.mark.skipif(not _native.available(), reason="kernel not built")
@@ -318,7 +353,7 @@ def test_a_kernel_that_the_runtime_rejects_falls_back_with_a_warning(monkeypatch
         p, q, _, _ = SmoothMotion(np.random.default_rng(3)).samples(0.2, 7)
         motion = jm.interpolate(p, q)
         assert np.isfinite(np.asarray(motion.numerator_control)).all()
-        assert float(jm.interpolation_error(motion, p, q)[0].max()) < 1e-12
+        assert float(jm.interpolation_error(motion, p, q)[0].max()) < 5e-15  # need 5.6e-16
     finally:
         monkeypatch.undo()
         _native._registered.cache_clear()
@@ -380,7 +415,7 @@ def test_the_evaluation_kernel_matches_the_jitted_programs(dtype, samples, monke
     calls = []
     original = _native.evaluate
     monkeypatch.setattr(_native, "evaluate", lambda *a: calls.append(a[3]) or original(*a))
-    tol = 1e-13 if dtype == np.float64 else 2e-6
+    tol = 5e-15 if dtype == np.float64 else 2e-6  # needs 5.2e-16, 3.2e-7 (of the largest value)
     for name, (method, reference) in _evaluations(t, body).items():
         eager = method(motion)
         assert all(x.dtype == dtype for x in jax.tree.leaves(eager)), name
@@ -412,10 +447,10 @@ def test_eager_evaluation_casts_parameters_and_body_points_inside_its_one_progra
     body = np.random.default_rng(9).normal(size=(2, 1, 3))  # float64, (*p, 3)
     for t in ([0.5, 2.25, 7.0], 3.75, np.arange(8), jnp.asarray([1.5, 6.5], jnp.float64), np.asarray(4.125)):
         t32 = np.asarray(t, np.float32)
-        _agree(motion.pose(t), _motion._pose_at(qc, wc, t32), 2e-6, repr(t))
+        _agree(motion.pose(t), _motion._pose_at(qc, wc, t32), 1e-6, repr(t))  # need 1.7e-7
         points = motion.points(t, body)
         assert points.dtype == np.float32 and points.shape == t32.shape + (2, 1, 3), points.shape
-        _agree(points, _motion._points_at(qc, wc, t32, body.astype(np.float32)), 2e-6, repr(t))
+        _agree(points, _motion._points_at(qc, wc, t32, body.astype(np.float32)), 1e-6, repr(t))
     assert calls == ["pose", "points"] * 5
 
 
@@ -468,7 +503,7 @@ def test_evaluation_runs_the_kernel_eagerly_and_traced_and_the_switch_turns_it_o
     monkeypatch.setenv("JAXMOTION_NATIVE", "0")
     for name, (fn, m) in kernel.items():
         assert not _runs_kernel(fn, m, ts), name
-    np.testing.assert_allclose(np.asarray(motion.position(t)), np.asarray(eager), rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(np.asarray(motion.position(t)), np.asarray(eager), rtol=0, atol=1e-15)  # need 0
     assert calls == ["position"]
 
 
@@ -489,7 +524,7 @@ def test_traced_evaluation_matches_the_programs_under_every_transformation(dtype
     t = jnp.asarray(np.array([0.0, 1.0, 8.0, -0.7, 8.6, np.nan, np.inf, 3.5, 2.25, 7.5, 5.0, 0.3]).reshape(3, 4), dtype)
     body = jnp.asarray(np.random.default_rng(5).normal(size=(2, 3)), dtype)
     bodies = jnp.asarray(np.random.default_rng(8).normal(size=(4, 2, 1, 3)), dtype)  # 4 sets of (2, 1) points
-    tol = 1e-13 if dtype == np.float64 else 2e-6
+    tol = 1e-14 if dtype == np.float64 else 1e-6  # needs 1.4e-15, 5e-7 (of the largest value)
     first, three = jax.tree.map(lambda a: a[0], motion), jax.tree.map(lambda a: a[:3], motion)
     nine = jax.tree.map(lambda a: a.reshape((3, 3) + a.shape[1:]), motion)  # batch (3, 3)
     qc9, wc9 = nine.quat_control, nine.numerator_control
@@ -561,11 +596,11 @@ def test_jax_export_needs_the_switch_or_the_disabled_check(monkeypatch):
         export.export(jax.jit(lambda m, s: m.position(s)))(motion, t)
     allowed = export.export(jax.jit(lambda m, s: m.position(s)),
                             disabled_checks=[export.DisabledSafetyCheck.custom_call("jaxmotion_evaluate_f64")])
-    np.testing.assert_allclose(np.asarray(allowed(motion, t).call(motion, t)), expected, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(np.asarray(allowed(motion, t).call(motion, t)), expected, rtol=0, atol=1e-15)  # need 0
     monkeypatch.setenv("JAXMOTION_NATIVE", "0")
     exported = export.export(jax.jit(lambda m, s: m.position(s)))(motion, t)
     assert "jaxmotion_evaluate" not in exported.mlir_module()
-    np.testing.assert_allclose(np.asarray(exported.call(motion, t)), expected, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(np.asarray(exported.call(motion, t)), expected, rtol=0, atol=1e-15)  # need 1.1e-16
 
 
 @pytest.mark.skipif(not _native.available(), reason="kernel not built")
