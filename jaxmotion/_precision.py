@@ -23,13 +23,15 @@ from ._small import dot
 
 ERROR_CONSTANT = 65.0
 ERROR_EXPONENT = 2.4
-"""Fit of the median relative parameter error, C eps h_q^-p (both dtypes, K = 53-85 over
-the measured range with p = 2.4)."""
+"""Fit of the median relative parameter error, C eps h_q^-p with p = 2.4 (both dtypes), on
+smooth synthetic motions. Out of sample the measured median is 0.3-2.9x the law at h_q
+0.1-0.34 (float32) and 0.01-0.2 (float64), up to 14x at h_q 0.5-1, and 2e3-2.5e5x below it
+on the bundled TUM recording (docs/guide.md, "Precision")."""
 
 FLOAT32_WARN_ERROR = 1e-3
 """float32 inputs get a PrecisionWarning where a pair's predicted error passes this: at
 h_q < 0.13. Measured there: h_q = 0.1 gives median error 2.3e-3 and 2% of admissibility
-decisions wrong, h_q = 0.04 59% wrong; at h_q >= 0.23 none."""
+decisions wrong, h_q = 0.04 59% wrong; at h_q 0.31-0.40 up to 1% of pairs differ."""
 
 
 class PrecisionWarning(UserWarning):
