@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import SmoothMotion
+from helpers import SmoothMotion, qmul
 from scipy.interpolate import CubicSpline
 
 import jaxmotion as jm
@@ -27,28 +27,33 @@ def _angle(q, r):
     return 2 * np.arccos(np.clip(np.abs(np.sum(q * r, axis=-1)), 0, 1))
 
 
+def _aligned(q):
+    """Quaternions with signs flipped so that neighbours have positive dot products."""
+    return q * np.cumprod(np.r_[1.0, np.sign(np.sum(q[1:] * q[:-1], axis=-1))])[:, None]
+
+
 def test_through_every_pose_at_its_timestamp_and_c1_at_every_knot():
     pos, quat, times = _smooth()
     motion = jm.interpolate(pos, quat)
     assert bool(jnp.all(motion.admissible))
     timed = jm.retime(motion, times)
     assert bool(jnp.all(timed.c1))
-    assert np.abs(np.asarray(timed.position(times)) - pos).max() <= 1e-12
-    assert _angle(np.asarray(timed.quaternion(times)), quat).max() <= 1e-7  # arccos: sqrt(eps) floor
+    assert np.abs(np.asarray(timed.position(times)) - pos).max() <= 2e-15  # measured 2.2e-16 (one ulp at |v| ~ 1)
+    assert _angle(np.asarray(timed.quaternion(times)), quat).max() <= 1e-7  # arccos: sqrt(eps) floor (measured 0)
     np.testing.assert_allclose(np.asarray(timed.rotation(times)),
-                               np.asarray(jm.rotation_matrix(jnp.asarray(quat))), atol=1e-12)
+                               np.asarray(jm.rotation_matrix(jnp.asarray(quat))), atol=2e-15)  # measured 2.2e-16
     tau = np.linspace(times[0] - 0.1, times[-1] + 0.1, 37)
     position, quaternion = timed.pose(tau)  # one pass, the same numbers as the two calls
     np.testing.assert_array_equal(np.asarray(position), np.asarray(timed.position(tau)))
     np.testing.assert_array_equal(np.asarray(quaternion), np.asarray(timed.quaternion(tau)))
     left, right = (np.asarray(x) for x in timed.knot_velocities())
     rel = np.linalg.norm(left - right, axis=-1) / np.linalg.norm(right, axis=-1)
-    assert rel.max() <= 1e-9
+    assert rel.max() <= 3e-14  # measured 3.3e-15
     # without retiming (t -> τ piecewise linear) the velocity jumps at the knots
     h = np.diff(times)
     left_t, right_t = (np.asarray(x)[..., :3] for x in motion.knot_derivatives())
     plain = np.linalg.norm(right_t / h[1:, None] - left_t / h[:-1, None], axis=-1) / np.linalg.norm(right_t, axis=-1)
-    assert plain.max() > 1e-2
+    assert plain.max() > 1e-2  # measured 8.0
 
 
 def test_velocities_are_time_derivatives_and_continuous_across_knots():
@@ -56,15 +61,16 @@ def test_velocities_are_time_derivatives_and_continuous_across_knots():
     pos, quat, times = _smooth(seed=1)
     timed = jm.retime(jm.interpolate(pos, quat), times)
     tau = np.sort(np.random.default_rng(2).uniform(times[0], times[-1], 50))
-    d = 1e-6
+    d = 1e-6  # the differences' error is rounding, ~eps |v(τ)| / d (truncation, d^2 |v'''| / 6, is ~1e-12)
     fd_v = (np.asarray(timed.position(tau + d)) - np.asarray(timed.position(tau - d))) / (2 * d)
-    np.testing.assert_allclose(np.asarray(timed.velocity(tau)), fd_v, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(timed.velocity(tau)), fd_v, rtol=0, atol=5e-8)  # measured 9.3e-9
     r = np.asarray(timed.rotation(tau))
     dr = (np.asarray(timed.rotation(tau + d)) - np.asarray(timed.rotation(tau - d))) / (2 * d)
     skew = dr @ np.swapaxes(r, -1, -2)  # Ṙ Rᵀ = [ω]x
     omega = np.stack([skew[:, 2, 1], skew[:, 0, 2], skew[:, 1, 0]], axis=-1)
-    np.testing.assert_allclose(np.asarray(timed.angular_velocity(tau)), omega, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(timed.angular_velocity(tau)), omega, rtol=0, atol=3e-8)  # measured 4.3e-9
     # just before and after each interior knot: velocities agree to first order in the offset
+    # (measured 5.7e-6 and 3.6e-6 at 1e-7: the second derivative's jump over a step of 2e-7)
     eps = 1e-7
     knots = times[1:-1]
     for f in (timed.velocity, timed.angular_velocity):
@@ -74,7 +80,8 @@ def test_velocities_are_time_derivatives_and_continuous_across_knots():
 
 def test_timed_motion_is_the_motion_through_monotone_rational_time_maps():
     """t = j + φ_j(u) with φ_j the rational quadratic of weights 1, w, 1 and control values
-    0, c, 1 (w = (a + b)/2, c = a/(a + b)), written out here from its definition."""
+    0, c, 1 (w = (a + b)/2, c = a/(a + b)), written out here from its definition; the
+    library's own time map (the knot parameter it evaluates at) is that one, and increasing."""
     pos, quat, times = _smooth(seed=3)
     motion = jm.interpolate(pos, quat)
     timed = jm.retime(motion, times)
@@ -83,50 +90,72 @@ def test_timed_motion_is_the_motion_through_monotone_rational_time_maps():
     u = np.linspace(0.0, 1.0, 11)[1:-1]
     slopes = np.asarray(timed.slopes)
     assert slopes.min() >= (1 - 1e-12) / 8 and slopes.max() <= 8 * (1 + 1e-12)  # MAX_SLOPE
-    for j in range(motion.num_segments):
-        a, b = slopes[j]
-        w, c = 0.5 * (a + b), a / (a + b)
-        b0, b1, b2 = (1 - u) ** 2, 2 * u * (1 - u), u**2
-        s = (w * c * b1 + b2) / (b0 + w * b1 + b2)
-        assert np.all(np.diff(s) > 0)
-        tau = times[j] + u * (times[j + 1] - times[j])
-        np.testing.assert_allclose(np.asarray(timed.position(tau)), np.asarray(motion.position(j + s)), atol=1e-12)
-        np.testing.assert_allclose(np.asarray(timed.rotation(tau)), np.asarray(motion.rotation(j + s)), atol=1e-12)
+    j = np.arange(motion.num_segments)[:, None]  # (segments, 1) against u (9,): one call for all segments
+    a, b = slopes[:, :1], slopes[:, 1:]
+    w, c = 0.5 * (a + b), a / (a + b)
+    b0, b1, b2 = (1 - u) ** 2, 2 * u * (1 - u), u**2
+    s = (w * c * b1 + b2) / (b0 + w * b1 + b2)
+    tau = times[j] + u * np.diff(times)[j]
+    local = jax.jit(lambda timed, tau: timed._local(tau))  # (t, dt/dτ, segment): one program, not op by op
+    t, _, segment = (np.asarray(x) for x in local(timed, tau))
+    assert np.all(segment == j)
+    # τ rounded at ~100 moves u by ~1e-14 / h_j: measured 1.0e-13
+    np.testing.assert_allclose(t, j + s, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(timed.position(tau)), np.asarray(motion.position(j + s)),
+                               rtol=0, atol=3e-13)  # measured 3.8e-14
+    np.testing.assert_allclose(np.asarray(timed.rotation(tau)), np.asarray(motion.rotation(j + s)),
+                               rtol=0, atol=1.5e-13)  # measured 1.4e-14
+    # the library's map from τ to t over all segments: strictly increasing, with dt/dτ > 0
+    t, rate, _ = (np.asarray(x) for x in local(timed, np.linspace(times[0], times[-1], 2001)))
+    assert np.all(np.diff(t) > 0) and np.all(rate > 0)  # measured: steps >= 6.8e-4, rates >= 0.64
 
 
 def test_knot_speeds_follow_the_data():
     """The speed in time at each knot fits the data's velocity there (the C2 cubic splines
     of positions and quaternions through the poses in time, here from scipy): on smooth data
-    the retimed velocities match them to O(h^2) relative, where the knot parameter scaled to
-    each step (the piecewise-linear time map) is off by O(1) on these uneven steps."""
+    the retimed velocities, linear and angular, match them to O(h^2) relative, where the knot
+    parameter scaled to each step (the piecewise-linear time map) is off by O(1) on these
+    uneven steps."""
     pos, quat, times = _smooth(seed=4, n=41, h=0.05)
     motion = jm.interpolate(pos, quat)
     timed = jm.retime(motion, times)
-    spline = CubicSpline(times, pos)(times[1:-1], 1)
-    _, right = (np.asarray(x) for x in timed.knot_velocities())
-    rel = np.linalg.norm(right[:, :3] - spline, axis=-1) / np.linalg.norm(spline, axis=-1)
     h = np.diff(times)
+    _, right = (np.asarray(x) for x in timed.knot_velocities())
+    relative = lambda got, want: np.linalg.norm(got - want, axis=-1) / np.linalg.norm(want, axis=-1)  # noqa: E731
+    spline = CubicSpline(times, pos)(times[1:-1], 1)
     _, plain = (np.asarray(x) for x in motion.knot_derivatives())
-    plain_rel = np.linalg.norm(plain[:, :3] / h[1:, None] - spline, axis=-1) / np.linalg.norm(spline, axis=-1)
+    rel, plain_rel = relative(right[:, :3], spline), relative(plain[:, :3] / h[1:, None], spline)
     assert np.median(rel) < 0.03 and np.median(plain_rel) > 0.15  # measured 0.016 against 0.23
+    # rotation: the spline of the sign-aligned quaternions' components, ω = 2 vec(q' q̄) / |q|^2 (world frame)
+    quat_spline = CubicSpline(times, _aligned(quat))
+    q, dq = quat_spline(times[1:-1]), quat_spline(times[1:-1], 1)
+    omega = 2 * qmul(dq, q * np.array([1.0, -1.0, -1.0, -1.0]))[:, 1:] / np.sum(q * q, axis=-1, keepdims=True)
+    plain_omega = np.asarray(motion.angular_velocity(np.arange(1.0, motion.num_segments))) / h[1:, None]
+    rel, plain_rel = relative(right[:, 3:], omega), relative(plain_omega, omega)
+    assert np.median(rel) < 0.012 and np.median(plain_rel) > 0.15  # measured 0.0061 against 0.23
 
 
 def test_time_reversal_and_a_change_of_time_units():
     """Reversing the poses and the times (τ -> -τ) gives the same motion backwards; times in
-    other units and from another origin (τ -> c τ + d) give the same poses, velocities / c."""
+    other units and from another origin (τ -> c τ + d) give the same poses, velocities / c.
+    (|v| <= 1.7, |v'| <= 6.2, |ω| <= 7.4 here; the angles' floor is arccos's, sqrt(eps).)"""
     pos, quat, times = _smooth(seed=5)
     timed = jm.retime(jm.interpolate(pos, quat), times)
     back = jm.retime(jm.interpolate(pos[::-1], quat[::-1]), -times[::-1])
     tau = np.linspace(times[0], times[-1], 57)
-    np.testing.assert_allclose(np.asarray(back.position(-tau)), np.asarray(timed.position(tau)), atol=1e-12)
-    assert _angle(np.asarray(back.quaternion(-tau)), np.asarray(timed.quaternion(tau))).max() < 1e-7
-    np.testing.assert_allclose(np.asarray(back.velocity(-tau)), -np.asarray(timed.velocity(tau)), atol=1e-9)
+    close = lambda got, want, tol: np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=0, atol=tol)  # noqa: E731
+    close(back.position(-tau), timed.position(tau), 5e-14)  # measured 7.6e-15
+    assert _angle(np.asarray(back.quaternion(-tau)), np.asarray(timed.quaternion(tau))).max() < 1e-7  # 3.0e-8
+    close(back.velocity(-tau), -np.asarray(timed.velocity(tau)), 1.5e-12)  # measured 1.6e-13
+    close(back.angular_velocity(-tau), -np.asarray(timed.angular_velocity(tau)), 1.5e-12)  # measured 1.5e-13
+    close(np.asarray(back.slopes)[::-1, ::-1], timed.slopes, 4e-11)  # the time maps reversed: measured 4.3e-12
     c, d = 1e3, -5e4  # milliseconds, another origin
     scaled = jm.retime(jm.interpolate(pos, quat), c * times + d)
-    np.testing.assert_allclose(np.asarray(scaled.slopes), np.asarray(timed.slopes), rtol=1e-9)
-    np.testing.assert_allclose(np.asarray(scaled.position(c * tau + d)), np.asarray(timed.position(tau)), atol=1e-11)
-    np.testing.assert_allclose(c * np.asarray(scaled.angular_velocity(c * tau + d)),
-                               np.asarray(timed.angular_velocity(tau)), rtol=1e-8, atol=1e-8)
+    np.testing.assert_allclose(np.asarray(scaled.slopes), np.asarray(timed.slopes), rtol=1e-12)  # measured 1.2e-13
+    close(scaled.position(c * tau + d), timed.position(tau), 4e-13)  # measured 4.4e-14
+    assert _angle(np.asarray(scaled.quaternion(c * tau + d)), np.asarray(timed.quaternion(tau))).max() < 1e-7  # 3.0e-8
+    close(c * np.asarray(scaled.velocity(c * tau + d)), timed.velocity(tau), 1e-11)  # measured 1.1e-12
+    close(c * np.asarray(scaled.angular_velocity(c * tau + d)), timed.angular_velocity(tau), 1e-11)  # measured 1.2e-12
 
 
 @pytest.mark.parametrize("times,match", [
@@ -192,20 +221,53 @@ def test_batched_equals_unbatched():
         for name in ("position", "quaternion", "velocity", "angular_velocity"):
             np.testing.assert_allclose(np.asarray(getattr(batched, name)(tau))[k],
                                        np.asarray(getattr(single, name)(tau)), atol=1e-11)
-    # many knots: the binary-search path agrees with the comparison path
+    # many knots (149 inner ones: TimedMotion._local binary-searches past 32, counts up to 32):
+    # at random τ inside the segments, the motion at t = j + φ_j(u), φ_j written out as in
+    # test_timed_motion_is_the_motion_through_monotone_rational_time_maps (a wrong segment is off by >= 1.7e-5)
     long_pos, long_quat, _, _ = SmoothMotion(np.random.default_rng(9)).samples(0.05, 151)
     long_times = np.cumsum(np.random.default_rng(10).uniform(0.05, 0.2, 151))
-    timed = jm.retime(jm.interpolate(long_pos, long_quat), long_times, warn=False)
-    np.testing.assert_allclose(np.asarray(timed.position(long_times)), long_pos, atol=1e-12)
+    long_motion = jm.interpolate(long_pos, long_quat)
+    timed = jm.retime(long_motion, long_times, warn=False)
+    np.testing.assert_allclose(np.asarray(timed.position(long_times)), long_pos, rtol=0, atol=1.5e-14)  # 1.8e-15
+    rng = np.random.default_rng(12)
+    j, u = rng.integers(0, 150, 200), rng.uniform(0.0, 1.0, 200)
+    a, b = np.asarray(timed.slopes)[j].T
+    w, c = 0.5 * (a + b), a / (a + b)
+    s = (w * c * 2 * u * (1 - u) + u**2) / ((1 - u) ** 2 + w * 2 * u * (1 - u) + u**2)
+    long_tau = long_times[j] + u * np.diff(long_times)[j]
+    np.testing.assert_allclose(np.asarray(timed.position(long_tau)), np.asarray(long_motion.position(j + s)),
+                               rtol=0, atol=7e-14)  # measured 7.1e-15 (|v| <= 7.4)
+    np.testing.assert_allclose(np.asarray(timed.rotation(long_tau)), np.asarray(long_motion.rotation(j + s)),
+                               rtol=0, atol=1.3e-13)  # measured 1.3e-14
     # methods are callable pytrees over the timed motion (pytree_method): jit arguments
     call = jax.jit(lambda fn, t: fn(t))
     for name in ("position", "quaternion", "velocity"):
         bound = getattr(batched, name)
-        assert all(a is b for a, b in zip(jax.tree_util.tree_leaves(bound), jax.tree_util.tree_leaves(batched)))
+        leaves, own = jax.tree_util.tree_leaves(bound), jax.tree_util.tree_leaves(batched)
+        assert len(leaves) == len(own) and all(a is b for a, b in zip(leaves, own))
         np.testing.assert_allclose(np.asarray(call(bound, tau)), np.asarray(bound(tau)), atol=1e-12)
 
 
-def test_gradients_are_finite_and_match_finite_differences():
+def _differences_along_random_directions(f, grads, args, eps, seed=0, count=2):
+    """Pairs (Richardson-extrapolated central difference of ``f``, the same combination of
+    ``grads`` · displacement) along random directions d, both from the points a ± e d as
+    rounded: the rounding of a step at large arguments (times ~ 100) cancels out. (The scheme
+    of helpers.check_grads, but f is called as given, not under jit, and there is no jvp
+    program: nothing is compiled beyond what f and ``grads`` already compiled.)"""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(count):
+        dirs = [rng.normal(size=np.shape(a)) for a in args]
+        points = [[np.asarray(a) + e * d for a, d in zip(args, dirs)] for e in (eps, -eps, eps / 2, -eps / 2)]
+        values = [float(f(*p)) for p in points]
+        moved = [sum(float(np.sum(np.asarray(g) * (x - y))) for g, x, y in zip(grads, points[i], points[i + 1]))
+                 for i in (0, 2)]
+        out.append(((4 * (values[2] - values[3]) / eps - (values[0] - values[1]) / (2 * eps)) / 3,
+                    (4 * moved[1] / eps - moved[0] / (2 * eps)) / 3))
+    return out
+
+
+def test_gradients_in_times_and_positions_match_finite_differences():
     pos, quat, times = _smooth(seed=11)
     tau = jnp.asarray(np.linspace(times[0] + 0.01, times[-1] - 0.01, 7))
 
@@ -213,12 +275,25 @@ def test_gradients_are_finite_and_match_finite_differences():
         timed = jm.retime(jm.interpolate(pos, jnp.asarray(quat)), times, warn=False)
         return jnp.sum(timed.velocity(tau) ** 2) + jnp.sum(timed.angular_velocity(tau) ** 2)
 
-    g_times, g_pos = jax.grad(loss, argnums=(0, 1))(jnp.asarray(times), jnp.asarray(pos))
-    assert np.isfinite(np.asarray(g_times)).all() and np.isfinite(np.asarray(g_pos)).all()
-    e = np.zeros_like(times)
-    e[4] = 1e-6
-    fd = (loss(jnp.asarray(times + e), jnp.asarray(pos)) - loss(jnp.asarray(times - e), jnp.asarray(pos))) / 2e-6
-    np.testing.assert_allclose(float(g_times[4]), float(fd), rtol=1e-5)
+    grads = jax.grad(loss, argnums=(0, 1))(jnp.asarray(times), jnp.asarray(pos))
+    # the whole gradient (all 13 times, all 39 coordinates) along two random directions, with
+    # steps of 1e-5 (truncation of the extrapolation and rounding of the loss, 73, balance there):
+    # measured relative 4.2e-12 and 1.9e-13 on slopes 972 and -755
+    for fd, want in _differences_along_random_directions(loss, grads, (times, pos), eps=1e-5):
+        np.testing.assert_allclose(want, fd, rtol=3e-11)
+
+
+def _c1_rule(motion, times):
+    """Knots that may be C1 (the G1 factor usable, both pairs solved), and those where the factor
+    is within the slopes' reach of the ratio of the time steps, from the motion's parameters."""
+    factor = np.asarray(jm.knot_factors(motion))
+    solved = np.repeat(~np.isin(np.asarray(motion.status), [jm.PairStatus.DEGENERATE_SUBSPACE,
+                                                          jm.PairStatus.NONFINITE_INPUT]), 2)
+    usable = (factor >= np.sqrt(np.finfo(float).eps)) & (factor <= 1 / np.sqrt(np.finfo(float).eps))
+    h = np.diff(times)
+    ratio = np.where(factor > 0, factor * h[:-1] / h[1:], 1.0)
+    reachable = np.abs(np.log(ratio)) <= 2 * np.log(8.0)  # slopes in [1/8, 8] on both sides
+    return usable & solved[:-1] & solved[1:], reachable
 
 
 def test_inadmissible_pair_falls_back_to_c0_and_says_so():
@@ -230,18 +305,16 @@ def test_inadmissible_pair_falls_back_to_c0_and_says_so():
     with pytest.warns(UserWarning, match="cannot be C1"):
         timed = jm.retime(motion, poses.times[:n])
     c1 = np.asarray(timed.c1)
-    solved = np.repeat(~np.isin(np.asarray(motion.status), [jm.PairStatus.DEGENERATE_SUBSPACE,
-                                                          jm.PairStatus.NONFINITE_INPUT]), 2)
-    usable = (factor >= np.sqrt(np.finfo(float).eps)) & (factor <= 1 / np.sqrt(np.finfo(float).eps))
-    h = np.diff(poses.times[:n])
-    ratio = np.where(factor > 0, factor * h[:-1] / h[1:], 1.0)
-    reachable = np.abs(np.log(ratio)) <= 2 * np.log(8.0)  # slopes in [1/8, 8] on both sides
-    np.testing.assert_array_equal(c1, usable & solved[:-1] & solved[1:] & reachable)
+    # (on these 41 poses no usable, solved knot is out of reach, 23 of 39 are C1: the reachable term is
+    # exercised by test_whole_real_file_c1_exactly_where_the_factor_and_the_steps_allow, where it decides 44 knots)
+    usable_and_solved, reachable = _c1_rule(motion, poses.times[:n])
+    np.testing.assert_array_equal(c1, usable_and_solved & reachable)
     # still through every pose at its time (C0), and C1 wherever the factor allows
-    np.testing.assert_allclose(np.asarray(timed.position(poses.times[:n])), poses.positions[:n], atol=1e-12)
+    np.testing.assert_allclose(np.asarray(timed.position(poses.times[:n])), poses.positions[:n],
+                               rtol=0, atol=4e-15)  # measured 4.4e-16
     left, right = (np.asarray(x) for x in timed.knot_velocities())
     rel = np.linalg.norm(left - right, axis=-1) / np.linalg.norm(right, axis=-1)
-    assert rel[c1].max() <= 1e-9 and rel[~c1].min() > 1e-3
+    assert rel[c1].max() <= 5e-11 and rel[~c1].min() > 0.1  # measured 4.5e-12 and 1.005
 
 
 def test_tuned_real_trajectory_is_c1_everywhere():
@@ -258,18 +331,23 @@ def test_tuned_real_trajectory_is_c1_everywhere():
     assert (np.linalg.norm(left - right, axis=-1) / np.linalg.norm(right, axis=-1)).max() <= 1e-9
 
 
-def test_whole_real_file_c1_wherever_claimed():
+def test_whole_real_file_c1_exactly_where_the_factor_and_the_steps_allow():
     """All 2999 TUM poses (degenerate pairs and G1 factors up to 1e13 among them): every knot
-    reported C1 is C1, the others are only the unusable ones."""
+    reported C1 is C1, and the others are exactly the knots whose factor is unusable, next
+    to an unsolved pair, or out of the slopes' reach of the steps (_c1_rule)."""
     poses = load_example()
     n = 2999
     motion = jm.interpolate(poses.positions[:n], poses.quaternions[:n])
     timed = jm.retime(motion, poses.times[:n], warn=False)
     c1 = np.asarray(timed.c1)
+    usable_and_solved, reachable = _c1_rule(motion, poses.times[:n])
+    np.testing.assert_array_equal(c1, usable_and_solved & reachable)  # 1712 of 2997 knots
+    assert (usable_and_solved & ~reachable).sum() >= 40  # the reachable term decides some: measured 44
     left, right = (np.asarray(x) for x in timed.knot_velocities())
     rel = np.linalg.norm(left - right, axis=-1) / np.linalg.norm(right, axis=-1)
-    assert c1.mean() > 0.5 and rel[c1].max() <= 1e-9
-    np.testing.assert_allclose(np.asarray(timed.position(poses.times[:n])), poses.positions[:n], atol=1e-12)
+    assert rel[c1].max() <= 4e-10  # measured 3.9e-11
+    np.testing.assert_allclose(np.asarray(timed.position(poses.times[:n])), poses.positions[:n],
+                               rtol=0, atol=6e-15)  # measured 6.7e-16
 
 
 @pytest.mark.parametrize("batch", [(), (3,)])

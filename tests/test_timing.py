@@ -15,6 +15,7 @@ from scipy.spatial.transform import Rotation, RotationSpline, Slerp
 import jaxmotion as jm
 from jaxmotion._examples import load_example
 from jaxmotion._spline import spline_derivatives
+from jaxmotion._status import PARAMETER_RANGE
 from jaxmotion._timing import MAX_SLOPE, time_map
 
 
@@ -77,24 +78,27 @@ def test_tuned_with_times_moves_at_the_splines_velocity_and_is_c1(tuned_in_time)
         warnings.simplefilter("error")  # no C0 knot to warn about
         timed = jm.retime(motion, times)
     assert bool(jnp.all(timed.c1))
-    np.testing.assert_allclose(np.asarray(timed.position(times)), pos, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(timed.position(times)), pos, rtol=0, atol=4e-15)  # measured 4.4e-16
     left, right = (np.asarray(x) for x in timed.knot_velocities())
     scale = np.linalg.norm(right, axis=-1)
-    assert (np.linalg.norm(left - right, axis=-1) / scale).max() <= 1e-9  # C1: measured 4e-13
+    assert (np.linalg.norm(left - right, axis=-1) / scale).max() <= 3e-12  # C1: measured 3.2e-13
     # the velocity in time at every knot is the C2 cubic spline's (scipy's, through the same poses)
     spline = CubicSpline(times, pos)
     velocity = np.asarray(timed.velocity(times[1:-1]))
     want = spline(times[1:-1], 1)
-    np.testing.assert_allclose(velocity, want, rtol=1e-8, atol=1e-8 * np.abs(want).max())  # measured 1e-11
+    np.testing.assert_allclose(velocity, want, rtol=0, atol=5e-13)  # measured 6.0e-14 (|V| <= 0.39 m/s)
     # and halfway through every segment in time the motion is where that spline is
     mid = 0.5 * (times[1:] + times[:-1])
-    np.testing.assert_allclose(np.asarray(timed.position(mid)), spline(mid), atol=1e-10)  # measured 2e-13
+    np.testing.assert_allclose(np.asarray(timed.position(mid)), spline(mid), rtol=0, atol=1e-14)  # measured 1.1e-15
     # the report rebuilds the same motion (through the construction, which rounds differently)
     report = motion.tuning
     rebuilt = jm.interpolate(pos, quat, tangents=report.tangents, quat_tangents=report.quat_tangents,
                              mid_tangents=report.mid_tangents, numerator_offsets=report.numerator_offsets)
-    np.testing.assert_allclose(np.asarray(rebuilt.position(np.linspace(0, 100, 777))),
-                               np.asarray(motion.position(np.linspace(0, 100, 777))), atol=1e-9)
+    t = np.linspace(0, 100, 777)
+    np.testing.assert_allclose(np.asarray(rebuilt.position(t)), np.asarray(motion.position(t)),
+                               rtol=0, atol=1e-12)  # measured 1.1e-13
+    np.testing.assert_allclose(np.asarray(rebuilt.quaternion(t)), np.asarray(motion.quaternion(t)),
+                               rtol=0, atol=3e-12)  # measured 3.2e-13
 
 
 def _peers(build, at):
@@ -151,24 +155,36 @@ def test_slow_quantised_data_give_no_stopping_pair():
     """A camera almost at rest, logged at 100 Hz with 4 decimals (steps of about 1e-4 m and
     1e-4 rad, one quantum, as at the start of many TUM recordings). Before PARAMETER_RANGE,
     tune called pairs with σ ~ 1e-11 admissible, where the motion stops and the G1 check
-    fails. Pairs whose middle quaternion repeats one of its neighbours (the rotation stops
-    there) cannot be G1 at all and stay DEGENERATE_SUBSPACE; what is called admissible
-    must be usable."""
+    fails: such pairs are in these data (σ down to 2e-13, a parameter at 2e-14 after
+    tuning), and are PARAMETER_OUT_OF_RANGE. Pairs whose middle quaternion repeats one of
+    its neighbours (the rotation stops there; here quaternions 201 = 200 and 251 = 252,
+    positions moving) cannot be G1 at all and stay DEGENERATE_SUBSPACE; what is called
+    admissible must be usable."""
     times = 0.01 * np.arange(401)
     pos = np.array([1.3, 0.6, 1.6]) + 0.01 * np.stack([times, 0.5 * np.sin(times), 0.2 * times**2], axis=-1)
     angle = 0.01 * times + 0.3
     axis = np.stack([np.cos(0.3 * times), np.sin(0.3 * times), np.ones_like(times)], axis=-1) / np.sqrt(2.0)
     quat = np.concatenate([np.cos(angle / 2)[:, None], np.sin(angle / 2)[:, None] * axis], axis=-1)
     pos, quat = np.round(pos, 4), np.round(quat, 4)
-    lo, hi = 1e-3, 1e3
-    for motion in (jm.interpolate(pos, quat, throw=False), jm.tune(pos, quat, times=times)):
-        adm = np.asarray(motion.admissible)
+    quat[201], quat[251] = quat[200], quat[252]  # the middles of pairs 100 and 125
+    lo, hi = PARAMETER_RANGE
+    # measured per motion: admissible pairs 78 and 174 of 200, segments between two of them
+    # 110 and 322 of 399, stopping pairs (all positive, some out of range) 8 and 13, G1 defect
+    # 3.5e-12 and 1.7e-10
+    for motion, least, least_between, least_stopping, defect in (
+            (jm.interpolate(pos, quat, throw=False), 75, 105, 6, 3e-11),
+            (jm.tune(pos, quat, times=times), 170, 315, 10, 1.5e-9)):
+        status, adm = np.asarray(motion.status), np.asarray(motion.admissible)
+        assert np.all(status[[100, 125]] == jm.PairStatus.DEGENERATE_SUBSPACE)
         x = np.stack([np.asarray(getattr(motion, k)) for k in ("rho1", "sigma0", "sigma2", "lam1")])
-        assert np.all((x[:, adm] >= lo) & (x[:, adm] <= hi))
+        in_range = np.all((x >= lo) & (x <= hi), axis=0)
+        stopping = np.all(x > 0, axis=0) & ~in_range
+        assert stopping.sum() >= least_stopping and np.all(status[stopping] == jm.PairStatus.PARAMETER_OUT_OF_RANGE)
+        assert adm.sum() >= least and np.all(in_range[adm])
         seg = np.repeat(adm, 2)
         between = seg[1:] & seg[:-1]
-        assert between.sum() >= 10
-        assert np.asarray(jm.g1_check(motion).defect)[between].max() <= 1e-8
+        assert between.sum() >= least_between
+        assert np.asarray(jm.g1_check(motion).defect)[between].max() <= defect
     timed = jm.retime(motion, times, warn=False)
     assert np.all(np.asarray(timed.c1)[between])
 
@@ -202,14 +218,19 @@ def test_the_position_step_in_time_is_differentiable():
         import equinox as eqx
         return eqx.tree_at(lambda m: m.numerator_control, motion, motion.numerator_control.at[:, 2, :].add(offsets))
 
-    args = (jnp.asarray(pos), jnp.asarray(times))
-    grads = jax.jit(jax.grad(loss, argnums=(0, 1)))(*args)
+    grads = jax.jit(jax.grad(loss, argnums=(0, 1)))(jnp.asarray(pos), jnp.asarray(times))
     loss = jax.jit(loss)
-    for which, (x, g) in enumerate(zip(args, grads)):
-        d = np.zeros(x.shape)
-        d[(3, 1) if x.ndim == 2 else (4,)] = 1e-6
-        plus = [a + d if i == which else a for i, a in enumerate(args)]
-        minus = [a - d if i == which else a for i, a in enumerate(args)]
-        fd = (loss(*plus) - loss(*minus)) / 2e-6
-        got = float(np.asarray(g)[(3, 1) if x.ndim == 2 else (4,)])
-        np.testing.assert_allclose(got, float(fd), rtol=1e-5, atol=1e-8)
+    # the whole gradient (all 27 coordinates, all 9 times) along two random directions, against
+    # central differences with steps of 1e-4 extrapolated (Richardson), from the points as
+    # rounded (helpers.check_grads's shape, without its separate jvp program): measured
+    # relative 8.4e-12 and 1.6e-11 (the rounding of the loss, 14, over the step)
+    rng = np.random.default_rng(0)
+    eps = 1e-4
+    for _ in range(2):
+        dirs = [rng.normal(size=a.shape) for a in (pos, times)]
+        points = [[a + e * d for a, d in zip((pos, times), dirs)] for e in (eps, -eps, eps / 2, -eps / 2)]
+        values = [float(loss(*p)) for p in points]
+        moved = [sum(float(np.sum(np.asarray(g) * (x - y))) for g, x, y in zip(grads, points[i], points[i + 1]))
+                 for i in (0, 2)]
+        fd = (4 * (values[2] - values[3]) / eps - (values[0] - values[1]) / (2 * eps)) / 3
+        np.testing.assert_allclose((4 * moved[1] / eps - moved[0] / (2 * eps)) / 3, fd, rtol=1e-10)
