@@ -47,8 +47,8 @@ class PairStatus(enum.IntEnum):
     PARAMETER_OUT_OF_RANGE = 11
     """ρ1, σ0, σ2 and λ1 are positive but one lies outside :data:`PARAMETER_RANGE`
     ([1e-3, 1e3]): the motion would all but stop (or race) at a knot, and its G1 factors
-    there carry too few digits to be trusted. Tuning repairs most such pairs, not all: on slow, quantised data (tests/test_timing.py)
-    13 of 200 stayed so, with a parameter down to 2e-14."""
+    there carry too few digits to be trusted. Tuning repairs most such pairs, not all: on
+    slow, quantised data (tests/test_timing.py) 13 of 200 stayed so, one parameter at 2e-14."""
 
 
 ADMISSIBLE_MAX = PairStatus.POSES_IN_SUBSPACE
