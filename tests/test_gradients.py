@@ -1,9 +1,11 @@
 """Gradients of scalar functions of the motion with respect to every input."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
-from helpers import SmoothMotion, check_grads, qexp
+from helpers import SmoothMotion, qexp
 
 import jaxmotion as jm
 
@@ -17,19 +19,60 @@ def _objective(p, q, **kw):
             + jnp.sum(motion.angular_velocity(T) ** 2))
 
 
+@functools.cache
+def _programs(f, n):
+    """The compiled programs of :func:`_check_grads` for f of n arguments: the jvp along
+    directions at a step e (its primal outputs are the differences' values) and the
+    gradient. Made once per f, so that tests of the same f share them. (The jvp program
+    compiled in 7.3 s for the fixed-axis test, helpers.check_grads's values and jvp programs
+    in 4-6 s and 7-8 s, a vmap of the jvp over the steps in 8.8 s.)"""
+
+    def line(args, dirs, e):
+        return jax.jvp(lambda e: f(*(a + e * d for a, d in zip(args, dirs))), (e,), (jnp.ones_like(e),))
+
+    return jax.jit(line), jax.jit(jax.grad(f, argnums=tuple(range(n))))
+
+
+def _check_grads(f, args, rtol, *, fixed=(), eps=2e-6, seed=0):
+    """helpers.check_grads (the same directions, steps and Richardson-extrapolated central
+    differences, atol 1e-9) with two compiled programs instead of three, shared by calls
+    with the same f; the arguments numbered in ``fixed`` are held (zero directions).
+    Returns the largest relative errors of the jvp and the vjp."""
+    run, grad = _programs(f, len(args))
+    rng = np.random.default_rng(seed)
+    grads = grad(*args)
+    errors = []
+    for _ in range(2):
+        dirs = tuple(jnp.asarray(rng.normal(size=np.shape(a))) for a in args)
+        dirs = tuple(jnp.zeros_like(d) if k in fixed else d for k, d in enumerate(dirs))
+        v = [float(run(args, dirs, jnp.asarray(e))[0]) for e in (eps, -eps, eps / 2, -eps / 2)]
+        d1 = (v[0] - v[1]) / (2 * eps)
+        d2 = (v[2] - v[3]) / eps
+        fd = (4 * d2 - d1) / 3
+        jvp = float(run(args, dirs, jnp.asarray(0.0))[1])
+        for name, val in (("jvp", jvp), ("vjp", sum(float(jnp.sum(g * d)) for g, d in zip(grads, dirs)))):
+            assert np.isfinite(val), name
+            np.testing.assert_allclose(val, fd, rtol=rtol, atol=1e-9, err_msg=name)
+            errors.append(abs(val - fd) / abs(fd))
+    return max(errors[0::2]), max(errors[1::2])
+
+
+def _with_tangents(p, q, t, u, tm):
+    return _objective(p, q, tangents=t, quat_tangents=u, mid_tangents=tm)
+
+
 def test_gradients_against_finite_differences_generic():
     p, q, dp, dq = SmoothMotion(np.random.default_rng(1)).samples(0.4, 7)
     args = tuple(map(jnp.asarray, (p, q, dp[::2], dq[::2], dp[1::2])))
-
-    def f(p, q, t, u, tm):
-        return _objective(p, q, tangents=t, quat_tangents=u, mid_tangents=tm)
-
-    check_grads(f, args)
+    _check_grads(_with_tangents, args, rtol=5e-7)  # measured 5.9e-8
     # and with the default estimates, through the estimators and the κ rule
-    check_grads(lambda p, q: _objective(p, q), args[:2])
+    _check_grads(_objective, args[:2], rtol=1e-6)  # measured 1.4e-7
 
 
-def test_gradients_finite_at_degenerate_inputs():
+def test_gradients_at_degenerate_inputs_finite_and_match_finite_differences_in_the_positions():
+    # Perturbing the positions keeps the quaternions in their degenerate family: there the
+    # gradient in p is the derivative of the function; the one in q (of the family's closed
+    # form, not of the function across families) is only required finite.
     rng = np.random.default_rng(2)
     p, _, _, _ = SmoothMotion(rng).samples(0.2, 7)
     axis = np.array([0.0, 0.6, 0.8])
@@ -38,12 +81,15 @@ def test_gradients_finite_at_degenerate_inputs():
     in_s = SmoothMotion(np.random.default_rng(5)).samples(0.15, 7)[1]
     in_s[..., 3] = 0.0
     in_s /= np.linalg.norm(in_s, axis=-1, keepdims=True)
-    grad = jax.jit(jax.grad(_objective, argnums=(0, 1)))  # one program for the three cases
-    for q, code in ((fixed_axis, jm.PairStatus.FIXED_AXIS), (constant, jm.PairStatus.CONSTANT_ORIENTATION),
-                    (in_s, jm.PairStatus.POSES_IN_SUBSPACE)):
+    _, grad = _programs(_objective, 2)  # one program for the three cases, and the test above
+    # relative errors of the jvp and vjp in p measured 9.5e-9, 4.6e-9, 7.2e-10
+    for q, code, rtol in ((fixed_axis, jm.PairStatus.FIXED_AXIS, 5e-8),
+                          (constant, jm.PairStatus.CONSTANT_ORIENTATION, 4e-8),
+                          (in_s, jm.PairStatus.POSES_IN_SUBSPACE, 5e-9)):
         assert np.all(np.asarray(jm.interpolate(p, q).status) == code)
         gp, gq = grad(jnp.asarray(p), jnp.asarray(q))
         assert np.isfinite(np.asarray(gp)).all() and np.isfinite(np.asarray(gq)).all(), code
+        _check_grads(_objective, (jnp.asarray(p), jnp.asarray(q)), rtol=rtol, fixed=(1,))
 
 
 def test_gradients_within_the_fixed_axis_family_match_finite_differences():
@@ -57,16 +103,18 @@ def test_gradients_within_the_fixed_axis_family_match_finite_differences():
         q = jnp.concatenate([jnp.cos(ang), jnp.sin(ang) * jnp.asarray(axis)[None, :]], axis=-1)
         return _objective(p, q)
 
-    check_grads(f, (jnp.asarray(0.1 + 0.3 * np.arange(7) + 0.01 * np.arange(7) ** 2),))
+    _check_grads(f, (jnp.asarray(0.1 + 0.3 * np.arange(7) + 0.01 * np.arange(7) ** 2),), rtol=5e-8)  # measured 9.6e-9
 
 
 def test_gradient_through_tune_matches_finite_differences():
     """tune as a function of the positions: optimistix's implicit adjoint at the solver's
     optimum, plus the dependence of the energies' normalisation (their value at the start)
-    on the data. Solved tightly, so that central differences (step 1e-4, noise ~1e-5) see
-    the same optimum; with the normalisation held fixed (stop_gradient) the gradient was
-    off by 1.1e-4, past the tolerance. Closeness weighted like the energy, so that the
-    optimum depends on their ratio."""
+    on the data. Solved tightly; central differences Richardson-extrapolated from steps h
+    and h/2, h = 8e-3: their error, the solver's noise (~4e-9 in the loss, amplified as 1/h;
+    the truncation error, 3e-4 for plain differences at h, cancels), measured 8.4e-7 (1.7e-6
+    at h = 4e-3, 3.4e-6 at 2e-3). With the normalisation held fixed (stop_gradient) the
+    gradient was off by 1.06e-4, 20x the tolerance. Closeness weighted like the energy, so
+    that the optimum depends on their ratio."""
     import lineax as lx
     import optimistix as optx
 
@@ -84,14 +132,19 @@ def test_gradient_through_tune_matches_finite_differences():
 
     grad = np.asarray(jax.jit(jax.grad(loss))(jnp.asarray(pos)))
     value = jax.jit(loss)
-    h = 1e-4
-    fd = np.zeros_like(pos)
-    for index in np.ndindex(pos.shape):
-        e = np.zeros_like(pos)
-        e[index] = h
-        fd[index] = (value(pos + e) - value(pos - e)) / (2 * h)
-    assert np.abs(fd).max() > 1.0
-    np.testing.assert_allclose(grad, fd, rtol=0, atol=3e-5)
+    h = 8e-3
+
+    def central(step):
+        fd = np.zeros_like(pos)
+        for index in np.ndindex(pos.shape):
+            e = np.zeros_like(pos)
+            e[index] = step
+            fd[index] = (value(pos + e) - value(pos - e)) / (2 * step)
+        return fd
+
+    fd = (4 * central(h / 2) - central(h)) / 3
+    assert np.abs(fd).max() > 1.0  # 12.8
+    np.testing.assert_allclose(grad, fd, rtol=0, atol=5e-6)
 
 
 def test_scaled_norm_has_a_finite_gradient_at_zero():

@@ -38,19 +38,22 @@ SCRIPT = textwrap.dedent(
         for name in ("quat_control", "numerator_control", "rho1", "sigma0", "sigma2", "lam1", "status"):
             a, b = getattr(sharded, name), getattr(single, name)
             assert a.sharding.is_equivalent_to(shard, a.ndim), (name, a.sharding)
-            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-13, atol=1e-15, err_msg=name)
+            # measured equal to the bit: each motion runs the same elementwise program
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=name)
     kernel = jm.interpolate(pos, quat)  # the compiled kernel: the same motion, to rounding
     np.testing.assert_array_equal(np.asarray(kernel.status), np.asarray(sharded.status))
     for name in ("quat_control", "numerator_control", "rho1", "sigma0", "sigma2", "lam1"):
+        # measured: rtol 5.3e-11 needed with this atol (quat_control; the others 6e-13-3.9e-11),
+        # the construction's rounding amplified (C++ against XLA)
         np.testing.assert_allclose(np.asarray(getattr(kernel, name)), np.asarray(getattr(sharded, name)),
-                                   rtol=1e-9, atol=1e-12, err_msg=name)
+                                   rtol=5e-10, atol=1e-12, err_msg=name)
 
     t = jnp.linspace(0.0, 20.0, 64)
     ev = jax.jit(lambda m: (m.position(t), m.quaternion(t)))(sharded)
-    ref = (single.position(t), single.quaternion(t))
-    for a, b in zip(ev, ref):
+    ref = (single.position(t), single.quaternion(t))  # one device, eagerly: the evaluation kernel
+    for a, b in zip(ev, ref):  # the JAX programs against the kernel: measured 8.9e-16 (|position| <= 11)
         assert a.sharding.is_equivalent_to(shard, a.ndim), a.sharding
-        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=5e-15)
     # with several devices a traced operand may be sharded: the jitted JAX programs run
     # (XLA partitions them), not the kernel, whose custom call would gather its operands
     assert "jaxmotion_evaluate" not in jax.jit(lambda m: m.position(t)).lower(sharded).as_text()
@@ -61,8 +64,9 @@ SCRIPT = textwrap.dedent(
     _native.evaluate = lambda *a: calls.append(a[3]) or original(*a)
     eager = sharded.position(t)
     assert calls == [] and eager.sharding.is_equivalent_to(shard, eager.ndim), (calls, eager.sharding)
-    np.testing.assert_allclose(np.asarray(eager), np.asarray(ref[0]), rtol=1e-13, atol=1e-15)
-    np.testing.assert_allclose(np.asarray(single.position(t)), np.asarray(ref[0]), rtol=0, atol=0)
+    np.testing.assert_allclose(np.asarray(eager), np.asarray(ref[0]), rtol=0, atol=5e-15)  # measured 8.9e-16
+    # (its values are ref's, checked above against the jitted and the eager JAX programs)
+    single.position(t)
     assert calls == (["position"] if _native.available() else []), calls
     _native.evaluate = original
     print("OK", len(jax.devices()))
@@ -117,10 +121,10 @@ WORKER = textwrap.dedent(
             (jax.jit(jm.interpolate)(glob(pos), glob(quat)), jax.jit(jm.interpolate)(pos[mine], quat[mine]))]
     del os.environ["JAXMOTION_NATIVE"]
     t = np.linspace(0.0, 20.0, 33)
-    for motion, alone in runs:
+    for motion, alone in runs:  # measured equal to the bit, but for retime's rounding (2.5e-16)
         for name in ("quat_control", "numerator_control", "rho1", "lam1", "status"):
-            rows(getattr(motion, name), getattr(alone, name), name, rtol=1e-13, atol=1e-15)
-        rows(motion.position(t), alone.position(t), "position", rtol=1e-13, atol=1e-14)
+            rows(getattr(motion, name), getattr(alone, name), name, rtol=0, atol=0)
+        rows(motion.position(t), alone.position(t), "position", rtol=0, atol=0)
         with warnings.catch_warnings(record=True) as caught:  # C0 knots, named by their global index
             warnings.simplefilter("always")
             timed, timed_alone = jm.retime(motion, glob(times)), jm.retime(alone, times[mine], warn=False)
@@ -128,7 +132,7 @@ WORKER = textwrap.dedent(
         assert c0 and len(caught) == 1 and f"{len(c0)} knot(s)" in str(caught[0].message), caught
         assert all(k in str(caught[0].message) for k in c0[:10]), (c0, str(caught[0].message))
         tau = np.linspace(100.5, 101.5, 17)
-        rows(timed.quaternion(tau), timed_alone.quaternion(tau), "retimed", rtol=1e-12, atol=1e-13)
+        rows(timed.quaternion(tau), timed_alone.quaternion(tau), "retimed", rtol=0, atol=2e-15)
 
     # a bad value on process 1 only: the error there names its global index; process 0 goes on
     bad = pos.copy(); bad[6, 3, 1] = np.nan
@@ -180,7 +184,7 @@ WORKER = textwrap.dedent(
     if pid == 0:
         jm.write_motion(path, whole)
         np.testing.assert_array_equal(np.asarray(jm.read_motion(path).motion.rho1), np.asarray(whole.rho1))
-        np.testing.assert_allclose(np.asarray(whole.rho1)[:4], np.asarray(runs[1][1].rho1), rtol=1e-13)
+        np.testing.assert_array_equal(np.asarray(whole.rho1)[:4], np.asarray(runs[1][1].rho1))  # measured exact
     jax.distributed.shutdown()
     print("OK", pid)
     """
