@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import mpmath
@@ -137,34 +139,61 @@ def paper_qr_pair(Q0, Q1, Q2, u0, u2):
     return rho1, sigma0, sigma2, lam1
 
 
-def check_grads(f, args, eps=2e-6, rtol=2e-5, seed=0, reverse=True):
-    """Forward and reverse mode (``reverse=False``: forward only) against Richardson-
-    extrapolated central differences along random directions (the construction is strongly
-    nonlinear in q and u, whose system has condition ~6 h^-3, so plain differences need tiny
-    steps)."""
+@functools.cache
+def gradient_programs(f, n):
+    """The two compiled programs of :func:`check_grads` for f of n arguments, made once per f
+    (tests of the same f share them): the jvp at a point along a direction, whose primal
+    output also gives the differences' values, and the gradient."""
+    return jax.jit(lambda args, dirs: jax.jvp(f, tuple(args), tuple(dirs))), jax.jit(jax.grad(f, argnums=tuple(range(n))))
+
+
+def check_grads(f, args, eps=2e-6, rtol=2e-5, atol=1e-9, *, seed=0, count=2, forward=True, reverse=True, fixed=(),
+                compile=True, grads=None):
+    """Forward (``forward``) and reverse mode (``reverse``) of the scalar ``f(*args)`` against
+    Richardson-extrapolated central differences along ``count`` random directions d (the
+    construction is strongly nonlinear in q and u, whose system has condition ~6 h^-3, so
+    plain differences need tiny steps). Arguments numbered in ``fixed`` are held.
+
+    The points a ± e d (e = eps, eps/2) are formed in float64 on the host, and both
+    derivatives are applied to the displacements as rounded (x(e) - x(-e)), not to e d: the
+    rounding of a step at large arguments (times ~ 100) cancels out. With ``compile`` the
+    values and the jvp come from one compiled jvp program and the gradient from a second,
+    shared by calls with the same ``f``; without it ``f`` is called as given (``forward``
+    must be False) and the gradient is ``grads`` or ``jax.grad(f)`` called eagerly.
+    Returns the largest relative errors of the jvp and of the vjp (None where not checked).
+    """
+    args = [np.asarray(a, np.float64) for a in args]
+    if compile:
+        run, grad = gradient_programs(f, len(args))
+        value = lambda points: float(run(points, [np.zeros_like(a) for a in args])[0])  # noqa: E731
+    else:
+        if forward:
+            raise ValueError("forward checks need compile=True (the jvp program)")
+        grad = lambda *a: jax.grad(f, argnums=tuple(range(len(a))))(*a)  # noqa: E731
+        value = lambda points: float(f(*points))  # noqa: E731
+    if reverse and grads is None:
+        grads = grad(*args)
     rng = np.random.default_rng(seed)
-
-    def line(dirs, e):
-        return f(*(a + e * d for a, d in zip(args, dirs)))
-
-    # compiled once for both directions (eagerly, every primitive of the construction and
-    # of its transpose was dispatched one by one)
-    values = jax.jit(jax.vmap(line, in_axes=(None, 0)))
-    slope = jax.jit(lambda dirs: jax.jvp(lambda e: line(dirs, e), (0.0,), (1.0,))[1])
-    grads = jax.jit(jax.grad(f, argnums=tuple(range(len(args)))))(*args) if reverse else None
-    for _ in range(2):
-        dirs = tuple(jnp.asarray(rng.normal(size=a.shape)) for a in args)
-        v = values(dirs, jnp.asarray([eps, -eps, eps / 2, -eps / 2]))
-        d1 = (v[0] - v[1]) / (2 * eps)
-        d2 = (v[2] - v[3]) / eps
-        fd = float((4 * d2 - d1) / 3)
-        jvp = slope(dirs)
-        checks = [("jvp", float(jvp))]
+    errors = {"jvp": [], "vjp": []}
+    combine = lambda m: (4 * m[1] / eps - m[0] / (2 * eps)) / 3  # noqa: E731  (Richardson)
+    for _ in range(count):
+        dirs = [rng.normal(size=a.shape) for a in args]
+        dirs = [np.zeros_like(d) if k in fixed else d for k, d in enumerate(dirs)]
+        points = [[a + e * d for a, d in zip(args, dirs)] for e in (eps, -eps, eps / 2, -eps / 2)]
+        values = [value(p) for p in points]
+        fd = combine([values[0] - values[1], values[2] - values[3]])
+        moves = [[x - y for x, y in zip(points[i], points[i + 1])] for i in (0, 2)]
+        checks = []
+        if forward:
+            checks.append(("jvp", combine([float(run(args, m)[1]) for m in moves])))
         if reverse:
-            checks.append(("vjp", sum(float(jnp.sum(g * d)) for g, d in zip(grads, dirs))))
+            checks.append(("vjp", combine([sum(float(np.sum(np.asarray(g) * x)) for g, x in zip(grads, m))
+                                           for m in moves])))
         for name, val in checks:
             assert np.isfinite(val), name
-            np.testing.assert_allclose(val, fd, rtol=rtol, atol=1e-9, err_msg=name)
+            np.testing.assert_allclose(val, fd, rtol=rtol, atol=atol, err_msg=name)
+            errors[name].append(abs(val - fd) / abs(fd))
+    return tuple(max(errors[k]) if errors[k] else None for k in ("jvp", "vjp"))
 
 
 def closest_distance(curve, t_centre, target, *, rounds: int = 6, k: int = 41):

@@ -1,11 +1,9 @@
 """Gradients of scalar functions of the motion with respect to every input."""
 
-import functools
-
 import jax
 import jax.numpy as jnp
 import numpy as np
-from helpers import SmoothMotion, qexp
+from helpers import SmoothMotion, gradient_programs, check_grads, qexp
 
 import jaxmotion as jm
 
@@ -19,44 +17,6 @@ def _objective(p, q, **kw):
             + jnp.sum(motion.angular_velocity(T) ** 2))
 
 
-@functools.cache
-def _programs(f, n):
-    """The compiled programs of :func:`_check_grads` for f of n arguments: the jvp along
-    directions at a step e (its primal outputs are the differences' values) and the
-    gradient. Made once per f, so that tests of the same f share them. (The jvp program
-    compiled in 7.3 s for the fixed-axis test, helpers.check_grads's values and jvp programs
-    in 4-6 s and 7-8 s, a vmap of the jvp over the steps in 8.8 s.)"""
-
-    def line(args, dirs, e):
-        return jax.jvp(lambda e: f(*(a + e * d for a, d in zip(args, dirs))), (e,), (jnp.ones_like(e),))
-
-    return jax.jit(line), jax.jit(jax.grad(f, argnums=tuple(range(n))))
-
-
-def _check_grads(f, args, rtol, *, fixed=(), eps=2e-6, seed=0):
-    """helpers.check_grads (the same directions, steps and Richardson-extrapolated central
-    differences, atol 1e-9) with two compiled programs instead of three, shared by calls
-    with the same f; the arguments numbered in ``fixed`` are held (zero directions).
-    Returns the largest relative errors of the jvp and the vjp."""
-    run, grad = _programs(f, len(args))
-    rng = np.random.default_rng(seed)
-    grads = grad(*args)
-    errors = []
-    for _ in range(2):
-        dirs = tuple(jnp.asarray(rng.normal(size=np.shape(a))) for a in args)
-        dirs = tuple(jnp.zeros_like(d) if k in fixed else d for k, d in enumerate(dirs))
-        v = [float(run(args, dirs, jnp.asarray(e))[0]) for e in (eps, -eps, eps / 2, -eps / 2)]
-        d1 = (v[0] - v[1]) / (2 * eps)
-        d2 = (v[2] - v[3]) / eps
-        fd = (4 * d2 - d1) / 3
-        jvp = float(run(args, dirs, jnp.asarray(0.0))[1])
-        for name, val in (("jvp", jvp), ("vjp", sum(float(jnp.sum(g * d)) for g, d in zip(grads, dirs)))):
-            assert np.isfinite(val), name
-            np.testing.assert_allclose(val, fd, rtol=rtol, atol=1e-9, err_msg=name)
-            errors.append(abs(val - fd) / abs(fd))
-    return max(errors[0::2]), max(errors[1::2])
-
-
 def _with_tangents(p, q, t, u, tm):
     return _objective(p, q, tangents=t, quat_tangents=u, mid_tangents=tm)
 
@@ -64,9 +24,9 @@ def _with_tangents(p, q, t, u, tm):
 def test_gradients_against_finite_differences_generic():
     p, q, dp, dq = SmoothMotion(np.random.default_rng(1)).samples(0.4, 7)
     args = tuple(map(jnp.asarray, (p, q, dp[::2], dq[::2], dp[1::2])))
-    _check_grads(_with_tangents, args, rtol=5e-7)  # measured 5.9e-8
+    check_grads(_with_tangents, args, rtol=5e-7)  # measured 5.9e-8
     # and with the default estimates, through the estimators and the κ rule
-    _check_grads(_objective, args[:2], rtol=1e-6)  # measured 1.4e-7
+    check_grads(_objective, args[:2], rtol=1e-6)  # measured 1.4e-7
 
 
 def test_gradients_at_degenerate_inputs_finite_and_match_finite_differences_in_the_positions():
@@ -81,15 +41,15 @@ def test_gradients_at_degenerate_inputs_finite_and_match_finite_differences_in_t
     in_s = SmoothMotion(np.random.default_rng(5)).samples(0.15, 7)[1]
     in_s[..., 3] = 0.0
     in_s /= np.linalg.norm(in_s, axis=-1, keepdims=True)
-    _, grad = _programs(_objective, 2)  # one program for the three cases, and the test above
-    # relative errors of the jvp and vjp in p measured 9.5e-9, 4.6e-9, 7.2e-10
+    _, grad = gradient_programs(_objective, 2)  # one program for the three cases, and the test above
+    # relative errors of the jvp and vjp in p measured 6.9e-9, 3.7e-9, 1.8e-9
     for q, code, rtol in ((fixed_axis, jm.PairStatus.FIXED_AXIS, 5e-8),
-                          (constant, jm.PairStatus.CONSTANT_ORIENTATION, 4e-8),
+                          (constant, jm.PairStatus.CONSTANT_ORIENTATION, 3e-8),
                           (in_s, jm.PairStatus.POSES_IN_SUBSPACE, 5e-9)):
         assert np.all(np.asarray(jm.interpolate(p, q).status) == code)
         gp, gq = grad(jnp.asarray(p), jnp.asarray(q))
         assert np.isfinite(np.asarray(gp)).all() and np.isfinite(np.asarray(gq)).all(), code
-        _check_grads(_objective, (jnp.asarray(p), jnp.asarray(q)), rtol=rtol, fixed=(1,))
+        check_grads(_objective, (jnp.asarray(p), jnp.asarray(q)), rtol=rtol, fixed=(1,))
 
 
 def test_gradients_within_the_fixed_axis_family_match_finite_differences():
@@ -103,7 +63,7 @@ def test_gradients_within_the_fixed_axis_family_match_finite_differences():
         q = jnp.concatenate([jnp.cos(ang), jnp.sin(ang) * jnp.asarray(axis)[None, :]], axis=-1)
         return _objective(p, q)
 
-    _check_grads(f, (jnp.asarray(0.1 + 0.3 * np.arange(7) + 0.01 * np.arange(7) ** 2),), rtol=5e-8)  # measured 9.6e-9
+    check_grads(f, (jnp.asarray(0.1 + 0.3 * np.arange(7) + 0.01 * np.arange(7) ** 2),), rtol=5e-8)  # measured 9.6e-9
 
 
 def test_gradient_through_tune_matches_finite_differences():

@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import SmoothMotion, qmul
+from helpers import SmoothMotion, check_grads, qmul
 from scipy.interpolate import CubicSpline
 
 import jaxmotion as jm
@@ -248,25 +248,6 @@ def test_batched_equals_unbatched():
         np.testing.assert_allclose(np.asarray(call(bound, tau)), np.asarray(bound(tau)), atol=1e-12)
 
 
-def _differences_along_random_directions(f, grads, args, eps, seed=0, count=2):
-    """Pairs (Richardson-extrapolated central difference of ``f``, the same combination of
-    ``grads`` · displacement) along random directions d, both from the points a ± e d as
-    rounded: the rounding of a step at large arguments (times ~ 100) cancels out. (The scheme
-    of helpers.check_grads, but f is called as given, not under jit, and there is no jvp
-    program: nothing is compiled beyond what f and ``grads`` already compiled.)"""
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(count):
-        dirs = [rng.normal(size=np.shape(a)) for a in args]
-        points = [[np.asarray(a) + e * d for a, d in zip(args, dirs)] for e in (eps, -eps, eps / 2, -eps / 2)]
-        values = [float(f(*p)) for p in points]
-        moved = [sum(float(np.sum(np.asarray(g) * (x - y))) for g, x, y in zip(grads, points[i], points[i + 1]))
-                 for i in (0, 2)]
-        out.append(((4 * (values[2] - values[3]) / eps - (values[0] - values[1]) / (2 * eps)) / 3,
-                    (4 * moved[1] / eps - moved[0] / (2 * eps)) / 3))
-    return out
-
-
 def test_gradients_in_times_and_positions_match_finite_differences():
     pos, quat, times = _smooth(seed=11)
     tau = jnp.asarray(np.linspace(times[0] + 0.01, times[-1] - 0.01, 7))
@@ -275,12 +256,10 @@ def test_gradients_in_times_and_positions_match_finite_differences():
         timed = jm.retime(jm.interpolate(pos, jnp.asarray(quat)), times, warn=False)
         return jnp.sum(timed.velocity(tau) ** 2) + jnp.sum(timed.angular_velocity(tau) ** 2)
 
-    grads = jax.grad(loss, argnums=(0, 1))(jnp.asarray(times), jnp.asarray(pos))
     # the whole gradient (all 13 times, all 39 coordinates) along two random directions, with
-    # steps of 1e-5 (truncation of the extrapolation and rounding of the loss, 73, balance there):
-    # measured relative 4.2e-12 and 1.9e-13 on slopes 972 and -755
-    for fd, want in _differences_along_random_directions(loss, grads, (times, pos), eps=1e-5):
-        np.testing.assert_allclose(want, fd, rtol=3e-11)
+    # steps of 1e-5 (truncation of the extrapolation and rounding of the loss, 73, balance there),
+    # loss called as given (eagerly): measured relative 4.2e-12 and 1.9e-13 on slopes 972 and -755
+    check_grads(loss, (times, pos), eps=1e-5, rtol=3e-11, atol=0, forward=False, compile=False)
 
 
 def _c1_rule(motion, times):

@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import SmoothMotion
+from helpers import SmoothMotion, check_grads
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation, RotationSpline, Slerp
 
@@ -218,19 +218,8 @@ def test_the_position_step_in_time_is_differentiable():
         import equinox as eqx
         return eqx.tree_at(lambda m: m.numerator_control, motion, motion.numerator_control.at[:, 2, :].add(offsets))
 
-    grads = jax.jit(jax.grad(loss, argnums=(0, 1)))(jnp.asarray(pos), jnp.asarray(times))
-    loss = jax.jit(loss)
-    # the whole gradient (all 27 coordinates, all 9 times) along two random directions, against
-    # central differences with steps of 1e-4 extrapolated (Richardson), from the points as
-    # rounded (helpers.check_grads's shape, without its separate jvp program): measured
-    # relative 8.4e-12 and 1.6e-11 (the rounding of the loss, 14, over the step)
-    rng = np.random.default_rng(0)
-    eps = 1e-4
-    for _ in range(2):
-        dirs = [rng.normal(size=a.shape) for a in (pos, times)]
-        points = [[a + e * d for a, d in zip((pos, times), dirs)] for e in (eps, -eps, eps / 2, -eps / 2)]
-        values = [float(loss(*p)) for p in points]
-        moved = [sum(float(np.sum(np.asarray(g) * (x - y))) for g, x, y in zip(grads, points[i], points[i + 1]))
-                 for i in (0, 2)]
-        fd = (4 * (values[2] - values[3]) / eps - (values[0] - values[1]) / (2 * eps)) / 3
-        np.testing.assert_allclose((4 * moved[1] / eps - moved[0] / (2 * eps)) / 3, fd, rtol=1e-10)
+    # the whole gradient (all 27 coordinates, all 9 times) along two random directions, jvp and
+    # vjp, against central differences with steps of 1e-4 extrapolated (Richardson), from the
+    # points as rounded: measured relative 8.4e-12 and 1.6e-11 (the rounding of the loss, 14,
+    # over the step)
+    check_grads(loss, (pos, times), eps=1e-4, rtol=1e-10, atol=0)
