@@ -144,7 +144,8 @@ def gradient_programs(f, n):
     """The two compiled programs of :func:`check_grads` for f of n arguments, made once per f
     (tests of the same f share them): the jvp at a point along a direction, whose primal
     output also gives the differences' values, and the gradient."""
-    return jax.jit(lambda args, dirs: jax.jvp(f, tuple(args), tuple(dirs))), jax.jit(jax.grad(f, argnums=tuple(range(n))))
+    jvp = jax.jit(lambda args, dirs: jax.jvp(f, tuple(args), tuple(dirs)))
+    return jvp, jax.jit(jax.grad(f, argnums=tuple(range(n))))
 
 
 def check_grads(f, args, eps=2e-6, rtol=2e-5, atol=1e-9, *, seed=0, count=2, forward=True, reverse=True, fixed=(),
@@ -235,3 +236,16 @@ class CompileCounter:
         from jax._src import monitoring
 
         monitoring.unregister_event_duration_listener(self._listen)
+
+
+def tuning_state(pos, quat, t, u, t_ref, u_ref, tangent_scale=1.0, quat_tangent_scale=0.1):
+    """The TuningState that objectives see for the motion built from tangents t (n, 3) at every
+    pose and u (m+1, 4) at the even poses, every pair counted (its motion: ``.motion``)."""
+    from jaxmotion._interpolate import assemble
+    from jaxmotion._objectives import TuningState
+
+    motion, _ = assemble(pos, quat, t[::2], u, t[1::2])
+    m = quat.shape[0] // 2
+    return TuningState(motion, quat, t, u, t_ref, u_ref, jnp.asarray(tangent_scale), jnp.asarray(quat_tangent_scale),
+                       jnp.ones(m, bool))
+

@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import SmoothMotion
+from helpers import SmoothMotion, tuning_state
 from reference_objectives import (
     adaptive_integral,
     angular_acceleration,
@@ -17,18 +17,12 @@ from reference_objectives import (
 
 import jaxmotion as jm
 from jaxmotion._examples import load_example
-from jaxmotion._interpolate import assemble
-from jaxmotion._objectives import TuningState
 from jaxmotion._quaternion import align_quaternions
 
 # --- data ------------------------------------------------------------------------------
 
 
-@jax.jit
-def _state(pos, quat, t, u, t_ref, u_ref):
-    motion, _ = assemble(pos, quat, t[::2], u, t[1::2])
-    m = quat.shape[0] // 2
-    return TuningState(motion, quat, t, u, t_ref, u_ref, jnp.asarray(1.0), jnp.asarray(0.1), jnp.ones(m, bool))
+_state = jax.jit(tuning_state)  # one program per shape
 
 
 OBJECTIVES = {

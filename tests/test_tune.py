@@ -5,14 +5,12 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 import pytest
-from helpers import SmoothMotion, check_grads
+from helpers import SmoothMotion, check_grads, tuning_state
 from reference_objectives import reference_acceleration_energy, reference_barrier
 
 import jaxmotion as jm
 from jaxmotion import _tune
 from jaxmotion._examples import load_example
-from jaxmotion._interpolate import assemble
-from jaxmotion._objectives import TuningState
 from jaxmotion._quaternion import align_quaternions
 
 N = 41  # poses per excerpt: one compiled shape for every stride
@@ -263,10 +261,8 @@ def _window(seed=6, n=9, h=0.3):
 
 
 def _total(objectives, pos, quat, t, u, t_ref, u_ref):
-    mo, _ = assemble(pos, quat, t[::2], u, t[1::2])
-    m = quat.shape[0] // 2
-    state = TuningState(mo, quat, t, u, t_ref, u_ref, jnp.asarray(1.0), jnp.asarray(0.1), jnp.ones(m, bool))
-    return sum(o.value(state) for o in objectives), mo
+    state = tuning_state(pos, quat, t, u, t_ref, u_ref)
+    return sum(o.value(state) for o in objectives), state.motion
 
 
 OBJECTIVES = (jm.AccelerationEnergy(length_scale=0.5), jm.AngularAcceleration(), jm.G2Defect(),
