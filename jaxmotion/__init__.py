@@ -3,7 +3,8 @@
 Quaternions are scalar first (w, x, y, z) throughout; see :func:`wxyz_from_xyzw`.
 """
 
-from importlib.metadata import PackageNotFoundError, version
+from importlib.metadata import PackageNotFoundError as _PackageNotFoundError
+from importlib.metadata import version as _version
 
 from ._contact import Crossings as Crossings
 from ._contact import crossings as crossings
@@ -31,9 +32,10 @@ from ._objectives import AngularAcceleration as AngularAcceleration
 from ._objectives import G2Defect as G2Defect
 from ._objectives import Objective as Objective
 from ._objectives import TangentCloseness as TangentCloseness
+from ._objectives import TuningState as TuningState
 from ._precision import PrecisionWarning as PrecisionWarning
 from ._precision import precision_estimate as precision_estimate
-from ._quaternion import multiply as quaternion_multiply  # noqa: F401
+from ._quaternion import multiply as quaternion_multiply
 from ._quaternion import rotation_matrix as rotation_matrix
 from ._quaternion import wxyz_from_xyzw as wxyz_from_xyzw
 from ._quaternion import xyzw_from_wxyz as xyzw_from_wxyz
@@ -51,7 +53,63 @@ from ._tune import default_solver as default_solver
 from ._tune import tune as tune
 from ._validate import repeated_poses as repeated_poses
 
+__all__ = [
+    # construction
+    "interpolate",
+    "Motion",
+    "PairStatus",
+    "describe_status",
+    "BesselPositions",
+    "LogBessel",
+    "PositionEstimator",
+    "ProjectedBessel",
+    "QuaternionEstimator",
+    # tuning
+    "tune",
+    "TuningReport",
+    "TuningState",
+    "default_objectives",
+    "default_solver",
+    "Objective",
+    "AccelerationEnergy",
+    "AdmissibilityBarrier",
+    "AngularAcceleration",
+    "G2Defect",
+    "TangentCloseness",
+    # time
+    "retime",
+    "TimedMotion",
+    "knot_factors",
+    # diagnostics and precision
+    "g1_check",
+    "G1Check",
+    "interpolation_error",
+    "repeated_poses",
+    "precision_estimate",
+    "PrecisionWarning",
+    # collision queries
+    "crossings",
+    "crossings_moving_plane",
+    "first_contact",
+    "first_contact_moving_plane",
+    "Crossings",
+    # files
+    "Poses",
+    "read_csv",
+    "read_euroc",
+    "read_tum",
+    "write_csv",
+    "StoredMotion",
+    "read_motion",
+    "write_motion",
+    # quaternions
+    "quaternion_multiply",
+    "rotation_matrix",
+    "wxyz_from_xyzw",
+    "xyzw_from_wxyz",
+]
+
 try:
-    __version__ = version("jaxmotion")
-except PackageNotFoundError:  # running from a source tree without installation
+    __version__ = _version("jaxmotion")
+except _PackageNotFoundError:  # running from a source tree without installation
     __version__ = "0.0.0"
