@@ -3,7 +3,7 @@ that jaxlib ships, and jaxmotion/_host.cc, helpers on host buffers (CSV text, th
 the input checks); the rest of the project is in pyproject.toml.
 
 Both extensions are optional: without a C++17 compiler the build goes on without them,
-``jaxmotion.interpolate`` uses its pure-JAX stages (README, "Speed"), and ``write_csv`` and
+``jaxmotion.interpolate`` uses its pure-JAX stages (docs/guides/speed.md), and ``write_csv`` and
 the input checks do the same work in Python (the same results, slower).
 """
 

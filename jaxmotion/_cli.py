@@ -218,7 +218,7 @@ def print_time_summary(timed) -> None:
     causes = [f"{near} next to inadmissible pairs (--tune makes them admissible)"] if near else []
     if elsewhere:
         causes.append(f"{elsewhere} where a G1 factor is unusable or differs from the ratio of the time steps by "
-                      "more than 64x (README 'Time')")
+                      "more than 64x (docs/guides/time.md)")
     print(f"  time: C1 at {knots - c0} of {knots} knots (max relative velocity jump {worst})"
           + (f"; C0 only at {c0} knots: {', '.join(causes)}" if c0 else ""))
 

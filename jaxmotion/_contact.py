@@ -6,7 +6,7 @@ For a body point p̂, segment j of its trajectory is N(s) / r(s) with N, r quart
 n·x = offset changes sign exactly where the quartic n·N(s) - offset r(s) does. For a plane
 n̂·x̂ = d̂ fixed in the body, a fixed point X is at signed distance
 n(t)·(X - v(t)) - d̂ with n = R n̂ = M(s) n̂ / r and v = w / r, i.e. the degree-8 polynomial
-(M n̂·X) r - (M n̂)·w - d̂ r^2 over r^2 (NOTES). Both are solved by :mod:`._roots`.
+(M n̂·X) r - (M n̂)·w - d̂ r^2 over r^2 (docs/theory.md, §9). Both are solved by :mod:`._roots`.
 
 Parameters t are knot parameters in [0, 2m]; segment j reports its roots in (j, j+1]
 (segment 0 in [0, 1]), so a contact exactly at a knot is reported once.

@@ -62,7 +62,7 @@ def _bessel(x: Float[Array, "*batch n d"]) -> Float[Array, "*batch n d"]:
     At the ends the same central rule is applied to a ghost sample extrapolated by the
     cubic through the four end samples: m_0 = (-4 x_0 + 7 x_1 - 4 x_2 + x_3) / 2. Its error
     has the same leading term as the interior rule; the classic end m_0 = 2Δ_0 - m_1 does
-    not, and leaves about half of the end pairs inadmissible on smooth data (docs/guide.md).
+    not, and leaves about half of the end pairs inadmissible on smooth data (docs/guides/estimates.md).
 
     Where a sample the rule needs is NaN/inf (a missing pose), the one-sided three-point
     rule away from it is used instead (also O(h^2)), so a missing pose spoils only the
@@ -113,7 +113,7 @@ class BesselPositions(PositionEstimator):
 
 class ProjectedBessel(QuaternionEstimator):
     """Bessel tangents of the quaternions in R^4, projected onto the tangent space of S^3
-    (NOTES (R1)): u_j = m_j - (m_j · Q_j) Q_j."""
+    (docs/theory.md, §7): u_j = m_j - (m_j · Q_j) Q_j."""
 
     def __call__(self, quaternions: Float[Array, "*batch n 4"]) -> Float[Array, "*batch n 4"]:
         m = _bessel(quaternions)
@@ -121,7 +121,7 @@ class ProjectedBessel(QuaternionEstimator):
 
 
 class LogBessel(QuaternionEstimator):
-    """Angular velocity from the log map (NOTES (R2)): chords ω_{j+1/2} = 2 log(Q_{j+1} Q̄_j),
+    """Angular velocity from the log map (docs/theory.md, §7): chords ω_{j+1/2} = 2 log(Q_{j+1} Q̄_j),
     averaged to the knots (ω_j = (ω_{j-1/2} + ω_{j+1/2}) / 2), u_j = ½ (0, ω_j) ⊗ Q_j. At the
     ends a ghost chord is extrapolated by the quadratic through the three end chords.
 

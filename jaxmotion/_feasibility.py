@@ -1,7 +1,7 @@
 """Getting into the admissible set: a forward sweep of per-pair closed forms.
 
 Admissibility of pair k depends only on its quaternions and the quaternion tangents u at
-its two even poses (NOTES: Q2 = a u0 + b u2 + c Q0 + d Q1, admissible iff a < 0, b > 0,
+its two even poses (docs/theory.md, §2-3: Q2 = a u0 + b u2 + c Q0 + d Q1, admissible iff a < 0, b > 0,
 c < 0, d > 0). Given u0, *every* choice ρ1 > 0, σ0 > 0, λ1 > 0, σ2 > 0 is realised by
 exactly one end tangent,
 

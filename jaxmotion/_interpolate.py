@@ -45,7 +45,7 @@ def interpolate(
       derivative is λ_j times it). All derivatives are per unit of the knot parameter,
       pose j sitting at t = j.
     - ``numerator_offsets (*batch, 2m, 3)``: added to the middle control point W_2 of each
-      segment's quartic numerator (default none: the paper's cubic). W_2 moves the
+      segment's quartic numerator (default none: the midpoint-centred cubic below). W_2 moves the
       trajectory inside the segment and changes neither its ends nor their derivatives;
       :func:`jaxmotion.tune` with ``times`` sets it (its report holds the offsets).
     - ``position_estimator``, ``quaternion_estimator``: used where data are missing. The
@@ -53,16 +53,16 @@ def interpolate(
       the quaternions in R^4 projected onto S^3 (:class:`ProjectedBessel`), both O(h^2) and
       on the same parameter values, so the ratio |t| : |u| is consistent. ProjectedBessel
       was picked over the log-map :class:`LogBessel` by measured admissibility: equal on
-      the TUM data, better at the end pairs of smooth data (docs/guide.md, "Tangent estimates").
+      the TUM data, better at the end pairs of smooth data (docs/guides/estimates.md).
       Missing odd-pose tangents are t_j = κ T_j, κ the ratio of the solved quaternion
-      speed to the estimated one at pose j (NOTES), so v and q share the parametrisation.
+      speed to the estimated one at pose j (docs/theory.md, §4), so v and q share the parametrisation.
     - ``throw``: with concrete inputs, raise ``ValueError`` naming the argument and index
       for NaN/inf values, zero quaternions, norms off by more than
       ``quat_norm_tolerance`` (default 1e-2; ``None`` accepts any non-zero norm) and a pose
       that repeats the one before it. Under ``jax.jit`` (or ``throw=False``) nothing is
       raised: the affected pairs get ``status`` ``NONFINITE_INPUT`` or ``REPEATED_POSE``,
       every quaternion is normalised, and the other pairs are computed as without them
-      (docs/guide.md, "What happens with bad input").
+      (docs/guides/bad-input.md).
 
     **Returns:** a :class:`Motion` with batch shape ``*batch``. Pairs are solved
     independently; an inadmissible pair still carries a finite motion through its poses,
@@ -70,7 +70,7 @@ def interpolate(
     construction runs as a compiled inputs stage and a compiled C++ kernel for the pairs and
     the motion (``JAXMOTION_NATIVE=0`` or a build without a compiler: three pure-JAX stages);
     traced (``jit``, ``vmap``, ``grad``), on GPU or on sharded inputs, as JAX stages or one
-    program. They agree to rounding, not bit for bit (docs/guide.md, "Speed").
+    program. They agree to rounding, not bit for bit (docs/guides/speed.md).
 
     The numerator w_j is the paper's cubic, built in a frame centred at the midpoint of
     the segment's two positions (the paper uses the world origin, which makes its scheme
@@ -112,7 +112,7 @@ def _build(
     :func:`fence_array` there). Compiled apart, the kernel writes its 17 fields once
     (:func:`pair_fields`) and the motion stage reads them from memory: 1.4-1.5x faster than
     the one program at 10^5-10^6 pairs on CPU (2-3x before the pair kernel computed its branch
-    once; docs/guide.md, "Speed"). The two round differently (XLA
+    once; docs/guides/speed.md). The two round differently (XLA
     contracts multiply-adds per fusion): they agree to rounding, each is bit-reproducible.
     """
     args = (pos, quat, t_even, u_even, t_mid)
@@ -202,7 +202,7 @@ def assemble(
     """The construction from complete tangent data (unit, sign-aligned ``quat``).
 
     With ``t_mid=None`` the odd-pose tangents are t_j = κ T_j from the estimates T_j
-    (``t_mid_estimate``) and U_j (``u_mid_estimate``), NOTES' rule. Returns the motion and
+    (``t_mid_estimate``) and U_j (``u_mid_estimate``), the κ rule of docs/theory.md, §4. Returns the motion and
     the odd-pose tangents used. Differentiable in every argument.
     """
     dtype = pos.dtype
@@ -217,7 +217,7 @@ def assemble(
     quat_control = quat_control.reshape(quat_control.shape[:-4] + (2 * m, 3, 4))
 
     if t_mid is None:
-        # t1 = κ T1: κ from the solved left quaternion derivative at the odd pose (NOTES).
+        # t1 = κ T1: κ from the solved left quaternion derivative at the odd pose (docs/theory.md, §4).
         dq_left = 2.0 * (q1r - q01) / params["rho1"][..., None]
 
         def tangential(x: Array) -> Array:
@@ -322,7 +322,7 @@ def _assemble_components(
     rho1, sigma0, sigma2, lam1, status = fields[12:17]
 
     if t_mid is None:
-        # t1 = κ T1: κ from the solved left quaternion derivative at the odd pose (NOTES).
+        # t1 = κ T1: κ from the solved left quaternion derivative at the odd pose (docs/theory.md, §4).
         dq_left = tuple(2.0 * (b - a) / rho1 for a, b in zip(q01, q1r))
 
         def tangential(x: tuple[Array, ...]) -> tuple[Array, ...]:

@@ -614,7 +614,7 @@ JM_INLINE void run_pairs_body(const Job<E>& job, int64_t lo, int64_t hi) {
     const V4<P>&Q0 = in.Q0, &Q1 = in.Q1, &Q2 = in.Q2;
     const Pair<E> p = solve_pair<E>(Q0, Q1, Q2, in.U0, in.U2, job.tol, job.tol_c);
 
-    // The odd-pose tangent: given, or t1 = kappa T1 (NOTES; _assemble_components).
+    // The odd-pose tangent: given, or t1 = kappa T1 (docs/theory.md, §4; _assemble_components).
     P kappa = one;
     if (!job.given_mid) {
       V4<P> dq;

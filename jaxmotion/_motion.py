@@ -79,7 +79,8 @@ class Motion(eqx.Module):
 
     Per pair k (poses 2k, 2k+1, 2k+2): ``rho1`` = ρ_{2k+1}, ``sigma0``, ``sigma2`` = σ at
     poses 2k and 2k+2 as solved in pair k, ``lam1`` = λ_{2k+1}, ``admissible`` (all four
-    positive) and ``status`` (int8 codes of :class:`jaxmotion.PairStatus`).
+    in [1e-3, 1e3], ``PARAMETER_RANGE``: status <= 3) and ``status`` (int8 codes of
+    :class:`jaxmotion.PairStatus`).
 
     Leading axes of every field are the batch shape. Evaluation methods take parameters
     ``t`` of any shape (values in [0, 2m]; outside, the end segments are extrapolated) and

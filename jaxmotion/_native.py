@@ -138,7 +138,7 @@ def construct(pos: Array, quat: Array, t_even: Array, u_even: Array, t_mid: Arra
     ``t_mid_estimate (*b, m, 3)``, ``u_mid_estimate (*b, m, 4)``, which then set t_mid =
     κ T_mid as in :func:`jaxmotion._interpolate.assemble`."""
     if not _registered():
-        raise RuntimeError("jaxmotion's compiled kernel is not built (see docs/guide.md, 'Speed')")
+        raise RuntimeError("jaxmotion's compiled kernel is not built (see docs/guides/speed.md)")
     return _motion.from_fields(_construct(pos, quat, t_even, u_even, t_mid, t_mid_estimate, u_mid_estimate))
 
 
@@ -148,7 +148,7 @@ def construct_estimated(pos: Array, quat: Array) -> _motion.Motion:
     the inputs stage with :class:`~jaxmotion.BesselPositions` and
     :class:`~jaxmotion.ProjectedBessel` and then :func:`construct` give, in one call."""
     if not _registered():
-        raise RuntimeError("jaxmotion's compiled kernel is not built (see docs/guide.md, 'Speed')")
+        raise RuntimeError("jaxmotion's compiled kernel is not built (see docs/guides/speed.md)")
     return _motion.from_fields(_construct_estimated(pos, quat))
 
 
@@ -196,7 +196,7 @@ def evaluate(quat_control: Array, numerator_control: Array, t: ArrayLike, mode: 
     ``_quaternion_at`` and ``_points_at`` compute, to rounding. One jitted program a mode:
     the casts and reshapes are in it, so a call is one dispatch."""
     if not _registered():
-        raise RuntimeError("jaxmotion's compiled kernel is not built (see docs/guide.md, 'Speed')")
+        raise RuntimeError("jaxmotion's compiled kernel is not built (see docs/guides/speed.md)")
     return _eager_evaluation(mode)(quat_control, numerator_control, t, body_points)
 
 

@@ -6,7 +6,7 @@ by concatenation, so least-squares solvers (``optx.LevenbergMarquardt``) and min
 (``optx.BFGS``, which minimise the sum of squares) both apply.
 
 Smoothness is measured on the 12-D image X = (v, L vec R) of the motion, i.e. with the
-metric ⟨X, X⟩ = |v|^2 + tr(R J R^T), J = L^2 I (NOTES, "Smoothness objectives"): ``L``
+metric ⟨X, X⟩ = |v|^2 + tr(R J R^T), J = L^2 I (docs/theory.md, §9): ``L``
 (``length_scale``) is the size of the body whose points should move smoothly, in the units
 of the positions. Integrals use Gauss–Legendre quadrature on every segment (``nodes``
 points, default 4: exact for polynomial integrands of degree 7; the integrands here are
@@ -121,7 +121,7 @@ def _integral_residuals(values: Array, weights: Array, state: TuningState) -> Ar
 
 class AccelerationEnergy(Objective):
     """E1 = Σ_segments ∫ |X''|^2 dt: acceleration energy of the points of a body of size
-    ``length_scale`` (NOTES' E1 with M = 1, J = L^2 I). Depends on the parametrisation."""
+    ``length_scale`` (E1 of docs/theory.md, §9, with J = L^2 I). Depends on the parametrisation."""
 
     normalised: ClassVar[bool] = True
     weight: float = 1.0

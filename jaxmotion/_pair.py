@@ -1,7 +1,7 @@
 """The rotation step for pose triples, in closed form.
 
 For a pair (Q0, Q1, Q2) with quaternion tangents (u0, u2) at its ends, the G1 condition
-of the two quadratic pieces is the paper's system (12). NOTES writes it as one 4x4 system
+of the two quadratic pieces is the paper's system (12). docs/theory.md (§2) also writes it as one 4x4 system
 
     Q2 = a u0 + b u2 + c Q0 + d Q1,
     λ1 = -c,  σ2 = 2b,  σ0 = 2a / c,  ρ1 = d / (1 - c),

@@ -1,11 +1,11 @@
 """What accuracy a float dtype can give at a given sampling step, and the float32 warnings.
 
-The rotation step solves a system whose condition grows like h^-3 (NOTES), h the
+The rotation step solves a system whose condition grows like h^-3 (docs/theory.md, §7), h the
 quaternion chord between neighbouring poses, |Q_{j+1} - Q_j| (half the rotation angle per
 knot for small steps). Measured against a 50-digit solution (``benchmarks/precision.py``,
 smooth motions, h_q from 0.9 down to 0.009), the median relative error of the pair
 parameters (ρ1, σ0, σ2, λ1) is ``ERROR_CONSTANT * eps * h_q^-ERROR_EXPONENT`` in float32
-and float64 alike, the 95th percentile 10-20x that (docs/guide.md, "Precision").
+and float64 alike, the 95th percentile 10-20x that (docs/guides/precision.md).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ ERROR_EXPONENT = 2.4
 """Fit of the median relative parameter error, C eps h_q^-p with p = 2.4 (both dtypes), on
 smooth synthetic motions. Out of sample the measured median is 0.3-2.9x the law at h_q
 0.1-0.34 (float32) and 0.01-0.2 (float64), up to 14x at h_q 0.5-1, and 2e3-2.5e5x below it
-on the bundled TUM recording (docs/guide.md, "Precision")."""
+on the bundled TUM recording (docs/guides/precision.md)."""
 
 FLOAT32_WARN_ERROR = 1e-3
 """float32 inputs get a PrecisionWarning where a pair's predicted error passes this: at
@@ -128,7 +128,7 @@ def warn_float32_positions(pos: Array, stacklevel: int = 3) -> None:
             f"distance {float(dist):.2g}: rounding changes its steps by {float(rel):.1g}, relative; float32 "
             f"delivers {FLOAT32_WARN_ERROR:g} up to a distance of {_FLOAT32_WARN_DISTANCE:.0f} steps). "
             "Subtract an origin near the data first (positions - positions[..., :1, :], added back to "
-            "evaluated positions), or use float64; docs/guide.md, 'Precision'",
+            "evaluated positions), or use float64; docs/guides/precision.md",
             PrecisionWarning,
             stacklevel=stacklevel,
         )
@@ -151,7 +151,7 @@ def warn_float32(quat: Array, stacklevel: int = 3) -> None:
             f"float32: {int(count)} of {math.prod(pairs)} pairs rotate too little per pose for float32 (worst: pair "
             f"{tuple(int(i) for i in worst)}, quaternion step {float(step):.2g}, predicted relative error of "
             f"its parameters {predicted:.1g}; float32 delivers 1e-3 down to a step of 0.13). Use float64 "
-            "(jax.config.update('jax_enable_x64', True) and float64 inputs); docs/guide.md, 'Precision'",
+            "(jax.config.update('jax_enable_x64', True) and float64 inputs); docs/guides/precision.md",
             PrecisionWarning,
             stacklevel=stacklevel,
         )

@@ -17,7 +17,7 @@ class PairStatus(enum.IntEnum):
     """
 
     OK = 0
-    """Generic data, solved by Cramer's rule on the 4x4 system."""
+    """Generic data, solved by Cramer's rule on the 3x3 system of the subspace S (the paper's (12))."""
     FIXED_AXIS = 1
     """Rotation about one fixed axis (quaternions in a 2-plane): closed form with ρ1 = 1."""
     CONSTANT_ORIENTATION = 2

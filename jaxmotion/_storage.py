@@ -10,7 +10,7 @@ key                    shape                       meaning (as the :class:`Motio
 ``numerator_control``  (*batch, 2m, 5, 3)          Bernstein coefficients of w_j (v = w/|q|^2)
 ``rho1``, ``sigma0``,  (*batch, m)                 the pair parameters ρ1, σ0, σ2, λ1
 ``sigma2``, ``lam1``
-``admissible``         (*batch, m) bool            all four parameters positive
+``admissible``         (*batch, m) bool            all four parameters in PARAMETER_RANGE
 ``status``             (*batch, m) int             :class:`PairStatus` codes
 ``times``              (*batch, n)   (optional)    input timestamps, seconds
 ``positions``          (*batch, n, 3)   (optional) input positions C_j
@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 import zipfile
 from typing import NamedTuple
 
@@ -36,6 +37,7 @@ import numpy as np
 from ._atomic import atomic_write
 from ._formats import Poses
 from ._motion import Motion
+from ._precision import PrecisionWarning
 
 FORMAT = "jaxmotion.motion"
 VERSION = 1
@@ -96,9 +98,11 @@ def _check_local(tree, name: str) -> None:
 
 
 def read_motion(path: str | os.PathLike) -> StoredMotion:
-    """Read a file of :func:`write_motion` and rebuild the :class:`Motion` (same dtype as
-    stored; JSON: the ``dtype`` recorded). Raises ``ValueError`` naming the file and key
-    for a file that does not follow the schema."""
+    """Read a file of :func:`write_motion` and rebuild the :class:`Motion` in the dtype
+    stored (JSON: the ``dtype`` recorded). A float64 file read while ``jax_enable_x64`` is
+    off comes back in float32 (JAX's only float then) with a :class:`PrecisionWarning`.
+    Raises ``ValueError`` naming the file and key for a file that does not follow the
+    schema."""
     kind = _kind(path)
     if kind == "npz":
         try:
@@ -144,6 +148,9 @@ def read_motion(path: str | os.PathLike) -> StoredMotion:
         if value.shape != shape:
             raise ValueError(f"{path}: key {name!r}: expected shape {shape}, got {value.shape}")
         fields[name] = value
+    if dtype == np.float64 and not jax.config.jax_enable_x64:
+        warnings.warn(f"{path}: stored in float64, read as float32 because jax_enable_x64 is off "
+                      "(jax.config.update('jax_enable_x64', True) keeps float64)", PrecisionWarning, stacklevel=2)
     motion = Motion(**{k: jnp.asarray(v) for k, v in fields.items()})
     poses = None
     if all(k in data for k in _POSE_FIELDS):

@@ -159,8 +159,8 @@ def tune(
     - ``tangents``, ``quat_tangents``, ``mid_tangents``: derivative data the user fixes;
       what is given is kept as is, what is missing is estimated and tuned.
     - ``bound``: phase 1 clamps the parameters of a repaired pair to [1/bound, bound].
-    - ``lengths (*batch)``: for ragged batches, the number of poses of each motion (odd,
-      >= 3, <= n); poses past it are padding, ignored (any values, NaN included). Pairs past
+    - ``lengths (*batch)``: for ragged batches, the number of poses of each motion (odd, at
+      least 3, at most n); poses past it are padding, ignored (any values, NaN included). Pairs past
       it get ``status == PairStatus.PADDING``. Each motion is tuned as it would be alone
       (same windows, same result) with the default estimators.
     - ``chunk``: at most this many windows are solved at once (vectorised); the rest run

@@ -62,7 +62,7 @@ class SmoothMotion:
 
 
 def exact_pair(q0, q1, q2, u0, u2) -> np.ndarray:
-    """50-digit solution of Q2 = a u0 + b u2 + c Q0 + d Q1 (NOTES) -> (ρ1, σ0, σ2, λ1) =
+    """50-digit solution of Q2 = a u0 + b u2 + c Q0 + d Q1 (docs/theory.md, §2) -> (ρ1, σ0, σ2, λ1) =
     (d / (1 - c), 2a / c, 2b, -c), from the inputs as given (floats, or mpmath numbers)."""
     mpmath.mp.dps = 50
     mp = [[x if isinstance(x, mpmath.mpf) else mpmath.mpf(float(x)) for x in v] for v in (u0, u2, q0, q1, q2)]

@@ -1,6 +1,6 @@
 """The README's benchmark commands run (each at a small size, in a subprocess), print their
 tables and write what they say they write. Nothing is timed here: the figures themselves
-come from full runs on a quiet machine (README, "Speed"). bench_tune is left out (its
+come from full runs on a quiet machine (docs/guides/speed.md). bench_tune is left out (its
 --quick run takes minutes); the tuning it times is tested in test_tune."""
 
 import json

@@ -1,6 +1,6 @@
 """Fuzzing with hypothesis: adversarial poses through interpolate (under jit and eagerly),
 tune, retime and the readers. Examples per test: the ``ci`` profile (tests/conftest.py) here,
-``HYPOTHESIS_PROFILE=long`` for the long runs quoted in docs/guide.md.
+``HYPOTHESIS_PROFILE=long`` for the long runs quoted in docs/guides/bad-input.md.
 
 What every example asserts: no crash; no NaN outside a pair flagged NONFINITE_INPUT, and
 that flag only where the pair's own data are non-finite or a quaternion is zero; the status

@@ -3,7 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
-from helpers import SmoothMotion, gradient_programs, check_grads, qexp
+from helpers import SmoothMotion, check_grads, gradient_programs, qexp
 
 import jaxmotion as jm
 

@@ -282,7 +282,7 @@ def test_constant_orientation_gives_cubic_hermite_positions():
     pos_err, _ = jm.interpolation_error(motion, p, q)
     assert float(pos_err.max()) <= 3e-15  # need 2.5e-16
     assert float(jm.g1_check(motion).defect.max()) <= 5e-14  # need 7.3e-15
-    # the closed form (docs/guide.md): σ = λ = ρ1 = 1 and positions cubic in each segment: a
+    # the closed form (docs/theory.md, §5): σ = λ = ρ1 = 1 and positions cubic in each segment: a
     # constant quaternion (equal control points, so |q|^2 constant) over a quartic numerator
     # whose control points' fourth difference vanishes (need 3.9e-16; third ones: 3e-4)
     for name in ("rho1", "sigma0", "sigma2", "lam1"):
@@ -336,7 +336,7 @@ def test_inadmissible_pair_still_interpolates_and_is_flagged():
 def test_convergence_orders_as_h_goes_to_zero(exact):
     """Geometric distance of the true half-step poses to the interpolant, 6 smooth motions of
     21 poses each, h = 0.1 ... 0.0125. With the default estimates the origin path converges
-    like h^4 (NOTES; measured 4.36), rotation and a body point's path like h^3 (3.26, 3.43).
+    like h^4 (measured 4.36), rotation and a body point's path like h^3 (3.26, 3.43).
     Exact even tangents with estimated odd ones mix accuracies: 3.34, 3.23, 3.39."""
     motions = [SmoothMotion(np.random.default_rng(40 + i)) for i in range(6)]
     tt = np.arange(0.5, 20, 1.0)

@@ -17,7 +17,7 @@ from jaxmotion._status import PARAMETER_RANGE
 
 def test_the_kernel_is_built():
     """CI builds the extensions; a build without a C++ compiler falls back to the stages
-    (docs/guide.md, "Speed") and to Python for the host helpers, and must say so by setting
+    (docs/guides/speed.md) and to Python for the host helpers, and must say so by setting
     JAXMOTION_NATIVE=0 to run this suite (the tests of the helpers would skip otherwise)."""
     if os.environ.get("JAXMOTION_NATIVE") == "0":
         pytest.skip("JAXMOTION_NATIVE=0: the pure-JAX stages are tested instead")

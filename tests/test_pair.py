@@ -40,7 +40,7 @@ def test_closed_form_error_stays_within_the_paper_qr_routes(h):
     assert np.all(np.asarray(status) == PairStatus.OK)
     ref = np.array([paper_qr_pair(*row) for row in zip(q0, q1, q2, u0, u2)])
     exact = np.array([exact_pair(*row) for row in zip(q0, q1, q2, u0, u2)])
-    # The system's condition grows like h^-3 (NOTES): both routes lose digits as h shrinks
+    # The system's condition grows like h^-3 (docs/theory.md, §7): both routes lose digits as h shrinks
     # (Householder QR: up to 6e-13 at h = 0.3, 2e-10 at 0.1, 1.4e-8 at 0.03, relative, against
     # 50 digits). The closed form's error, measured in units of QR's: ρ1, (6) in both routes, at
     # most 0.93; σ0, σ2, λ1 (Gram-Schmidt and Cramer) 13-15 at h = 0.3, 0.45-0.52 at h <= 0.1.

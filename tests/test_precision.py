@@ -1,6 +1,6 @@
 """Precision: float32 and float64 accuracy against the sampling step, and the float32 warning.
 
-The documented law (jaxmotion._precision, docs/guide.md "Precision"): the median relative error of
+The documented law (jaxmotion._precision, docs/guides/precision.md): the median relative error of
 the pair parameters is about 65 eps h_q^-2.4, h_q = |Q_{j+1} - Q_j|. These tests measure it.
 """
 
@@ -167,7 +167,7 @@ def test_float64_error_follows_the_documented_law_out_of_sample(float64_cases, h
 def test_float64_from_the_data_the_kernels_estimates_are_as_accurate_as_the_stages(float64_cases, h):
     """End to end, from the data: the parameters against the 50-digit solution of the
     50-digit default inputs. The estimates' rounding enters a system of condition ~h^-3, so
-    this error exceeds the step's alone (docs/guide.md, "Precision"), alike for the compiled
+    this error exceeds the step's alone (docs/guides/precision.md), alike for the compiled
     kernel's own estimates and the inputs stage's. Measured here: kernel / stages 0.83 and
     0.83, median / predicted 0.57 and 0.69 (h = 0.07), 1.44 and 1.74 (h = 0.01); over 12
     seeds kernel / stages was 0.71-1.11."""

@@ -27,7 +27,7 @@ SCRIPT = textwrap.dedent(
 
     # under jit (one program) and eagerly (compiled stages), each against itself on one device;
     # eagerly on one device interpolate would use the compiled CPU kernel, which sharded
-    # inputs do not (README, "Sharding"), so the one-device reference runs the stages too
+    # inputs do not (docs/guides/speed.md, "Sharding over devices"), so the one-device reference runs the stages too
     import os
     build = jax.jit(jm.interpolate)
     os.environ["JAXMOTION_NATIVE"] = "0"
@@ -192,7 +192,7 @@ WORKER = textwrap.dedent(
 
 
 def test_two_processes_through_jax_distributed(tmp_path):
-    """The multi-host path of README "Sharding", as two processes on this host (2 forced CPU
+    """The multi-host path of docs/guides/speed.md ("Several processes"), as two processes on this host (2 forced CPU
     devices each, jax.distributed on a local port): each loads its own motions into global
     arrays sharded over 4 devices; interpolate (eager, with its input checks on the
     process's shards, and jitted), evaluation and retime keep the sharding and equal the

@@ -2,7 +2,9 @@
 
 import io
 import json
+import warnings
 
+import jax
 import numpy as np
 import pytest
 
@@ -44,6 +46,20 @@ def test_batched_float32_motion_keeps_shape_and_dtype(tmp_path, ext):
     t = np.linspace(0, 6, 13)
     np.testing.assert_array_equal(np.asarray(stored.motion.points(t, np.eye(3))),
                                   np.asarray(motion.points(t, np.eye(3))))
+
+
+@pytest.mark.parametrize("ext", ["npz", "json"])
+def test_float64_file_read_without_x64_says_it_is_float32(cube, tmp_path, ext):
+    poses, motion = cube
+    path = tmp_path / f"m.{ext}"
+    jm.write_motion(path, motion, poses)
+    with jax.enable_x64(False):
+        with pytest.warns(jm.PrecisionWarning, match="read as float32"):
+            stored = jm.read_motion(path)
+        assert stored.motion.quat_control.dtype == np.float32
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # with x64 on: float64, no warning
+        assert jm.read_motion(path).motion.quat_control.dtype == np.float64
 
 
 def test_schema_errors_name_file_and_key(cube, tmp_path):

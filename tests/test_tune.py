@@ -283,7 +283,7 @@ def test_objective_gradients_match_finite_differences(objective):
 def test_barrier_is_finite_with_finite_gradient_across_the_boundary():
     pos, quat, t, u = _window()
     barrier = (jm.AdmissibilityBarrier(),)
-    # u2 -> u2 + μ Q2 shifts c = -λ1 of pair 1 linearly (NOTES): λ1 crosses zero at some μ > 0
+    # u2 -> u2 + μ Q2 shifts c = -λ1 of pair 1 linearly (docs/theory.md, §3): λ1 crosses zero at some μ > 0
     direction = jnp.zeros_like(u).at[1].set(quat[2])
 
     def along(e):
