@@ -66,15 +66,18 @@ def test_gradients_within_the_fixed_axis_family_match_finite_differences():
     check_grads(f, (jnp.asarray(0.1 + 0.3 * np.arange(7) + 0.01 * np.arange(7) ** 2),), rtol=5e-8)  # measured 9.6e-9
 
 
+TUNE_RTOL = 1e-6  # measured 1.1e-7
+
+
 def test_gradient_through_tune_matches_finite_differences():
     """tune as a function of the positions: optimistix's implicit adjoint at the solver's
     optimum, plus the dependence of the energies' normalisation (their value at the start)
-    on the data. Solved tightly; central differences Richardson-extrapolated from steps h
-    and h/2, h = 8e-3: their error, the solver's noise (~4e-9 in the loss, amplified as 1/h;
-    the truncation error, 3e-4 for plain differences at h, cancels), measured 8.4e-7 (1.7e-6
-    at h = 4e-3, 3.4e-6 at 2e-3). With the normalisation held fixed (stop_gradient) the
-    gradient was off by 1.06e-4, 20x the tolerance. Closeness weighted like the energy, so
-    that the optimum depends on their ratio."""
+    on the data. Solved tightly; the whole gradient along three random directions against
+    central differences Richardson-extrapolated from steps h and h/2, h = 8e-3 (the solver's
+    noise, ~4e-9 in the loss, is amplified as 1/h; the truncation error cancels): measured
+    relative 1.1e-7. With the normalisation held fixed (stop_gradient on its norm) the error
+    is 1.2e-5, 12x the tolerance. Closeness weighted like the energy, so that the optimum
+    depends on their ratio."""
     import lineax as lx
     import optimistix as optx
 
@@ -91,20 +94,10 @@ def test_gradient_through_tune_matches_finite_differences():
         return jnp.sum(motion.position(t) ** 2) + jnp.sum(motion.quaternion(t) * weights)
 
     grad = np.asarray(jax.jit(jax.grad(loss))(jnp.asarray(pos)))
-    value = jax.jit(loss)
-    h = 8e-3
-
-    def central(step):
-        fd = np.zeros_like(pos)
-        for index in np.ndindex(pos.shape):
-            e = np.zeros_like(pos)
-            e[index] = step
-            fd[index] = (value(pos + e) - value(pos - e)) / (2 * step)
-        return fd
-
-    fd = (4 * central(h / 2) - central(h)) / 3
-    assert np.abs(fd).max() > 1.0  # 12.8
-    np.testing.assert_allclose(grad, fd, rtol=0, atol=5e-6)
+    assert np.abs(grad).max() > 1.0
+    jvp_err, vjp_err = check_grads(jax.jit(loss), (pos,), eps=8e-3, rtol=TUNE_RTOL, atol=0, count=3, forward=False,
+                                   compile=False, grads=(grad,))
+    print("relative error of the tune gradient along 3 random directions", vjp_err)
 
 
 def test_scaled_norm_has_a_finite_gradient_at_zero():
