@@ -2,7 +2,7 @@
 
     python benchmarks/admissibility.py
 
-Prints the tables quoted in the README ("Tangent estimates"). Smooth data: 200 random
+Prints the tables of docs/guides/estimates.md. Smooth data: 200 random
 motions of 21 poses (tests/helpers.py's SmoothMotion) at several sampling steps h.
 """
 

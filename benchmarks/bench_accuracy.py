@@ -46,6 +46,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from helpers import SmoothMotion  # noqa: E402
 from timer import call_timed  # noqa: E402  (beside this script)
 
+RESULTS = Path(__file__).resolve().parent / "results"  # the JSON that docs/results.md is made from
 
 def angle(q: np.ndarray, r: np.ndarray) -> np.ndarray:
     """Rotation angle between quaternions (either sign, any norm), rad."""
@@ -187,7 +188,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--quick", action="store_true",
                         help="a 201-pose excerpt at stride 5; two step sizes, one curve")
     parser.add_argument("--strides", type=int, nargs="*", default=None)
-    parser.add_argument("--out", default="bench_accuracy.json")
+    parser.add_argument("--out", default=str(RESULTS / "bench_accuracy.json"))
     args = parser.parse_args(argv)
     poses = load_example()
     times, positions, quaternions = poses.times, poses.positions, poses.quaternions

@@ -33,6 +33,7 @@ import argparse
 import dataclasses
 import json
 import platform
+from pathlib import Path
 
 import jax
 
@@ -45,6 +46,7 @@ import jaxmotion as jm  # noqa: E402
 from jaxmotion._examples import cube_poses  # noqa: E402
 from jaxmotion._roots import bernstein_to_power  # noqa: E402
 
+RESULTS = Path(__file__).resolve().parent / "results"  # the JSON that docs/results.md is made from
 
 def queries(n_points: int, n_planes: int, motion: jm.Motion):
     """Points uniformly in the unit cube of the body; planes with random normals whose
@@ -82,7 +84,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="10^4 points x 10 planes")
     parser.add_argument("--chunk", type=int, default=5, help="planes per vmapped chunk")
-    parser.add_argument("--json", default="bench_contact.json")
+    parser.add_argument("--json", default=str(RESULTS / "bench_contact.json"))
     args = parser.parse_args()
     n_points, n_planes = (10**4, 10) if args.quick else (10**5, 100)
 

@@ -25,6 +25,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from helpers import SmoothMotion  # noqa: E402
 
+RESULTS = Path(__file__).resolve().parent / "results"  # the JSON that docs/results.md is made from
 
 def write_tum(path: Path, n: int) -> None:
     motion = SmoothMotion(np.random.default_rng(0))
@@ -53,7 +54,7 @@ def run_cli(args: list[str]) -> tuple[int, float, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--lines", type=int, nargs="+", default=[10_001, 100_001, 1_000_001])
-    parser.add_argument("--json", default=None)
+    parser.add_argument("--json", default=str(RESULTS / "bench_large_file.json"))
     args = parser.parse_args()
     _, _, baseline = run_cli(["--help"])
     print(f"python -m jaxmotion --help alone: peak {baseline:.0f} MB")

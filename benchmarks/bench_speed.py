@@ -62,6 +62,7 @@ import json
 import os
 import platform
 import warnings
+from pathlib import Path
 
 import jax
 
@@ -79,6 +80,8 @@ _copy = jax.jit(lambda x: x * 1)
 # writes into the donated buffer (kept as an argument so that XLA can alias the output to it)
 _copy_warm = jax.jit(lambda x, into: x * 1, donate_argnums=1, keep_unused=True)
 
+
+RESULTS = Path(__file__).resolve().parent / "results"  # the JSON that docs/results.md is made from
 
 def copier_into_warm(buf):
     """A zero-argument callable that copies ``buf`` into one warm buffer, donated and
@@ -155,7 +158,7 @@ def stages_only(pos, quat):
 
 
 def kernel_use() -> str:
-    """Whether the construction timed here runs the compiled CPU kernel (README, "Speed")."""
+    """Whether the construction timed here runs the compiled CPU kernel (docs/guides/speed.md)."""
     if not _native.available():
         return "compiled CPU kernel not built: pure-JAX stages"
     if not _native.usable(jnp.zeros((3, 3))):  # an array on the default device
@@ -190,7 +193,7 @@ def run(sizes, dtypes, results):
         print(f"\n{np.dtype(dtype).name}")
         if dtype == np.float32:
             # the test motion's quaternion step (0.015) is below what float32 resolves
-            # (README, "Precision"): interpolate warns on every call; the timings stand
+            # (docs/guides/precision.md): interpolate warns on every call; the timings stand
             print("(float32: the data rotate 0.015 per pose, too little for float32's accuracy; its "
                   "PrecisionWarning is silenced here, the timings stand)")
             warnings.filterwarnings("ignore", category=jm.PrecisionWarning)
@@ -430,7 +433,7 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", help="these pairs N instead (the test suite's smoke run)")
     parser.add_argument("--batch-poses", type=int, nargs="+", default=list(BATCH_POSES),
                         help="motion lengths n (odd) of the batch table (default: %(default)s)")
-    parser.add_argument("--out", default="bench_speed.json")
+    parser.add_argument("--out", default=str(RESULTS / "bench_speed.json"))
     parser.add_argument("--plot", default="bench_speed.png")
     args = parser.parse_args()
     device, kernel = jax.devices()[0], kernel_use()

@@ -3,7 +3,7 @@
     python benchmarks/bench_tune.py            # everything (about 15 minutes on 2 cores)
     python benchmarks/bench_tune.py --quick    # strides 10 and 50, smaller batches
 
-Prints the tables quoted in the README ("Tuning") and writes ``bench_tune.json``.
+Prints the tables of docs/guides/tuning.md and docs/results.md and writes ``benchmarks/results/bench_tune.json``.
 All figures come from this one run: ``interpolate`` (default estimates) and ``tune``
 (default options) on the same data.
 
@@ -46,6 +46,7 @@ from jaxmotion._quaternion import multiply  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from helpers import SmoothMotion  # noqa: E402
 
+RESULTS = Path(__file__).resolve().parent / "results"  # the JSON that docs/results.md is made from
 
 def g1_defect_between_admissible(motion: jm.Motion) -> float:
     d = np.asarray(jm.g1_check(motion).defect)
@@ -69,7 +70,7 @@ def held_out(motion: jm.Motion, positions: np.ndarray, quaternions: np.ndarray) 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--json", default="bench_tune.json")
+    ap.add_argument("--json", default=str(RESULTS / "bench_tune.json"))
     args = ap.parse_args()
     results: dict = {"device": str(jax.devices()[0]), "tum": [], "held_out": [], "smooth": {}, "timing": {}}
 

@@ -26,10 +26,12 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 from timer import block, time_calls  # beside this script, which runs as one
 
+RESULTS = Path(__file__).resolve().parent / "results"  # the JSON that docs/results.md is made from
 
 def worker(pairs: int, pin: bool, calls: int) -> None:
     """Answer each line on stdin, ``build`` or ``scipy``, with the median ms of ``calls``
@@ -64,7 +66,7 @@ def main(argv=None) -> None:
     parser.add_argument("--pairs", type=int, default=10**5)
     parser.add_argument("--turns", type=int, default=20)
     parser.add_argument("--calls", type=int, default=3, help="timed calls a turn, ours and scipy's alike")
-    parser.add_argument("--json", default=None, help="write the turns and the summary here")
+    parser.add_argument("--json", default=str(RESULTS / "cores.json"), help="write the turns and the summary here")
     parser.add_argument("--worker", choices=["all", "one"], help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.worker:

@@ -9,7 +9,7 @@ of the 50-digit default estimates of the data ("e64 data": the estimates' roundi
 reports what a user sees: admissibility decisions that differ from the exact ones, the G1
 defect, interpolation errors and the distance between the float32 and float64 motions.
 The step is measured on the data as the quaternion chord per knot, h_q = |Q_{j+1} - Q_j|
-(median), the quantity whose cube the condition of the rotation step grows with (NOTES).
+(median), the quantity whose cube the condition of the rotation step grows with (docs/theory.md, §7).
 
     python benchmarks/precision.py [--motions 40] [--json precision.json]
 """
@@ -40,9 +40,11 @@ from helpers import SmoothMotion, exact_default_inputs, exact_pair  # noqa: E402
 N = 21  # poses per motion (10 pairs)
 
 
+RESULTS = Path(__file__).resolve().parent / "results"  # the JSON that docs/results.md is made from
+
 def exact_pairs(q: np.ndarray, u: np.ndarray) -> np.ndarray:
     """(pairs, 4) rho1, sigma0, sigma2, lam1 in 50 digits from unit, aligned q (n, 4) and
-    tangents u (n, 4) (NOTES' 4x4 form: Q2 = a u0 + b u2 + c Q0 + d Q1)."""
+    tangents u (n, 4) (the 4x4 form of docs/theory.md, §2: Q2 = a u0 + b u2 + c Q0 + d Q1)."""
     mpmath.mp.dps = 50
     out = []
     for k in range(0, q.shape[0] - 2, 2):
@@ -120,7 +122,7 @@ def study(h: float, motions: int, seed: int = 0) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--motions", type=int, default=40)
-    parser.add_argument("--json", default=None)
+    parser.add_argument("--json", default=str(RESULTS / "precision.json"))
     args = parser.parse_args()
     print(f"jax {jax.__version__} on {jax.devices()[0].device_kind}; {args.motions} motions x {N} poses per h")
     cols = ("h", "h_q", "admissible_exact", "param_err_f64_median", "param_err_f64_p95", "predicted_f64",
