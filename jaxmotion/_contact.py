@@ -31,13 +31,20 @@ from ._validate import as_float_array, check_motion, is_concrete
 
 
 class Crossings(NamedTuple):
-    """All contacts of each point with the plane, per segment: ``t (..., P, 2m, k)`` knot
-    parameters (ascending within a segment, NaN-padded; k = 4 for moving points, 8 for a
-    moving plane) and ``direction`` (same shape, int8): +1 where the signed distance goes
-    from negative to positive (leaving the side the normal points away from), -1 entering,
-    0 tangential contact (or NaN padding). ``valid (..., P, 2m)`` is False where the
-    segment is not finite (a ``NONFINITE_INPUT`` pair): its crossings are unknown, not
-    absent."""
+    """All contacts of each point with the plane, per segment, as :func:`crossings` and
+    :func:`crossings_moving_plane` return them (``*batch`` the motion's batch shape, P
+    points, 2m segments):
+
+    - ``t (*batch, P, 2m, k)``: knot parameters in [0, 2m] (segment j reports its roots in
+      (j, j+1], segment 0 in [0, 1], so a contact at a knot appears once), ascending
+      within a segment, NaN-padded; k = 4 for moving points, 8 for a moving plane; in the
+      motion's dtype.
+    - ``direction`` (same shape, int8): +1 where the signed distance goes from negative to
+      positive (leaving the side the normal points away from), -1 entering, 0 tangential
+      contact (or NaN padding).
+    - ``valid (*batch, P, 2m)`` bool: False where the segment is not finite (a
+      ``NONFINITE_INPUT`` pair): its crossings are unknown, not absent.
+    """
 
     t: Float[Array, "*batch P segments k"]
     direction: Int[Array, "*batch P segments k"]
@@ -128,20 +135,40 @@ def _query(coefficients, answer, motion: Motion, points: Array, normal: Array, o
 
 def crossings(motion: Motion, points: Float[ArrayLike, "P 3"], normal: Float[ArrayLike, "3"],
               offset: Float[ArrayLike, ""]) -> Crossings:
-    """Every parameter at which a body point ``points (P, 3)`` moving with ``motion`` meets
-    the fixed plane ``normal · x = offset`` (normal need not be unit), per segment, with
-    its direction; see :class:`Crossings`. Roots are exact to ~1e-15 in the parameter."""
+    """Every knot parameter at which a body point ``points (P, 3)`` (body coordinates)
+    moving with ``motion`` meets the fixed plane ``normal · x = offset`` (world
+    coordinates; ``normal (3,)`` need not be unit, ``offset`` a scalar in the positions'
+    unit), per segment, with its direction; see :class:`Crossings` (shapes
+    ``(*batch, P, 2m, 4)``). The inputs are converted to the motion's dtype. Roots are
+    accurate to ~1e-15 in the parameter in float64.
+
+    Raises:
+        TypeError: if ``motion`` is not a :class:`Motion`, or ``points``, ``normal`` or
+            ``offset`` is not an array of numbers.
+        ValueError: if ``points`` is not ``(P, 3)``, ``normal`` not ``(3,)`` or ``offset``
+            not a scalar (batch over planes or point sets with ``jax.vmap``); with concrete
+            values, if one of them is NaN or inf, or ``normal`` is zero.
+    """
     return _query(_point_plane_coefficients, _crossings, *_checked(motion, points, normal, offset))
 
 
 def first_contact(motion: Motion, points: Float[ArrayLike, "P 3"], normal: Float[ArrayLike, "3"],
                   offset: Float[ArrayLike, ""]) -> Float[Array, "*batch P"]:
-    """First parameter t in [0, 2m] at which each body point reaches the fixed plane
-    ``normal · x = offset``; +inf where it never does, NaN where the motion has a
-    non-finite (``NONFINITE_INPUT``) segment before any contact. Shape ``(*batch, P)``.
-    Differentiable in every input (the implicit-function rule at the root,
-    :func:`._roots.roots_unit_interval`); the derivative is 0 where there is no contact or
-    the contact is tangential."""
+    """First knot parameter t in [0, 2m] at which each body point ``points (P, 3)`` (body
+    coordinates) reaches the fixed plane ``normal · x = offset`` (world coordinates;
+    ``normal (3,)``, ``offset`` a scalar); +inf where it never does, NaN where the motion
+    has a non-finite (``NONFINITE_INPUT``) segment before any contact. Shape
+    ``(*batch, P)``, in the motion's dtype. Differentiable in every input (the
+    implicit-function rule at the root); the derivative is 0 where there is no contact or
+    the contact is tangential.
+
+    Raises:
+        TypeError: if ``motion`` is not a :class:`Motion`, or ``points``, ``normal`` or
+            ``offset`` is not an array of numbers.
+        ValueError: if ``points`` is not ``(P, 3)``, ``normal`` not ``(3,)`` or ``offset``
+            not a scalar (batch over planes or point sets with ``jax.vmap``); with concrete
+            values, if one of them is NaN or inf, or ``normal`` is zero.
+    """
     return _query(_point_plane_coefficients, _first, *_checked(motion, points, normal, offset))
 
 
@@ -173,16 +200,36 @@ def _plane_point_coefficients(motion: Motion, points: Array, normal: Array, offs
 
 def crossings_moving_plane(motion: Motion, normal: Float[ArrayLike, "3"], offset: Float[ArrayLike, ""],
                            points: Float[ArrayLike, "P 3"]) -> Crossings:
-    """Every parameter at which the plane ``normal · x̂ = offset``, fixed in the moving body
-    (body coordinates x̂), passes through the fixed points ``points (P, 3)`` (world
-    coordinates), per segment: roots of a degree-8 polynomial (module docstring). Direction
-    is the sign change of the point's signed distance to the moving plane."""
+    """Every knot parameter at which the plane ``normal · x̂ = offset``, fixed in the moving
+    body (body coordinates x̂; ``normal (3,)`` need not be unit, ``offset`` a scalar),
+    passes through the fixed points ``points (P, 3)`` (world coordinates), per segment:
+    the roots of a degree-8 polynomial per segment (docs/theory.md, §9); see
+    :class:`Crossings` (shapes ``(*batch, P, 2m, 8)``). Direction is the sign change of
+    the point's signed distance to the moving plane.
+
+    Raises:
+        TypeError: if ``motion`` is not a :class:`Motion`, or ``points``, ``normal`` or
+            ``offset`` is not an array of numbers.
+        ValueError: if ``points`` is not ``(P, 3)``, ``normal`` not ``(3,)`` or ``offset``
+            not a scalar (batch over planes or point sets with ``jax.vmap``); with concrete
+            values, if one of them is NaN or inf, or ``normal`` is zero.
+    """
     return _query(_plane_point_coefficients, _crossings, *_checked(motion, points, normal, offset))
 
 
 def first_contact_moving_plane(motion: Motion, normal: Float[ArrayLike, "3"], offset: Float[ArrayLike, ""],
                                points: Float[ArrayLike, "P 3"]) -> Float[Array, "*batch P"]:
-    """First parameter t in [0, 2m] at which the body-fixed plane ``normal · x̂ = offset``
-    reaches each fixed point; +inf where it never does, NaN where the motion has a
-    non-finite segment before any contact. Shape ``(*batch, P)``."""
+    """First knot parameter t in [0, 2m] at which the body-fixed plane ``normal · x̂ = offset``
+    (body coordinates; ``normal (3,)``, ``offset`` a scalar) reaches each fixed point of
+    ``points (P, 3)`` (world coordinates); +inf where it never does, NaN where the motion
+    has a non-finite segment before any contact. Shape ``(*batch, P)``, in the motion's
+    dtype.
+
+    Raises:
+        TypeError: if ``motion`` is not a :class:`Motion`, or ``points``, ``normal`` or
+            ``offset`` is not an array of numbers.
+        ValueError: if ``points`` is not ``(P, 3)``, ``normal`` not ``(3,)`` or ``offset``
+            not a scalar (batch over planes or point sets with ``jax.vmap``); with concrete
+            values, if one of them is NaN or inf, or ``normal`` is zero.
+    """
     return _query(_plane_point_coefficients, _first, *_checked(motion, points, normal, offset))

@@ -12,12 +12,14 @@ from ._small import scaled_norm
 
 
 class G1Check(eqx.Module):
-    """Per interior knot j = 1..2m-1 (shape ``(*batch, 2m-1)``):
+    """What :func:`g1_check` returns, per interior knot j = 1..2m-1 (shape
+    ``(*batch, 2m-1)``, in the motion's dtype):
 
     - ``factor``: λ_j, the least-squares ratio X'(j+) ≈ λ_j X'(j-) of the one-sided
-      derivatives of the 12-D image X = (v, vec R);
+      derivatives of the 12-D image X = (v, vec R) (0 where X'(j-) vanishes);
     - ``defect``: |X'(j+) - λ_j X'(j-)| / |X'(j+)|, zero for a G1 motion (0 where both
-      derivatives vanish).
+      derivatives vanish). The image mixes position units with the dimensionless rotation,
+      so the defect depends on the length unit; values at rounding level mean G1.
     """
 
     factor: Float[Array, "*batch knots"]
@@ -25,7 +27,9 @@ class G1Check(eqx.Module):
 
 
 def g1_check(motion: Motion) -> G1Check:
-    """G1 factor and relative defect at every interior knot of ``motion`` (see :class:`G1Check`)."""
+    """G1 factor and relative defect at every interior knot of ``motion`` (see :class:`G1Check`):
+    arrays ``(*batch, 2m-1)`` for a motion of batch shape ``*batch``, in its dtype.
+    Traceable under jit and vmap."""
     return _g1_check(motion.quat_control, motion.numerator_control)
 
 
@@ -50,8 +54,17 @@ def interpolation_error(
 ) -> tuple[Float[Array, "*batch n"], Float[Array, "*batch n"]]:
     """Errors at the knots: ``(|v(j) - C_j|, rotation angle between R(j) and R(Q_j))``.
 
-    Quaternions may have any norm and sign (compared up to sign). Norms are scaled before
-    squaring (no overflow for positions near 1e200).
+    ``positions (*batch, n, 3)`` and ``quaternions (*batch, n, 4)`` (scalar first) are the
+    poses the motion should pass through, n = 2m+1, pose j compared at the knot t = j;
+    their batch axes broadcast against the motion's. Returns two arrays ``(*batch, n)`` in
+    the motion's dtype: the position error in the positions' unit and the angle in radians.
+    Quaternions may have any non-zero norm and sign (compared up to sign). Norms are scaled
+    before squaring (no overflow for positions near 1e200).
+
+    Raises:
+        TypeError: if ``positions`` or ``quaternions`` is not numeric, or their shapes do
+            not broadcast against the motion's ``(*batch, 2m+1, 3)`` and
+            ``(*batch, 2m+1, 4)`` (JAX's message, which does not name the argument).
     """
     return _interpolation_error(motion.quat_control, motion.numerator_control, jnp.asarray(positions),
                                 jnp.asarray(quaternions))

@@ -89,7 +89,15 @@ def _first_finite(*candidates: Array) -> Array:
 
 
 class PositionEstimator(eqx.Module):
-    """Estimates t_j = dC/dt at every position j."""
+    """Estimates t_j = dC/dt at every position j, per unit of the knot parameter (pose j at
+    t = j): the base class of the ``position_estimator`` of :func:`jaxmotion.interpolate`
+    and :func:`jaxmotion.tune`.
+
+    A subclass is an equinox module (immutable; fields are its options) whose
+    ``__call__(positions)`` maps a JAX array ``positions (*batch, n, 3)`` (n >= 3, float32
+    or float64) to the tangents ``(*batch, n, 3)`` in the same dtype, traceable under jit,
+    vmap and grad (it is called inside the construction's compiled program).
+    """
 
     @abc.abstractmethod
     def __call__(self, positions: Float[Array, "*batch n 3"]) -> Float[Array, "*batch n 3"]:
@@ -97,7 +105,15 @@ class PositionEstimator(eqx.Module):
 
 
 class QuaternionEstimator(eqx.Module):
-    """Estimates u_j = dQ/dt at every unit, sign-aligned quaternion Q_j."""
+    """Estimates u_j = dQ/dt at every unit, sign-aligned quaternion Q_j, per unit of the knot
+    parameter: the base class of the ``quaternion_estimator`` of :func:`jaxmotion.interpolate`
+    and :func:`jaxmotion.tune`.
+
+    A subclass is an equinox module whose ``__call__(quaternions)`` maps a JAX array
+    ``quaternions (*batch, n, 4)`` (n >= 3; unit, scalar first (w, x, y, z), Q_{j-1}·Q_j > 0
+    as the construction passes them) to the tangents ``(*batch, n, 4)`` in the same dtype,
+    traceable under jit, vmap and grad.
+    """
 
     @abc.abstractmethod
     def __call__(self, quaternions: Float[Array, "*batch n 4"]) -> Float[Array, "*batch n 4"]:
@@ -105,7 +121,10 @@ class QuaternionEstimator(eqx.Module):
 
 
 class BesselPositions(PositionEstimator):
-    """Bessel (local parabola) tangents of the positions, O(h^2)."""
+    """Bessel (local parabola) tangents of the positions, O(h^2): t_j = (C_{j+1} - C_{j-1}) / 2
+    inside, the same central rule on a ghost sample (the cubic through the four end
+    samples) at the ends, a one-sided three-point rule next to a NaN/inf sample.
+    ``positions (*batch, n, 3)`` (a JAX or NumPy array, n >= 3) to ``(*batch, n, 3)``."""
 
     def __call__(self, positions: Float[Array, "*batch n 3"]) -> Float[Array, "*batch n 3"]:
         return _bessel(positions)
@@ -113,7 +132,9 @@ class BesselPositions(PositionEstimator):
 
 class ProjectedBessel(QuaternionEstimator):
     """Bessel tangents of the quaternions in R^4, projected onto the tangent space of S^3
-    (docs/theory.md, §7): u_j = m_j - (m_j · Q_j) Q_j."""
+    (docs/theory.md, §7): u_j = m_j - (m_j · Q_j) Q_j, m_j the Bessel tangents of the
+    components (as :class:`BesselPositions`). ``quaternions (*batch, n, 4)`` (unit,
+    sign-aligned, scalar first; n >= 3) to ``(*batch, n, 4)``."""
 
     def __call__(self, quaternions: Float[Array, "*batch n 4"]) -> Float[Array, "*batch n 4"]:
         m = _bessel(quaternions)
@@ -127,7 +148,8 @@ class LogBessel(QuaternionEstimator):
 
     Where a chord is NaN/inf (a missing pose), ω_j is extrapolated from the two chords on
     the other side, ω_j = (3 ω_{j±1/2} - ω_{j±3/2}) / 2 (also O(h^2)), so a missing pose
-    spoils only the pairs that contain it.
+    spoils only the pairs that contain it. ``quaternions (*batch, n, 4)`` (unit,
+    sign-aligned, scalar first; n >= 3) to ``(*batch, n, 4)``.
     """
 
     def __call__(self, quaternions: Float[Array, "*batch n 4"]) -> Float[Array, "*batch n 4"]:

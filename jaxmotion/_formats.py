@@ -30,8 +30,11 @@ Progress = Callable[[float], None]
 
 
 class Poses(NamedTuple):
-    """Timestamped poses: ``times (n,)`` seconds, ``positions (n, 3)``, ``quaternions (n, 4)``
-    scalar first (w, x, y, z)."""
+    """Timestamped poses, as the readers return them and :func:`write_csv` writes them:
+    ``times (n,)`` in seconds, ``positions (n, 3)`` in the file's unit, ``quaternions (n, 4)``
+    scalar first (w, x, y, z), all float64 NumPy arrays from the readers. A
+    ``NamedTuple``: ``times, positions, quaternions = poses``.
+    """
 
     times: np.ndarray
     positions: np.ndarray
@@ -97,9 +100,20 @@ def _poses(path, rows: array, ncols: int, linenos: array, time_col: int | None, 
 def read_tum(path: str | os.PathLike, *, progress: Progress | None = None) -> Poses:
     """Read a TUM trajectory file: lines ``timestamp tx ty tz qx qy qz qw`` (scalar last).
 
-    Lines starting with ``#`` and blank lines are skipped. Quaternions are returned scalar
-    first. Raises ``ValueError`` naming the file and line for a malformed line, a non-finite
-    number, a zero quaternion or one whose norm is off by more than 1e-2.
+    Lines starting with ``#`` and blank lines are skipped; columns are separated by blanks
+    or commas. Timestamps are returned as given (seconds in TUM files), quaternions scalar
+    first.
+
+    ``progress``, if given, is called with the fraction (0 to 1) of the file read, every
+    65536 lines and at the end. Returns :class:`Poses` of float64 NumPy arrays (n = 0 for a
+    file without data lines).
+
+    Raises:
+        OSError: if the file cannot be opened (``FileNotFoundError``, ``IsADirectoryError``,
+            ``PermissionError``).
+        ValueError: naming the file and line, for a line without 8 columns, a field that is
+            not a number, a NaN or inf, a zero quaternion or one whose norm is off 1 by more
+            than 1e-2.
     """
     rows, linenos = array("d"), array("q")
     for lineno, text in _data_lines(path, progress):
@@ -116,7 +130,19 @@ def read_euroc(path: str | os.PathLike, *, progress: Progress | None = None) -> 
 
     Timestamps in nanoseconds (returned in seconds: an integer count correctly rounded,
     ``ns / 10**9`` in exact arithmetic), quaternions scalar first as in the file; extra
-    columns (velocities, biases) are ignored; ``#`` lines (the header) are skipped.
+    columns (velocities, biases) are ignored; ``#`` lines (the header) and blank lines are
+    skipped.
+
+    ``progress``, if given, is called with the fraction (0 to 1) of the file read, every
+    65536 lines and at the end. Returns :class:`Poses` of float64 NumPy arrays (n = 0 for a
+    file without data lines).
+
+    Raises:
+        OSError: if the file cannot be opened (``FileNotFoundError``, ``IsADirectoryError``,
+            ``PermissionError``).
+        ValueError: naming the file and line, for a line with fewer than 8 comma-separated
+            columns, a field that is not a number, a NaN or inf, a zero quaternion or one
+            whose norm is off 1 by more than 1e-2.
     """
     rows, linenos = array("d"), array("q")
     for lineno, text in _data_lines(path, progress):
@@ -142,7 +168,22 @@ def read_csv(path: str | os.PathLike, *, progress: Progress | None = None) -> Po
     ``time`` or ``timestamp`` (seconds; else times are 0, 1, 2, ...). Names are matched
     without case and surrounding quotes; numbers may be quoted, and a quoted field may hold
     commas (``"base,link"``) and doubled quotes. Other columns are ignored, whatever they
-    hold (frame names, flags)."""
+    hold (frame names, flags). Lines starting with ``#`` and blank lines after the header
+    are skipped.
+
+    ``progress``, if given, is called with the fraction (0 to 1) of the file read, every
+    65536 lines and at the end. Returns :class:`Poses` of float64 NumPy arrays (n = 0 for a
+    file without data lines).
+
+    Raises:
+        OSError: if the file cannot be opened (``FileNotFoundError``, ``IsADirectoryError``,
+            ``PermissionError``).
+        ValueError: naming the file and line, for a first line that is not a header (empty
+            file, or a comment or blank line first), a header without the columns x, y, z,
+            qw, qx, qy, qz, a line with another number of fields than the header, a used
+            field that is not a number, a NaN or inf, a zero quaternion or one whose norm is
+            off 1 by more than 1e-2.
+    """
     lines = _data_lines(path, progress)
     first = next(lines, None)
     if first is None or first[0] != 1:
@@ -191,7 +232,18 @@ CSV_HEADER = "t,x,y,z,qw,qx,qy,qz"
 def write_csv(path: str | os.PathLike, poses: Poses) -> None:
     """Write poses as CSV with header ``t,x,y,z,qw,qx,qy,qz`` (scalar first), each number in the
     shortest form that reads back exactly, atomically (the file appears complete or not at
-    all). :func:`read_csv` reads it back exactly."""
+    all). :func:`read_csv` reads it back exactly.
+
+    ``poses`` is a :class:`Poses` (or any object with ``times (n,)``, ``positions (n, 3)``
+    and ``quaternions (n, 4)``; one motion's poses, no batch axes), written as float64.
+    Non-finite values are written as ``nan``/``inf``, which :func:`read_csv` rejects.
+
+    Raises:
+        OSError: if the file cannot be created in its directory (missing directory, no
+            permission).
+        ValueError: if ``times``, ``positions`` and ``quaternions`` do not have the same
+            number of rows, or have batch axes (NumPy's message).
+    """
     times = np.asarray(poses.times, dtype=np.float64).reshape(-1, 1)
     data = np.hstack([times, np.asarray(poses.positions, np.float64), np.asarray(poses.quaternions, np.float64)])
     with atomic_write(path, "w") as fh:

@@ -33,7 +33,10 @@ def interpolate(
 ) -> Motion:
     """G1 rational spline motion of degree four through 2m+1 poses (Jüttler, Krajnc, Žagar).
 
-    **Arguments** (leading axes ``*batch`` broadcast; n = 2m+1 odd, n >= 3):
+    **Arguments** (leading axes ``*batch`` broadcast; n = 2m+1 odd, n >= 3). Arrays are
+    float32 or float64 (integers are converted to JAX's default float); the motion is
+    computed in their common dtype. Positions are in any length unit, which the motion's
+    positions and velocities keep; the knot parameter t runs over [0, 2m], pose j at t = j.
 
     - ``positions (*batch, n, 3)``: the origins C_j.
     - ``quaternions (*batch, n, 4)``: orientations Q_j, scalar first (w, x, y, z), either
@@ -52,8 +55,9 @@ def interpolate(
       defaults are Bessel (local parabola) tangents for positions and Bessel tangents of
       the quaternions in R^4 projected onto S^3 (:class:`ProjectedBessel`), both O(h^2) and
       on the same parameter values, so the ratio |t| : |u| is consistent. ProjectedBessel
-      was picked over the log-map :class:`LogBessel` by measured admissibility: equal on
-      the TUM data, better at the end pairs of smooth data (docs/guides/estimates.md).
+      is the default rather than the log-map :class:`LogBessel` because it leaves at least
+      as many pairs admissible, more at the end pairs of smooth data
+      (docs/guides/estimates.md).
       Missing odd-pose tangents are t_j = κ T_j, κ the ratio of the solved quaternion
       speed to the estimated one at pose j (docs/theory.md, §4), so v and q share the parametrisation.
     - ``throw``: with concrete inputs, raise ``ValueError`` naming the argument and index
@@ -64,7 +68,8 @@ def interpolate(
       every quaternion is normalised, and the other pairs are computed as without them
       (docs/guides/bad-input.md).
 
-    **Returns:** a :class:`Motion` with batch shape ``*batch``. Pairs are solved
+    **Returns:** a :class:`Motion` with batch shape ``*batch``, in the inputs' float dtype
+    (``status`` int8, ``admissible`` bool). Pairs are solved
     independently; an inadmissible pair still carries a finite motion through its poses,
     flagged in ``admissible`` and ``status``. Called eagerly on one CPU device the
     construction runs as a compiled inputs stage and a compiled C++ kernel for the pairs and
@@ -76,6 +81,29 @@ def interpolate(
     the segment's two positions (the paper uses the world origin, which makes its scheme
     depend on where the origin is), then written as a quartic: w_j = r_j C̄_j + ŵ_j. This
     makes the motion equivariant under rigid changes of the fixed frame.
+
+    Raises:
+        TypeError: if an array argument is not an array of real numbers: not numeric,
+            complex or bool, or a float with fewer than 32 bits (float16, bfloat16).
+        ValueError: if ``positions`` is not ``(*batch, n, 3)`` with n odd and >= 3, if
+            ``quaternions`` is not ``(*batch, n, 4)`` with the same n, if ``tangents``,
+            ``quat_tangents`` or ``mid_tangents`` does not end in ``(m+1, 3)``,
+            ``(m+1, 4)`` or ``(m, 3)``, if the batch axes of the arrays do not broadcast,
+            or if ``numerator_offsets`` does not end in ``(2m, 3)`` (or, JAX's message, its
+            batch axes do not broadcast to the motion's).
+        ValueError: with ``throw=True`` and concrete inputs (not inside ``jit``, ``vmap``
+            or ``grad``), naming the argument and the index: a NaN or inf in
+            ``positions``, ``quaternions`` or the tangent data; a zero quaternion (norm
+            below 1e-6); a quaternion norm off 1 by more than ``quat_norm_tolerance``; a
+            pose equal to the one before it (:func:`repeated_poses`); or, for a
+            ``jax.distributed`` array, quaternions split across processes along their
+            last axis.
+
+    Warns:
+        PrecisionWarning: for float32 inputs, where a pair rotates too little per pose for
+            float32 (quaternion step below about 0.13), or where positions lie so far from
+            the origin, for their steps, that float32 rounding changes a step by more than
+            1e-3 (:func:`precision_estimate`, docs/guides/precision.md).
     """
     pos, quat, t_even, u_even, t_mid = prepare_inputs(
         positions, quaternions, tangents, quat_tangents, mid_tangents, throw=throw,

@@ -82,9 +82,18 @@ class Motion(eqx.Module):
     in [1e-3, 1e3], ``PARAMETER_RANGE``: status <= 3) and ``status`` (int8 codes of
     :class:`jaxmotion.PairStatus`).
 
-    Leading axes of every field are the batch shape. Evaluation methods take parameters
-    ``t`` of any shape (values in [0, 2m]; outside, the end segments are extrapolated) and
-    return ``(*batch, *t.shape, ...)``. Everything is traceable under jit, vmap and grad.
+    Fields (leading axes ``*batch``, the batch shape; floats in the motion's dtype, float32
+    or float64):
+
+    - ``quat_control (*batch, 2m, 3, 4)``, ``numerator_control (*batch, 2m, 5, 3)``;
+    - ``rho1``, ``sigma0``, ``sigma2``, ``lam1 (*batch, m)``;
+    - ``admissible (*batch, m)`` bool, ``status (*batch, m)`` int8.
+
+    Evaluation methods take knot parameters ``t`` of any shape (any real dtype, converted
+    to the motion's; values in [0, 2m], pose j at t = j; outside, the end segments are
+    extrapolated) and return ``(*batch, *t.shape, ...)`` in the motion's dtype.
+    Derivatives are per unit of t (:func:`jaxmotion.retime` gives a motion in seconds).
+    Everything is traceable under jit, vmap and grad.
     ``tuning`` is None, or the :class:`jaxmotion.TuningReport` of :func:`jaxmotion.tune`.
     """
 
@@ -111,6 +120,7 @@ class Motion(eqx.Module):
 
     @property
     def batch_shape(self) -> tuple[int, ...]:
+        """``*batch``, the leading axes of every field (``()`` for one motion)."""
         return self.quat_control.shape[:-3]
 
     # --- evaluation ----------------------------------------------------------------------
@@ -124,42 +134,49 @@ class Motion(eqx.Module):
     # caller's program (_native.evaluate_traced), with the derivatives of the jitted programs.
     @pytree_method
     def quaternion(self, t: ArrayLike) -> Float[Array, "*batch *t 4"]:
-        """Unit quaternion (scalar first) at parameter(s) t."""
+        """Unit quaternion q(t) / |q(t)|, scalar first (w, x, y, z): ``(*batch, *t.shape, 4)``."""
         return _frame_quantity(self.quat_control, self.numerator_control, _as_array(t), "quaternion")
 
     @pytree_method
     def rotation(self, t: ArrayLike) -> Float[Array, "*batch *t 3 3"]:
-        """Rotation matrix R(t)."""
+        """Rotation matrix R(t) (world from body): ``(*batch, *t.shape, 3, 3)``."""
         return _rotation_at(self.quat_control, _as_array(t))
 
     @pytree_method
     def position(self, t: ArrayLike) -> Float[Array, "*batch *t 3"]:
-        """Position v(t) of the origin of the moving frame."""
+        """Position v(t) of the origin of the moving frame: ``(*batch, *t.shape, 3)``."""
         return _frame_quantity(self.quat_control, self.numerator_control, _as_array(t), "position")
 
     @pytree_method
     def pose(self, t: ArrayLike) -> tuple[Float[Array, "*batch *t 3"], Float[Array, "*batch *t 4"]]:
-        """``(position(t), quaternion(t))`` in one pass (the segment looked up once)."""
+        """``(position(t), quaternion(t))`` in one pass (the segment looked up once):
+        ``(*batch, *t.shape, 3)`` and ``(*batch, *t.shape, 4)``."""
         return _frame_quantity(self.quat_control, self.numerator_control, _as_array(t), "pose")
 
     @pytree_method
     def velocity(self, t: ArrayLike) -> Float[Array, "*batch *t 3"]:
-        """Linear velocity v'(t) of the origin, per unit of the knot parameter."""
+        """Linear velocity v'(t) of the origin, per unit of the knot parameter:
+        ``(*batch, *t.shape, 3)``."""
         return _velocity_at(self.quat_control, self.numerator_control, _as_array(t))
 
     @pytree_method
     def angular_velocity(self, t: ArrayLike) -> Float[Array, "*batch *t 3"]:
-        """Angular velocity ω = 2 vec(q' q̄) / |q|^2 in the fixed (world) frame, per unit t."""
+        """Angular velocity ω = 2 vec(q' q̄) / |q|^2 in the fixed (world) frame, in radians per
+        unit of the knot parameter: ``(*batch, *t.shape, 3)``."""
         return _angular_velocity_at(self.quat_control, self.numerator_control, _as_array(t))
 
     @pytree_method
     def points(self, t: ArrayLike, body_points: ArrayLike) -> Float[Array, "*batch *t *p 3"]:
-        """Trajectories p(t) = v(t) + R(t) p̂ of body points p̂ ``(*p, 3)``.
+        """Trajectories p(t) = v(t) + R(t) p̂ of body points p̂ ``body_points (*p, 3)`` (body
+        coordinates, converted to the motion's dtype): ``(*batch, *t.shape, *p, 3)`` in world
+        coordinates.
 
         For several points, one matrix product per call: the 12 numbers (R, v) of each
         sample times a (12, 3P) matrix that holds the points, which writes the output once
-        in its final layout (a batched 3 x 3 product followed by the translation was 2-3x
-        slower; benchmarks/bench_speed.py measures it against a memory copy).
+        in its final layout.
+
+        Raises:
+            ValueError: if ``body_points`` does not have a last axis of length 3.
         """
         t, body_points = _as_array(t), _as_array(body_points)
         if jnp.ndim(body_points) < 1 or jnp.shape(body_points)[-1] != 3:
@@ -175,7 +192,8 @@ class Motion(eqx.Module):
     # --- exact rational forms -------------------------------------------------------------
     @pytree_method
     def weight_control(self) -> Float[Array, "*batch segments 5"]:
-        """Quartic Bernstein coefficients of r_j = |q_j|^2, the common denominator."""
+        """Quartic Bernstein coefficients of r_j = |q_j|^2, the common denominator of
+        segment j: ``(*batch, 2m, 5)``."""
         return _weight_control_at(self.quat_control)
 
     @pytree_method
@@ -185,6 +203,7 @@ class Motion(eqx.Module):
         Segment j of the trajectory of p̂ is Σ_k N_k B_k(s) / Σ_k r_k B_k(s) with
         N_k = W_k + Σ_{i+l=k} c_il vec(P_i p̂ P̄_l), r_k the coefficients of |q_j|^2; the
         returned last axis is (N_k, r_k). Body points ``(*p, 3)``; p̂ = 0 gives the origin.
+        Shape ``(*batch, *p, 2m, 5, 4)``, in the motion's dtype.
         """
         return _point_bezier_at(self.quat_control, self.numerator_control, _as_array(body_points))
 
@@ -192,7 +211,8 @@ class Motion(eqx.Module):
     @pytree_method
     def knot_derivatives(self) -> tuple[Array, Array]:
         """Derivatives of the 12-D image X = (v, vec R) at the interior knots 1..2m-1,
-        from the left and from the right: two arrays ``(*batch, 2m-1, 12)``."""
+        from the left and from the right, per unit of the knot parameter: two arrays
+        ``(*batch, 2m-1, 12)`` (v' in the first 3 entries, vec R' in row-major order after)."""
         return _knot_derivatives_at(self.quat_control, self.numerator_control)
 
 

@@ -32,11 +32,20 @@ from ._quaternion import rotation_matrix
 
 class TuningState(eqx.Module):
     """What an objective sees: the motion built from the current tangent data, that data,
-    and the reference (initial) estimates, for one motion or window of m pairs.
+    and the reference (initial) estimates, for one motion or window of m pairs, n = 2m+1
+    poses. Unbatched (:func:`jaxmotion.tune` vmaps over windows and motions); every float
+    in the motion's dtype; derivatives per unit of the knot parameter.
 
-    ``tangents (n, 3)``: t_j at every pose; ``quat_tangents (m+1, 4)``: u_j at the even
-    poses; ``*_reference``: the initial estimates; ``*_scale``: typical magnitudes (scalars);
-    ``pair_mask (m,)``: pairs that count (False for padding).
+    - ``motion``: the unbatched :class:`Motion` of the window;
+    - ``quaternions (n, 4)``: its poses' quaternions, unit, sign-aligned, scalar first;
+    - ``tangents (n, 3)``: t_j at every pose; ``quat_tangents (m+1, 4)``: u_j at the even
+      poses (in the aligned quaternions' convention);
+    - ``tangents_reference (n, 3)``, ``quat_tangents_reference (m+1, 4)``: the initial
+      estimates (or the data the caller fixed);
+    - ``tangent_scale``, ``quat_tangent_scale`` (scalars): typical magnitudes of the
+      estimates (median norms), for dimensionless residuals;
+    - ``pair_mask (m,)`` bool: pairs that count (False for padding past a window's or a
+      ragged motion's end).
     """
 
     motion: Motion
@@ -51,22 +60,28 @@ class TuningState(eqx.Module):
 
     @property
     def segment_mask(self) -> Bool[Array, " 2m"]:
+        """``(2m,)`` bool: segments of counted pairs."""
         return jnp.repeat(self.pair_mask, 2)
 
     @property
     def pose_mask(self) -> Bool[Array, " n"]:
-        """Poses of counted pairs."""
+        """``(n,)`` bool: poses of counted pairs."""
         seg = self.segment_mask
         return jnp.concatenate([seg[:1], seg]) | jnp.concatenate([seg, seg[-1:]])
 
     @property
     def even_mask(self) -> Bool[Array, " m+1"]:
+        """``(m+1,)`` bool: even poses (those of ``quat_tangents``) of counted pairs."""
         return self.pose_mask[::2]
 
 
 class Objective(eqx.Module):
     """Base class: ``objective(state) -> residuals (k,)``; value = weight * |residuals|^2.
 
+    A subclass is an equinox module with a float field ``weight`` and a class variable
+    ``normalised``, and implements :meth:`residuals`: a 1-D array ``(k,)`` in the state's
+    dtype, k fixed by the window's shape, zero for the pairs masked out by
+    ``state.pair_mask``, traceable (it is differentiated inside :func:`jaxmotion.tune`).
     ``normalised = True`` (smoothness energies) makes :func:`jaxmotion.tune` divide the
     objective by its value at the start of tuning, so that weights are relative.
     """
@@ -76,12 +91,13 @@ class Objective(eqx.Module):
 
     @abc.abstractmethod
     def residuals(self, state: TuningState) -> Float[Array, " k"]:
-        """Unweighted residuals."""
+        """Unweighted residuals ``(k,)`` of ``state`` (a :class:`TuningState`)."""
 
     def __call__(self, state: TuningState) -> Float[Array, " k"]:
         return jnp.sqrt(self.weight) * self.residuals(state)
 
     def value(self, state: TuningState) -> Float[Array, ""]:
+        """The objective's value, ``weight * sum(residuals**2)``: a scalar in the state's dtype."""
         r = self(state)
         return jnp.sum(r * r)
 
@@ -121,7 +137,12 @@ def _integral_residuals(values: Array, weights: Array, state: TuningState) -> Ar
 
 class AccelerationEnergy(Objective):
     """E1 = Σ_segments ∫ |X''|^2 dt: acceleration energy of the points of a body of size
-    ``length_scale`` (E1 of docs/theory.md, §9, with J = L^2 I). Depends on the parametrisation."""
+    ``length_scale`` (E1 of docs/theory.md, §9, with J = L^2 I). Depends on the parametrisation.
+
+    Fields: ``weight`` (default 1, normalised), ``length_scale`` L (in the positions' unit,
+    default 1), ``nodes`` (Gauss–Legendre points per segment, static, default 4).
+    Residuals: ``(2m · nodes · 12,)`` for a window of m pairs.
+    """
 
     normalised: ClassVar[bool] = True
     weight: float = 1.0
@@ -135,7 +156,11 @@ class AccelerationEnergy(Objective):
 
 
 class AngularAcceleration(Objective):
-    """Σ_segments ∫ |ω'|^2 dt, ω the angular velocity (world frame, per unit knot parameter)."""
+    """Σ_segments ∫ |ω'|^2 dt, ω the angular velocity (world frame, per unit knot parameter).
+
+    Fields: ``weight`` (default 1, normalised), ``nodes`` (Gauss–Legendre points per
+    segment, static, default 4). Residuals: ``(2m · nodes · 3,)`` for a window of m pairs.
+    """
 
     normalised: ClassVar[bool] = True
     weight: float = 1.0
@@ -156,7 +181,11 @@ class AngularAcceleration(Objective):
 
 class G2Defect(Objective):
     """J2 = Σ_knots |K(j+) - K(j-)|^2, K = (X'' - ⟨X'', T⟩ T) / |X'|^2 the curvature vector of
-    the 12-D image (T = X'/|X'|), over the interior knots of counted pairs."""
+    the 12-D image (T = X'/|X'|), over the interior knots of counted pairs.
+
+    Fields: ``weight`` (default 1, normalised), ``length_scale`` L (default 1, as for
+    :class:`AccelerationEnergy`). Residuals: ``((2m - 1) · 12,)`` for a window of m pairs.
+    """
 
     normalised: ClassVar[bool] = True
     weight: float = 1.0
@@ -189,7 +218,11 @@ def _barrier_residual(x: Array, margin: float) -> Array:
 class AdmissibilityBarrier(Objective):
     """Keeps every pair admissible once it is: a barrier on ρ1, σ0, σ2, λ1 > 0 of each
     counted pair, ``(x - 1)/sqrt(x)`` per parameter (squared: ~1/x near the boundary; it also
-    pulls the parameters towards 1, where the pieces are evenly parametrised)."""
+    pulls the parameters towards 1, where the pieces are evenly parametrised).
+
+    Fields: ``weight`` (default 1e-2, not normalised), ``margin`` (default 1e-4: below it
+    the residual is continued linearly, so it stays finite). Residuals: ``(4m,)``.
+    """
 
     normalised: ClassVar[bool] = False
     weight: float = 1e-2
@@ -205,7 +238,11 @@ class AdmissibilityBarrier(Objective):
 class TangentCloseness(Objective):
     """Closeness to the initial estimates: |t - t̂|^2 / s_t^2 + |P(u - û)|^2 / s_u^2 +
     ``radial`` |Q·(u - û)|^2 / s_u^2 (P removes the component along Q, which does not change
-    the kinematic tangent), with s_t, s_u typical magnitudes of the estimates."""
+    the kinematic tangent), with s_t, s_u typical magnitudes of the estimates.
+
+    Fields: ``weight`` (default 1e-2, not normalised), ``radial`` (default 1e-2).
+    Residuals: ``(3n + 5(m+1),)`` for a window of m pairs, n = 2m+1.
+    """
 
     normalised: ClassVar[bool] = False
     weight: float = 1e-2

@@ -36,13 +36,31 @@ decisions wrong, h_q = 0.04 59% wrong; at h_q 0.31-0.40 up to 1% of pairs differ
 
 class PrecisionWarning(UserWarning):
     """The dtype cannot deliver the pair parameters at this sampling density, the steps of
-    positions this far from the origin, or (``retime``) the timestamps' steps."""
+    positions this far from the origin, or (``retime``) the timestamps' steps.
+
+    A ``UserWarning`` subclass, issued with concrete inputs by :func:`jaxmotion.interpolate`
+    and :func:`jaxmotion.tune` for float32 data where a pair rotates too little per pose
+    (quaternion step below about 0.13, predicted parameter error above 1e-3) or where
+    positions lie more than about 8389 of their steps from the origin; by
+    :func:`jaxmotion.retime` and ``tune(..., times=...)`` where rounding float64 times to
+    float32 changes a time step by more than 1e-3; and by :func:`jaxmotion.read_motion` for
+    a float64 file read with ``jax_enable_x64`` off. Filter it with
+    ``warnings.filterwarnings("ignore", category=jaxmotion.PrecisionWarning)``.
+    """
 
 
 def precision_estimate(step, dtype) -> np.ndarray:
     """Predicted median relative error of the pair parameters for quaternion steps ``step``
-    (|Q_{j+1} - Q_j| of unit, sign-aligned quaternions, any shape) computed in ``dtype``:
-    ``65 eps(dtype) step^-2.4`` (module docstring). A NumPy array of ``step``'s shape."""
+    (|Q_{j+1} - Q_j| of unit, sign-aligned quaternions, about half the rotation angle per
+    pose in radians; any shape) computed in ``dtype`` (a NumPy or JAX float dtype, or its
+    name): ``65 eps(dtype) step^-2.4``, a fit on smooth motions against a high-precision
+    solution; the 95th percentile is 10-20 times as large (docs/guides/precision.md).
+    Returns a float64 NumPy array of ``step``'s shape (not traceable).
+
+    Raises:
+        ValueError: if ``dtype`` is not a floating-point dtype, or ``step`` cannot be
+            converted to a float64 array.
+    """
     eps = float(np.finfo(dtype).eps)
     step = np.asarray(step, dtype=np.float64)
     return ERROR_CONSTANT * eps / np.maximum(step, 1e-100) ** ERROR_EXPONENT

@@ -19,7 +19,15 @@ flagged ``NONFINITE_INPUT`` under jit)."""
 
 
 def multiply(p: Float[ArrayLike, "*batch 4"], q: Float[ArrayLike, "*batch 4"]) -> Float[Array, "*batch 4"]:
-    """Hamilton product p ⊗ q of scalar-first quaternions (broadcast over batch axes)."""
+    """Hamilton product p ⊗ q of scalar-first quaternions (w, x, y, z), of any norm.
+
+    ``p (*batch, 4)`` and ``q (*batch, 4)``, their batch axes broadcast; returns
+    ``(*batch, 4)`` in their common dtype. The rotation of p ⊗ q is R(p) R(q) (q applied
+    first).
+
+    Raises:
+        TypeError: if ``p`` or ``q`` is not numeric, or their batch axes do not broadcast.
+    """
     p = jnp.asarray(p)
     q = jnp.asarray(q)
     p0, p1, p2, p3 = (p[..., i] for i in range(4))
@@ -42,7 +50,13 @@ def conjugate(q: Float[ArrayLike, "*batch 4"]) -> Float[Array, "*batch 4"]:
 
 
 def rotation_matrix(q: Float[ArrayLike, "*batch 4"]) -> Float[Array, "*batch 3 3"]:
-    """The paper's rotation matrix R(q) = M(q) / |q|^2 for scalar-first q of any norm."""
+    """The paper's rotation matrix R(q) = M(q) / |q|^2 for scalar-first q (w, x, y, z) of
+    any non-zero norm: R(q) p = vec(q p q̄) / |q|^2. ``q (*batch, 4)`` to
+    ``(*batch, 3, 3)`` in q's dtype (integers: JAX's default float); NaN for q = 0.
+
+    Raises:
+        TypeError: if ``q`` is not numeric.
+    """
     q = jnp.asarray(q)
     q0, q1, q2, q3 = (q[..., i] for i in range(4))
     n = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
@@ -65,12 +79,26 @@ def rotate(q: Float[ArrayLike, "*batch 4"], p: Float[ArrayLike, "*batch 3"]) -> 
 
 
 def wxyz_from_xyzw(q: Float[ArrayLike, "*batch 4"]) -> Float[Array, "*batch 4"]:
-    """Scalar-last (x, y, z, w) — scipy, ROS, TUM — to scalar-first (w, x, y, z)."""
+    """Scalar-last (x, y, z, w) — scipy, ROS, TUM — to scalar-first (w, x, y, z):
+    ``q (*batch, 4)`` to ``(*batch, 4)``, same dtype, values unchanged (a roll of the last
+    axis).
+
+    Raises:
+        TypeError: if ``q`` is not numeric.
+        ValueError: if ``q`` is a scalar (no last axis).
+    """
     return jnp.roll(jnp.asarray(q), 1, axis=-1)
 
 
 def xyzw_from_wxyz(q: Float[ArrayLike, "*batch 4"]) -> Float[Array, "*batch 4"]:
-    """Scalar-first (w, x, y, z) to scalar-last (x, y, z, w) — scipy, ROS, TUM."""
+    """Scalar-first (w, x, y, z) to scalar-last (x, y, z, w) — scipy, ROS, TUM:
+    ``q (*batch, 4)`` to ``(*batch, 4)``, same dtype, values unchanged (a roll of the last
+    axis).
+
+    Raises:
+        TypeError: if ``q`` is not numeric.
+        ValueError: if ``q`` is a scalar (no last axis).
+    """
     return jnp.roll(jnp.asarray(q), -1, axis=-1)
 
 

@@ -54,7 +54,12 @@ from ._validate import as_float_array, check_motion, first_hit, host_blocks, is_
 
 def knot_factors(motion: Motion) -> Float[Array, "*batch knots"]:
     """The G1 factor Λ_j at the interior knots j = 1..2m-1, from the pair parameters:
-    λ_1 of pair k at knot 2k+1, σ_0(k) / σ_2(k-1) at knot 2k."""
+    λ_1 of pair k at knot 2k+1, σ_0(k) / σ_2(k-1) at knot 2k. X'(j+) = Λ_j X'(j-) for the
+    image X = (v, R) of an admissible motion. Shape ``(*batch, 2m-1)``, in the motion's dtype.
+
+    Raises:
+        TypeError: if ``motion`` is not a :class:`Motion`.
+    """
     check_motion(motion)
     return knot_factors_of(motion)
 
@@ -65,12 +70,14 @@ class TimedMotion(eqx.Module):
     """A motion evaluated by physical time τ, C1 at every knot where :attr:`c1` holds.
 
     - ``motion``: the motion in its knot parameter t (as built; pose j at t = j).
-    - ``times (*batch, 2m+1)``: the pose timestamps τ_j (strictly increasing).
+    - ``times (*batch, 2m+1)``: the pose timestamps τ_j (strictly increasing), in the
+      motion's dtype.
     - ``slopes (*batch, 2m, 2)``: φ_j'(0) and φ_j'(1), the end slopes of the time map of
-      segment j (``retime``'s module docstring); t = j + φ_j((τ - τ_j) / h_j).
-    - ``c1 (*batch, 2m-1)``: C1 at the interior knot (False: only C0, next to a pair whose
-      G1 factor is not usable, where the steps and the factor are too far apart, or bad
-      times inside jit).
+      segment j: t = j + φ_j((τ - τ_j) / h_j), h_j = τ_{j+1} - τ_j, φ_j a monotone
+      rational quadratic from [0, 1] onto [0, 1] (docs/guides/time.md).
+    - ``c1 (*batch, 2m-1)`` bool: C1 at the interior knot (False: only C0, next to a pair
+      whose G1 factor is not usable, where the steps and the factor are too far apart, or
+      bad times inside jit).
 
     Evaluation takes τ of any shape (seconds, or whatever unit ``times`` is in) and returns
     ``(*batch, *τ.shape, ...)``; outside [τ_0, τ_2m] the end segments are extrapolated with a
@@ -84,17 +91,19 @@ class TimedMotion(eqx.Module):
 
     @property
     def valid_times(self) -> Bool[Array, "*batch segments"]:
-        """h_j > 0 and finite (False only inside jit, where :func:`retime` cannot raise;
-        such a segment is evaluated with h_j = 1)."""
+        """``(*batch, 2m)`` bool: h_j = τ_{j+1} - τ_j > 0 and finite (False only inside jit,
+        where :func:`retime` cannot raise; such a segment is evaluated with h_j = 1)."""
         h = jnp.diff(self.times, axis=-1)
         return jnp.isfinite(h) & (h > 0)
 
     @property
     def num_segments(self) -> int:
+        """2m, the number of segments (the motion spans [τ_0, τ_2m])."""
         return self.motion.num_segments
 
     @property
     def batch_shape(self) -> tuple[int, ...]:
+        """``*batch``, the motion's batch shape (``()`` for one motion)."""
         return self.motion.batch_shape
 
     def _steps(self) -> Array:
@@ -136,38 +145,42 @@ class TimedMotion(eqx.Module):
 
     @pytree_method
     def position(self, tau: ArrayLike) -> Float[Array, "*batch *t 3"]:
-        """Position v(τ) of the origin of the moving frame."""
+        """Position v(τ) of the origin of the moving frame: ``(*batch, *τ.shape, 3)``."""
         return _evaluate(self, _as_array(tau), "position")
 
     @pytree_method
     def quaternion(self, tau: ArrayLike) -> Float[Array, "*batch *t 4"]:
-        """Unit quaternion (scalar first) at time(s) τ."""
+        """Unit quaternion, scalar first (w, x, y, z), at time(s) τ: ``(*batch, *τ.shape, 4)``."""
         return _evaluate(self, _as_array(tau), "quaternion")
 
     @pytree_method
     def pose(self, tau: ArrayLike) -> tuple[Float[Array, "*batch *t 3"], Float[Array, "*batch *t 4"]]:
-        """``(position(τ), quaternion(τ))`` in one pass."""
+        """``(position(τ), quaternion(τ))`` in one pass: ``(*batch, *τ.shape, 3)`` and
+        ``(*batch, *τ.shape, 4)``."""
         return _evaluate(self, _as_array(tau), "pose")
 
     @pytree_method
     def rotation(self, tau: ArrayLike) -> Float[Array, "*batch *t 3 3"]:
-        """Rotation matrix R(τ)."""
+        """Rotation matrix R(τ) (world from body): ``(*batch, *τ.shape, 3, 3)``."""
         return _evaluate(self, _as_array(tau), "rotation")
 
     @pytree_method
     def velocity(self, tau: ArrayLike) -> Float[Array, "*batch *t 3"]:
-        """Linear velocity dv/dτ of the origin, per unit of τ."""
+        """Linear velocity dv/dτ of the origin, per unit of τ (position unit per second for
+        times in seconds): ``(*batch, *τ.shape, 3)``."""
         return _evaluate(self, _as_array(tau), "velocity")
 
     @pytree_method
     def angular_velocity(self, tau: ArrayLike) -> Float[Array, "*batch *t 3"]:
-        """Angular velocity ω(τ) in the fixed (world) frame, per unit of τ."""
+        """Angular velocity ω(τ) in the fixed (world) frame, in radians per unit of τ:
+        ``(*batch, *τ.shape, 3)``."""
         return _evaluate(self, _as_array(tau), "angular_velocity")
 
     @pytree_method
     def knot_velocities(self) -> tuple[Float[Array, "*batch knots 6"], Float[Array, "*batch knots 6"]]:
-        """(v', ω) per unit τ at the interior knots from the left and from the right: two
-        arrays ``(*batch, 2m-1, 6)``; equal where :attr:`c1` holds."""
+        """(dv/dτ, ω) at the interior knots from the left and from the right: two arrays
+        ``(*batch, 2m-1, 6)`` (velocity first, then angular velocity, per unit of τ);
+        equal where :attr:`c1` holds."""
         return _knot_velocities(self)
 
 
@@ -241,15 +254,37 @@ def _check_time_rounding(times, dtype) -> None:
 
 
 def retime(motion: Motion, times: Float[ArrayLike, "*batch n"], *, warn: bool = True) -> TimedMotion:
-    """The motion through pose j at time ``times[..., j]``, C1 in time (module docstring).
+    """The motion through pose j at time ``times[..., j]``, C1 in time.
 
-    **Arguments:** a :class:`Motion` (batch shape ``*batch``) and ``times (*batch, 2m+1)``,
-    strictly increasing (checked eagerly: ``ValueError`` naming the index). ``warn``: with
-    concrete inputs, warn when some knot can only be C0 (see :attr:`TimedMotion.c1`).
+    Each segment j is reparametrised by a monotone rational quadratic time map
+    t = j + φ_j((τ - τ_j) / h_j); its end slopes come from one rate dt/dτ per knot, fitted
+    to the data's velocity there (the C2 cubic splines of the poses in time), so the two
+    one-sided velocities agree wherever the knot's G1 factor allows (docs/guides/time.md).
+
+    **Arguments:** a :class:`Motion` (batch shape ``*batch``) and ``times (*batch, 2m+1)``
+    (seconds, or any unit: velocities are then per that unit), strictly increasing, its
+    batch axes broadcasting to the motion's; converted to the motion's dtype. ``warn``:
+    with concrete inputs, warn when some knot can only be C0 (see :attr:`TimedMotion.c1`).
 
     **Returns:** a :class:`TimedMotion`; the motion itself is unchanged, only its
     parametrisation. Traceable under jit, vmap and grad (through the motion's control points
     and the times).
+
+    Raises:
+        TypeError: if ``motion`` is not a :class:`Motion`, or ``times`` is not an array of
+            numbers.
+        ValueError: if the last axis of ``times`` is not 2m+1 long, or its batch axes do not
+            broadcast to the motion's (JAX's message); with concrete times, if
+            one is NaN or inf or they are not strictly increasing along the last axis
+            (naming the index), or if float64 times, strictly increasing as given, round to
+            equal values in a float32 motion's dtype (epoch timestamps: pass them relative to
+            the first); for a ``jax.distributed`` array, times split across processes along
+            their last axis.
+
+    Warns:
+        PrecisionWarning: if rounding float64 times to a float32 motion's dtype changes a
+            time step by more than 1e-3 (relative).
+        UserWarning: with ``warn=True`` and concrete inputs, if some knot can only be C0.
     """
     check_motion(motion)
     n = motion.num_segments + 1

@@ -10,10 +10,12 @@ import numpy as np
 class PairStatus(enum.IntEnum):
     """Why a pair (three consecutive poses 2k, 2k+1, 2k+2) is or is not admissible.
 
-    Codes 0-3 are admissible (all of ρ1, σ0, σ2, λ1 in :data:`PARAMETER_RANGE`, so the
-    motion moves at every knot); codes >= 4 are not, and
-    the pair still carries a finite motion through its poses (except for
-    ``NONFINITE_INPUT``, where the data themselves are missing).
+    An ``enum.IntEnum``: ``Motion.status`` holds these codes as int8, one per pair
+    (``(*batch, m)``), so ``motion.status == PairStatus.OK`` compares arrays.
+
+    Codes 0-3 are admissible (all of ρ1, σ0, σ2, λ1 in [1e-3, 1e3], so the motion moves
+    at every knot); codes >= 4 are not, and the pair still carries a finite motion through
+    its poses (except for ``NONFINITE_INPUT``, where the data themselves are missing).
     """
 
     OK = 0
@@ -45,10 +47,10 @@ class PairStatus(enum.IntEnum):
     equal up to sign within 4 eps): the motion would have to stop there. Remove repeats
     (:func:`jaxmotion.repeated_poses`); the pair carries a finite motion through its poses."""
     PARAMETER_OUT_OF_RANGE = 11
-    """ρ1, σ0, σ2 and λ1 are positive but one lies outside :data:`PARAMETER_RANGE`
-    ([1e-3, 1e3]): the motion would all but stop (or race) at a knot, and its G1 factors
-    there carry too few digits to be trusted. Tuning repairs most such pairs, not all: on
-    slow, quantised data (tests/test_timing.py) 13 of 200 stayed so, one parameter at 2e-14."""
+    """ρ1, σ0, σ2 and λ1 are positive but one lies outside [1e-3, 1e3]: the motion would
+    all but stop (or race) at a knot, and its G1 factors there carry too few digits to be
+    trusted. Tuning repairs most such pairs, not all (slow, quantised data can keep a
+    parameter far out of range)."""
 
 
 ADMISSIBLE_MAX = PairStatus.POSES_IN_SUBSPACE
@@ -59,5 +61,10 @@ unit of the knot parameter, as the estimators give it, they are near 1 on smooth
 
 
 def describe_status(status) -> list[str]:
-    """Names of the codes in an integer status array (flattened), for reports."""
+    """Names of the codes in an integer status array (any shape, e.g. ``motion.status``),
+    flattened in C order, for reports: a list of ``status.size`` strings such as ``"OK"``.
+
+    Raises:
+        ValueError: if an entry is not a :class:`PairStatus` code (0-11).
+    """
     return [PairStatus(int(s)).name for s in np.asarray(status).ravel()]

@@ -46,7 +46,11 @@ _POSE_FIELDS = ("times", "positions", "quaternions")
 
 
 class StoredMotion(NamedTuple):
-    """What :func:`read_motion` returns: the motion and its input poses (None if not stored)."""
+    """What :func:`read_motion` returns: ``motion``, the :class:`Motion` (any batch shape
+    ``*batch``, in the stored dtype), and ``poses``, its input :class:`Poses` (float64
+    NumPy arrays ``times (*batch, n)``, ``positions (*batch, n, 3)``,
+    ``quaternions (*batch, n, 4)`` scalar first), or None if not stored. A ``NamedTuple``:
+    ``motion, poses = jaxmotion.read_motion(path)``."""
 
     motion: Motion
     poses: Poses | None
@@ -61,7 +65,25 @@ def _kind(path) -> str:
 
 def write_motion(path: str | os.PathLike, motion: Motion, poses: Poses | None = None) -> None:
     """Write ``motion`` (any batch shape) and optionally its input ``poses`` to ``path``
-    (``.npz`` or ``.json``, chosen by the extension), atomically. Schema: module docstring."""
+    (``.npz`` or ``.json``, chosen by the extension), atomically (the file appears complete
+    or not at all).
+
+    The file holds the motion's arrays under their attribute names (``quat_control``,
+    ``numerator_control``, ``rho1``, ``sigma0``, ``sigma2``, ``lam1``, ``admissible``,
+    ``status``), with ``poses`` also ``times (*batch, n)``, ``positions (*batch, n, 3)``
+    and ``quaternions (*batch, n, 4)`` (scalar first, n = 2m+1), and ``format =
+    "jaxmotion.motion"``, ``version = 1`` (docs/guides/files.md). NPZ keeps the dtypes;
+    JSON writes each number in its shortest exact form and records the dtype. The tuning
+    report is not stored.
+
+    Raises:
+        ValueError: if ``path`` does not end in ``.npz`` or ``.json``; if an array of
+            ``motion`` or ``poses`` spans several processes (``jax.distributed``: gather it
+            first); if a field of ``poses`` does not have the shape above for the motion's
+            batch shape and n; for JSON, if an array holds NaN or inf (a
+            ``NONFINITE_INPUT`` pair; ``json``'s message; NPZ stores them).
+        OSError: if the file cannot be created in its directory.
+    """
     kind = _kind(path)
     _check_local(motion, "motion")
     arrays = {name: np.asarray(getattr(motion, name)) for name in _FIELDS}
@@ -101,8 +123,22 @@ def read_motion(path: str | os.PathLike) -> StoredMotion:
     """Read a file of :func:`write_motion` and rebuild the :class:`Motion` in the dtype
     stored (JSON: the ``dtype`` recorded). A float64 file read while ``jax_enable_x64`` is
     off comes back in float32 (JAX's only float then) with a :class:`PrecisionWarning`.
-    Raises ``ValueError`` naming the file and key for a file that does not follow the
-    schema."""
+    ``status`` is read as int8, ``admissible`` as bool, the poses (if stored) as float64.
+    Returns a :class:`StoredMotion` ``(motion, poses)``, the motion without a tuning
+    report.
+
+    Raises:
+        ValueError: naming the file, if ``path`` does not end in ``.npz`` or ``.json``, is
+            not a readable NPZ archive or valid JSON (a JSON object), has another
+            ``format`` or ``version`` than ``"jaxmotion.motion"``, 1, lacks one of the
+            motion's keys, or holds a key that is not an array of numbers or does not have
+            the schema's shape (``quat_control (*batch, 2m, 3, 4)`` and the others to
+            match; docs/guides/files.md).
+        OSError: if the file cannot be opened (``FileNotFoundError``, ...).
+
+    Warns:
+        PrecisionWarning: for a float64 file read while ``jax_enable_x64`` is off.
+    """
     kind = _kind(path)
     if kind == "npz":
         try:

@@ -61,18 +61,24 @@ from ._validate import QUAT_NORM_TOLERANCE, as_float_array, first_hit, host_bloc
 
 
 class TuningReport(eqx.Module):
-    """What :func:`jaxmotion.tune` did, per motion (leading axes = the batch shape).
+    """What :func:`jaxmotion.tune` did, per motion: the ``tuning`` field of the motion it
+    returns. Every field has the motion's batch shape ``*batch`` as leading axes; floats in
+    the motion's dtype.
 
-    - ``successful``: every solver call of the motion returned ``optx.RESULTS.successful``
-      (False also when it stopped at ``max_steps``; the motion is still valid);
-    - ``steps``: solver steps, summed over passes (the most over the windows of a pass);
-    - ``objective_initial``, ``objective_final``: the tuning objective (unnormalised, over
-      the whole motion) at the feasible start and at the end;
-    - ``admissible_estimates``: share of admissible pairs with the initial estimates;
-    - ``step_fraction``: 1 when the solver's result was kept, less when it was shortened
-      to keep admissible pairs admissible (0: tuning step dropped, phase 1 kept);
-    - ``tangents (m+1, 3)``, ``mid_tangents (m, 3)``, ``quat_tangents (m+1, 4)``,
-      ``numerator_offsets (2m, 3)``: the tuned derivative data in
+    - ``successful (*batch)`` bool: every solver call of the motion returned
+      ``optx.RESULTS.successful`` (False also when it stopped at ``max_steps``; the motion
+      is still valid);
+    - ``steps (*batch)`` int32: solver steps, summed over passes (the most over the windows
+      of a pass);
+    - ``objective_initial``, ``objective_final`` ``(*batch)``: the tuning objective
+      (unnormalised, over the whole motion) at the feasible start and at the end;
+    - ``admissible_estimates (*batch)``: share (0 to 1) of admissible pairs with the initial
+      estimates;
+    - ``step_fraction (*batch)``: 1 when the solver's result was kept, less when it was
+      shortened to keep admissible pairs admissible (0: tuning step dropped, phase 1 kept);
+    - ``tangents (*batch, m+1, 3)``, ``mid_tangents (*batch, m, 3)``,
+      ``quat_tangents (*batch, m+1, 4)``, ``numerator_offsets (*batch, 2m, 3)``: the tuned
+      derivative data in
       :func:`jaxmotion.interpolate`'s convention (for the quaternions as passed in), so
       ``interpolate(..., tangents=..., quat_tangents=..., mid_tangents=...,
       numerator_offsets=...)`` rebuilds the tuned motion (the offsets are zero without
@@ -92,19 +98,24 @@ class TuningReport(eqx.Module):
 
 
 def default_solver() -> optx.LevenbergMarquardt:
-    """Levenberg–Marquardt (rtol 1e-4, atol 1e-8) on the normal equations by Cholesky:
-    measured 2x faster than the QR default of optimistix on 10-pair windows (the QR forms
-    Q of a ~1100 x 107 matrix every step), same result to 1e-12."""
+    """The solver :func:`tune` uses by default: a new ``optx.LevenbergMarquardt`` with rtol
+    1e-4 and atol 1e-8 that solves its normal equations by Cholesky
+    (``lineax.Normal(lineax.Cholesky())``) instead of optimistix's default QR: the same
+    steps up to rounding, without factoring the tall jacobian (residuals far outnumber the
+    tangents of a window) at every step."""
     return optx.LevenbergMarquardt(rtol=1e-4, atol=1e-8, linear_solver=lx.Normal(lx.Cholesky()))
 
 
 def default_objectives(times: bool = False) -> tuple[Objective, ...]:
-    """Without times: acceleration energy (weight 1, normalised), barrier (1e-2), closeness
-    (1e-2). With times (``tune(..., times=...)``, where the position tangents follow from
-    the timing and are not tuned): angular acceleration (weight 1, normalised), barrier
-    (1e-2) and closeness to the estimates in time (1e-1); on the bundled TUM data they gave
-    rotations 4-6% closer to held-out poses than the defaults without times
-    (benchmarks/bench_accuracy.py's protocol, strides 1 and 10)."""
+    """The objectives :func:`tune` uses by default, as a tuple of new instances.
+
+    Without times (``times=False``): :class:`AccelerationEnergy` (weight 1, normalised),
+    :class:`AdmissibilityBarrier` (1e-2), :class:`TangentCloseness` (1e-2). With times
+    (``times=True``, for ``tune(..., times=...)``, where the position tangents follow from
+    the timing and are not tuned): :class:`AngularAcceleration` (weight 1, normalised),
+    :class:`AdmissibilityBarrier` (1e-2) and :class:`TangentCloseness` (1e-1) to the
+    estimates in time.
+    """
     if times:
         return (AngularAcceleration(), AdmissibilityBarrier(), TangentCloseness(weight=0.1))
     return (AccelerationEnergy(), AdmissibilityBarrier(), TangentCloseness())
@@ -134,7 +145,9 @@ def tune(
     """A G1 quartic rational spline motion through 2m+1 poses with tuned tangent data.
 
     Same inputs and output as :func:`jaxmotion.interpolate` (the motion passes through
-    every pose exactly), plus:
+    every pose exactly; ``positions (*batch, n, 3)``, ``quaternions (*batch, n, 4)``
+    scalar first, n = 2m+1 >= 3, float32 or float64, the motion in their common dtype),
+    plus:
 
     - ``times (*batch, n)``: the poses' timestamps (seconds, strictly increasing; checked
       as :func:`jaxmotion.retime` checks them). With them the motion is made right in time
@@ -164,13 +177,30 @@ def tune(
       it get ``status == PairStatus.PADDING``. Each motion is tuned as it would be alone
       (same windows, same result) with the default estimators.
     - ``chunk``: at most this many windows are solved at once (vectorised); the rest run
-      in sequence. Bounds the memory (~30 MB per window of 10 pairs in float64). Default:
-      1 on CPU (vectorising is no faster there: 65-81 ms per window of 10 pairs at 1 to
-      64 windows at once), 64 on other backends.
+      in sequence. Bounds the memory (about 30 MB per window of 10 pairs in float64).
+      Default: 1 on CPU, where vectorising windows does not pay; 64 on other backends.
+    - ``throw``, ``quat_norm_tolerance``: as for :func:`jaxmotion.interpolate`.
 
-    **Returns:** a :class:`Motion` whose ``tuning`` field is a :class:`TuningReport`.
-    Pairs that stay inadmissible keep a status that says why (non-finite data, a degenerate
-    subspace that the sweep could not leave).
+    **Returns:** a :class:`Motion` with batch shape ``*batch`` whose ``tuning`` field is a
+    :class:`TuningReport`. Pairs that stay inadmissible keep a status that says why
+    (non-finite data, a degenerate subspace that the sweep could not leave).
+
+    Raises:
+        TypeError: as :func:`jaxmotion.interpolate` for the arrays; if ``objectives`` is
+            empty or holds something that is not an :class:`Objective`; if ``solver`` is not
+            an optimistix least-squares solver or minimiser; if ``lengths`` is not an
+            integer array.
+        ValueError: as :func:`jaxmotion.interpolate` for the shapes and, with ``throw=True``
+            and concrete inputs, the values of the arrays (repeated poses only among the
+            first ``lengths`` poses); if ``window < 1``, ``passes < 0``, ``max_steps < 1`` or
+            ``chunk < 1``; if ``lengths`` does not have the batch shape, or an entry is even,
+            below 3 or above n; if ``times`` is given with ``lengths``; for ``times`` as
+            :func:`jaxmotion.retime` checks them (last axis of length n, finite, strictly
+            increasing, distinct in the motion's dtype).
+
+    Warns:
+        PrecisionWarning: as :func:`jaxmotion.interpolate` for float32 inputs, and as
+            :func:`jaxmotion.retime` for float64 ``times`` rounded to float32.
     """
     if lengths is not None:
         if times is not None:

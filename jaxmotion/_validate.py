@@ -294,7 +294,18 @@ def repeated_poses(
 ) -> Bool[Array, "*batch n"]:
     """True at pose j when it repeats pose j-1: equal position and the same rotation (unit,
     sign-aligned quaternions equal within 4 eps). Pose 0 is never a repeat, so
-    ``positions[~mask]`` keeps the first pose of every run of repeats."""
+    ``positions[~mask]`` keeps the first pose of every run of repeats.
+
+    ``positions (*batch, n, 3)`` and ``quaternions (*batch, n, 4)`` (scalar first, any
+    non-zero norm and sign; the same batch shape, any n) to a bool mask ``(*batch, n)``.
+    The quaternions are compared in the common dtype of the two arrays.
+
+    Raises:
+        TypeError: if ``positions`` or ``quaternions`` is not an array of real numbers
+            (complex, bool, or a float with fewer than 32 bits).
+        ValueError: if the shapes are not ``(*batch, n, 3)`` and ``(*batch, n, 4)`` with
+            the same ``*batch`` and n (no broadcasting).
+    """
     pos = as_float_array(positions, "positions")
     quat = as_float_array(quaternions, "quaternions")
     if pos.ndim < 2 or pos.shape[-1] != 3 or quat.shape[:-1] != pos.shape[:-1] or quat.shape[-1] != 4:

@@ -2,6 +2,9 @@
 
 Every function draws on a given axes and returns what it drew, so figures compose.
 3-D functions need ``projection="3d"`` axes. Parameters t are knot parameters in [0, 2m].
+Each takes one motion (no batch axes; index a batch first, e.g.
+``jax.tree.map(lambda x: x[0], motion)``) and raises ``ValueError`` for a batched one.
+Importing the module raises ``ImportError`` without matplotlib.
 """
 
 from __future__ import annotations
@@ -39,10 +42,18 @@ def _fit_box(ax, points: np.ndarray) -> None:
     ax.set_box_aspect((1, 1, 1))
 
 
+__all__ = ["plot_bodies", "plot_point_paths", "plot_admissibility", "plot_status", "plot_speeds"]
+
+
 def plot_bodies(ax, motion: Motion, t, vertices=CUBE_VERTICES, edges=CUBE_EDGES, *, cmap="viridis", **kwargs):
-    """Wireframes of the body ``vertices (V, 3)``/``edges (E, 2)`` (default: the unit cube)
-    at the parameters ``t (k,)``, coloured from first to last instant. Returns the
-    Line3DCollection."""
+    """Wireframes of the body ``vertices (V, 3)`` (body coordinates) and ``edges (E, 2)``
+    (integer vertex indices; default: the unit cube) at the knot parameters ``t (k,)`` (or
+    a scalar), on 3-D axes, coloured with ``cmap`` from first to last instant; other
+    keyword arguments go to the ``Line3DCollection``, which is returned.
+
+    Raises:
+        ValueError: if ``motion`` has batch axes.
+    """
     _single(motion)
     t = np.atleast_1d(np.asarray(t, dtype=np.float64))
     corners = np.asarray(motion.points(t, np.asarray(vertices)))  # (k, V, 3)
@@ -56,8 +67,13 @@ def plot_bodies(ax, motion: Motion, t, vertices=CUBE_VERTICES, edges=CUBE_EDGES,
 
 
 def plot_point_paths(ax, motion: Motion, body_points, *, samples: int = 400, **kwargs):
-    """Trajectories p(t) = v(t) + R(t) p̂ of ``body_points (P, 3)`` over the whole motion
-    (3-D axes). Returns the list of lines."""
+    """Trajectories p(t) = v(t) + R(t) p̂ of ``body_points (P, 3)`` (body coordinates) over
+    the whole motion, sampled at ``samples`` knot parameters in [0, 2m] (3-D axes); other
+    keyword arguments go to ``ax.plot``. Returns the list of P lines.
+
+    Raises:
+        ValueError: if ``motion`` has batch axes.
+    """
     _single(motion)
     t = np.linspace(0.0, motion.num_segments, samples)
     paths = np.asarray(motion.points(t, np.asarray(body_points, dtype=np.float64)))  # (samples, P, 3)
@@ -68,8 +84,14 @@ def plot_point_paths(ax, motion: Motion, body_points, *, samples: int = 400, **k
 def plot_admissibility(ax, motion: Motion, *, samples_per_segment: int = 16, poses=None, **kwargs):
     """Path of the origin coloured by its pair: green admissible, red not (3-D axes, or the
     x-y projection on 2-D axes). ``poses`` (positions (n, 3)) are marked if given, and the
-    view is then fitted to them (inadmissible pairs can swing far out). Returns the line
-    collection."""
+    view is then fitted to them (inadmissible pairs can swing far out). Each segment is
+    drawn with ``samples_per_segment`` pieces; other keyword arguments go to the line
+    collection (``LineCollection`` on 2-D axes, ``Line3DCollection`` on 3-D ones), which is
+    returned.
+
+    Raises:
+        ValueError: if ``motion`` has batch axes.
+    """
     _single(motion)
     segs = motion.num_segments
     t = np.linspace(0.0, segs, segs * samples_per_segment + 1)
@@ -100,8 +122,13 @@ def plot_admissibility(ax, motion: Motion, *, samples_per_segment: int = 16, pos
 
 
 def plot_status(ax, motion: Motion):
-    """One bar per pair over its parameter range [2k, 2k+2], coloured by admissibility and
-    labelled with the status counts. Returns the bar container."""
+    """One bar per pair over its knot-parameter range [2k, 2k+2] (2-D axes), coloured by
+    admissibility and titled with the counts of each :class:`jaxmotion.PairStatus`.
+    Returns the bar container.
+
+    Raises:
+        ValueError: if ``motion`` has batch axes.
+    """
     _single(motion)
     status = np.asarray(motion.status)
     ok = np.asarray(motion.admissible)
@@ -119,7 +146,13 @@ def plot_speeds(ax, motion, *, samples: int = 1000, times=None):
     """Speed |v'| and angular speed |ω| against t (per unit of the knot parameter), or
     against time when ``times (n,)`` of the poses are given (knot j at times[j], piecewise
     linear map: velocities jump at the knots; derivatives per second), or against time for
-    a :class:`jaxmotion.TimedMotion` (C1 in time). Returns the two lines."""
+    a :class:`jaxmotion.TimedMotion` (C1 in time; ``times`` is then not used), sampled at
+    ``samples`` instants, on 2-D axes. Angular speed in radians per unit. Returns the two
+    lines ``(speed, angular speed)``.
+
+    Raises:
+        ValueError: if ``motion`` (or the motion of a TimedMotion) has batch axes.
+    """
     from ._retime import TimedMotion
 
     if isinstance(motion, TimedMotion):

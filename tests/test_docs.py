@@ -69,3 +69,12 @@ def test_readme_gives_the_commands_ci_runs():
     ci = (ROOT / ".ci" / "run").read_text()
     for command in re.findall(r"^(pip install -e .*|python -m pytest.*|mkdocs build.*)$", ci, re.M):
         assert command in readme, f".ci/run runs {command!r}, which the README does not give"
+
+
+def test_plot_page_lists_the_plot_module_public_functions():
+    from jaxmotion import plot
+
+    page = (API / "plot.md").read_text()
+    listed = re.findall(r"^\s+- (\w+)\s*$", page, re.M)
+    assert sorted(listed) == sorted(plot.__all__)
+    assert all(callable(getattr(plot, name)) for name in plot.__all__)
