@@ -18,6 +18,15 @@ ZERO_QUATERNION_NORM = 1e-6
 flagged ``NONFINITE_INPUT`` under jit)."""
 
 
+
+def _quaternion_array(q, name: str) -> Array:
+    """``q`` as an array whose last axis has 4 entries, else ``ValueError`` naming ``name``."""
+    q = jnp.asarray(q)
+    if q.ndim == 0 or q.shape[-1] != 4:
+        raise ValueError(f"{name}: expected quaternions of shape (..., 4), scalar first (w, x, y, z); "
+                         f"got shape {q.shape}")
+    return q
+
 def multiply(p: Float[ArrayLike, "*batch 4"], q: Float[ArrayLike, "*batch 4"]) -> Float[Array, "*batch 4"]:
     """Hamilton product p ⊗ q of scalar-first quaternions (w, x, y, z), of any norm.
 
@@ -27,9 +36,10 @@ def multiply(p: Float[ArrayLike, "*batch 4"], q: Float[ArrayLike, "*batch 4"]) -
 
     Raises:
         TypeError: if ``p`` or ``q`` is not numeric, or their batch axes do not broadcast.
+        ValueError: if the last axis of ``p`` or ``q`` is not 4.
     """
-    p = jnp.asarray(p)
-    q = jnp.asarray(q)
+    p = _quaternion_array(p, "p")
+    q = _quaternion_array(q, "q")
     p0, p1, p2, p3 = (p[..., i] for i in range(4))
     q0, q1, q2, q3 = (q[..., i] for i in range(4))
     return jnp.stack(
@@ -56,8 +66,9 @@ def rotation_matrix(q: Float[ArrayLike, "*batch 4"]) -> Float[Array, "*batch 3 3
 
     Raises:
         TypeError: if ``q`` is not numeric.
+        ValueError: if the last axis of ``q`` is not 4.
     """
-    q = jnp.asarray(q)
+    q = _quaternion_array(q, "q")
     q0, q1, q2, q3 = (q[..., i] for i in range(4))
     n = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
     rows = [
@@ -85,9 +96,9 @@ def wxyz_from_xyzw(q: Float[ArrayLike, "*batch 4"]) -> Float[Array, "*batch 4"]:
 
     Raises:
         TypeError: if ``q`` is not numeric.
-        ValueError: if ``q`` is a scalar (no last axis).
+        ValueError: if the last axis of ``q`` is not 4.
     """
-    return jnp.roll(jnp.asarray(q), 1, axis=-1)
+    return jnp.roll(_quaternion_array(q, "q"), 1, axis=-1)
 
 
 def xyzw_from_wxyz(q: Float[ArrayLike, "*batch 4"]) -> Float[Array, "*batch 4"]:
@@ -97,9 +108,9 @@ def xyzw_from_wxyz(q: Float[ArrayLike, "*batch 4"]) -> Float[Array, "*batch 4"]:
 
     Raises:
         TypeError: if ``q`` is not numeric.
-        ValueError: if ``q`` is a scalar (no last axis).
+        ValueError: if the last axis of ``q`` is not 4.
     """
-    return jnp.roll(jnp.asarray(q), -1, axis=-1)
+    return jnp.roll(_quaternion_array(q, "q"), -1, axis=-1)
 
 
 def _safe_norm(x: Array, axis: int = -1, keepdims: bool = False) -> Array:

@@ -157,10 +157,19 @@ def read_motion(path: str | os.PathLike) -> StoredMotion:
             raise ValueError(f"{path}: not valid JSON ({err})") from None
         if not isinstance(data, dict):
             raise ValueError(f"{path}: expected a JSON object with the keys of the jaxmotion motion schema")
-        dtype = np.dtype(data.get("dtype", "float64"))
+        try:
+            dtype = np.dtype(data.get("dtype", "float64"))
+        except TypeError:
+            raise ValueError(f"{path}: key 'dtype': expected a float dtype name, got {data.get('dtype')!r}") from None
+        if dtype.kind != "f":
+            raise ValueError(f"{path}: key 'dtype': expected a float dtype name, got {data.get('dtype')!r}")
     if data.get("format") != FORMAT:
         raise ValueError(f"{path}: expected format {FORMAT!r}, got {data.get('format')!r}")
-    if int(data.get("version", -1)) != VERSION:
+    try:
+        version = int(data.get("version", -1))
+    except (TypeError, ValueError):
+        version = None
+    if version != VERSION:
         raise ValueError(f"{path}: expected schema version {VERSION}, got {data.get('version')!r}")
     missing = [k for k in _FIELDS if k not in data]
     if missing:

@@ -63,3 +63,14 @@ def test_log_unit_inverts_exp_and_has_the_exact_derivative_at_identity(rots):
     # reverse mode (so the gradient of the components' sum is [0, 1, 1, 1], not just finite)
     jacobian = np.asarray(jax.jit(jax.jacrev(jq.log_unit))(jnp.array([1.0, 0.0, 0.0, 0.0])))
     np.testing.assert_array_equal(jacobian, np.eye(4)[1:])
+
+
+@pytest.mark.parametrize("shape", [(), (3,), (5, 3), (2, 5)])
+def test_quaternion_functions_reject_a_last_axis_other_than_four(shape):
+    bad = np.ones(shape)
+    good = np.array([1.0, 0.0, 0.0, 0.0])
+    calls = [("p", lambda: jm.quaternion_multiply(bad, good)), ("q", lambda: jm.quaternion_multiply(good, bad))]
+    calls += [("q", lambda f=f: f(bad)) for f in (jm.rotation_matrix, jm.wxyz_from_xyzw, jm.xyzw_from_wxyz)]
+    for name, call in calls:
+        with pytest.raises(ValueError, match=rf"^{name}: expected quaternions of shape \(\.\.\., 4\)"):
+            call()

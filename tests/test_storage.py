@@ -83,6 +83,12 @@ def test_schema_errors_name_file_and_key(cube, tmp_path):
     path.write_text(json.dumps(bad))
     with pytest.raises(ValueError, match=r"m.json: missing key\(s\) lam1"):
         jm.read_motion(path)
+    for key, value, message in (("version", "x", r"m.json: expected schema version 1, got 'x'"),
+                                ("dtype", "foo", r"m.json: key 'dtype': expected a float dtype name, got 'foo'"),
+                                ("dtype", "int32", r"m.json: key 'dtype': expected a float dtype name")):
+        path.write_text(json.dumps(dict(doc, **{key: value})))
+        with pytest.raises(ValueError, match=message):
+            jm.read_motion(path)
     path.write_text("{not json")
     with pytest.raises(ValueError, match=r"m.json: not valid JSON"):
         jm.read_motion(path)

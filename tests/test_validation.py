@@ -54,6 +54,22 @@ def test_nan_and_zero_quaternion_errors_give_the_index():
         jm.interpolate(p, q)
 
 
+def test_non_finite_numerator_offsets_are_an_error_or_a_status():
+    p, q = _poses()
+    offsets = np.zeros((p.shape[0] - 1, 3))
+    offsets[3, 2] = np.nan  # segment 3: pair 1
+    with pytest.raises(ValueError, match=r"numerator_offsets\[3\]: not finite"):
+        jm.interpolate(p, q, numerator_offsets=offsets)
+    clean = jm.interpolate(p, q)
+    for motion in (jm.interpolate(p, q, numerator_offsets=offsets, throw=False),
+                   jax.jit(lambda o: jm.interpolate(p, q, numerator_offsets=o))(offsets)):
+        status = np.asarray(motion.status)
+        assert status[1] == jm.PairStatus.NONFINITE_INPUT and not bool(motion.admissible[1])
+        others = np.arange(status.shape[0]) != 1
+        np.testing.assert_array_equal(status[others], np.asarray(clean.status)[others])
+        np.testing.assert_array_equal(np.asarray(motion.admissible)[others], np.asarray(clean.admissible)[others])
+
+
 def test_batch_axes_that_do_not_broadcast():
     p, q = _poses()
     with pytest.raises(ValueError, match="batch axes do not broadcast"):
