@@ -177,6 +177,28 @@ class TimedMotion(eqx.Module):
         return _evaluate(self, _as_array(tau), "angular_velocity")
 
     @pytree_method
+    def acceleration(self, tau: ArrayLike) -> Float[Array, "*batch *t 3"]:
+        """Linear acceleration d²v/dτ² of the origin, per unit of τ squared:
+        ``(*batch, *τ.shape, 3)``. The motion is C1 in time, not C2: at an interior knot
+        τ_j this is the limit from the right (the segment that starts there); at τ_2m the
+        limit from the left."""
+        return _time_derivative(self, _as_array(tau), "velocity")
+
+    @pytree_method
+    def angular_acceleration(self, tau: ArrayLike) -> Float[Array, "*batch *t 3"]:
+        """Angular acceleration dω/dτ in the fixed (world) frame, in radians per unit of τ
+        squared: ``(*batch, *τ.shape, 3)``; at a knot, the limit from the right (from the
+        left at τ_2m), as :meth:`acceleration`."""
+        return _time_derivative(self, _as_array(tau), "angular_velocity")
+
+    @pytree_method
+    def body_angular_velocity(self, tau: ArrayLike) -> Float[Array, "*batch *t 3"]:
+        """Angular velocity in the moving (body) frame, R(τ)^T ω(τ) — what a gyroscope
+        fixed to the body measures —, in radians per unit of τ: ``(*batch, *τ.shape, 3)``."""
+        tau = _as_array(tau)
+        return jnp.einsum("...ji,...j->...i", self.rotation(tau), self.angular_velocity(tau))
+
+    @pytree_method
     def knot_velocities(self) -> tuple[Float[Array, "*batch knots 6"], Float[Array, "*batch knots 6"]]:
         """(dv/dτ, ω) at the interior knots from the left and from the right: two arrays
         ``(*batch, 2m-1, 6)`` (velocity first, then angular velocity, per unit of τ);
@@ -328,6 +350,13 @@ def _evaluate(timed: TimedMotion, tau: Array, quantity: str) -> Array:
 
     out = timed._per_batch(program if quantity in ("position", "quaternion", "pose") else getattr(Motion, quantity), t)
     return out * rate[..., None] if quantity in ("velocity", "angular_velocity") else out
+
+
+def _time_derivative(timed: TimedMotion, tau: Array, quantity: str) -> Array:
+    """d/dτ of TimedMotion.<quantity>(τ), elementwise in τ (each output depends on its own
+    τ only), by forward-mode differentiation through the time map and the motion."""
+    tau = jnp.asarray(tau, timed.times.dtype)
+    return jax.jvp(lambda x: _evaluate(timed, x, quantity), (tau,), (jnp.ones_like(tau),))[1]
 
 
 @jax.jit

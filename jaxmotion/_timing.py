@@ -53,7 +53,7 @@ def time_map(u: Array, a: Array, b: Array) -> tuple[Array, Array]:
     continued linearly outside [0, 1] (φ = a u below, 1 + b (u - 1) above)."""
     w = 0.5 * (a + b)
     wc = 0.5 * a
-    x = jnp.clip(u, 0.0, 1.0)
+    x = jnp.where(u < 0, 0.0, jnp.where(u > 1, 1.0, u))  # not clip: its derivative is 1/2 at u = 0 and 1
     num = 2.0 * wc * x * (1.0 - x) + x * x
     den = 1.0 + 2.0 * (w - 1.0) * x * (1.0 - x)
     dnum = 2.0 * wc * (1.0 - 2.0 * x) + 2.0 * x

@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import SmoothMotion, check_grads, qmul
+from helpers import SmoothMotion, check_grads, qexp, qmul
 from scipy.interpolate import CubicSpline
 
 import jaxmotion as jm
@@ -352,3 +352,51 @@ def test_evaluation_memory_grows_linearly_in_knots_and_samples(batch):
         assert large < 100 * rows * (8001 + 8000), (quantity, large)
     for n in (33, 65):  # few knots (counted) and just past that (searched): 50 MB at n = 65 before
         assert temp(n, "pose", 100_000) < 100 * rows * (n + 100_000), n
+
+
+def _richardson(f, tau, h):
+    """Central differences of f at tau from steps h and h/2, extrapolated (Richardson)."""
+    d1 = (np.asarray(f(tau + h)) - np.asarray(f(tau - h))) / (2 * h)
+    d2 = (np.asarray(f(tau + h / 2)) - np.asarray(f(tau - h / 2))) / h
+    return (4 * d2 - d1) / 3
+
+
+def test_accelerations_and_body_rates_against_differences_and_second_derivatives():
+    pos, quat, times = _smooth(seed=4, n=21)
+    timed = jm.retime(jm.interpolate(pos, quat), times)
+    h = np.diff(times)
+    tau = np.concatenate([times[:-1] + frac * h for frac in (0.13, 0.5, 0.87)])  # inside every segment
+    for name, base in (("acceleration", "velocity"), ("angular_acceleration", "angular_velocity")):
+        got = np.asarray(getattr(timed, name)(tau))
+        want = _richardson(getattr(timed, base), tau, 1e-4)
+        assert got.shape == tau.shape + (3,)
+        # measured relative 3.1e-11 and 3.2e-11 (the rounding at τ ~ 100 over the step)
+        np.testing.assert_allclose(got, want, rtol=0, atol=2e-10 * np.abs(got).max(), err_msg=name)
+    # the acceleration is the second derivative of the position in time (forward over reverse mode)
+    second = jax.vmap(jax.hessian(lambda x: timed.position(x)))(jnp.asarray(tau))
+    np.testing.assert_allclose(np.asarray(timed.acceleration(tau)), np.asarray(second), rtol=0,
+                               atol=1e-12 * np.abs(np.asarray(second)).max())  # measured 2e-14 relative
+    # body rates: R^T ω = 2 vec(q̄ q') with q' by differences of the unit quaternion
+    q = np.asarray(timed.quaternion(tau))
+    body = 2 * qmul(q * np.array([1, -1, -1, -1]), _richardson(timed.quaternion, tau, 1e-4))[..., 1:]
+    got = np.asarray(timed.body_angular_velocity(tau))
+    np.testing.assert_allclose(got, body, rtol=0, atol=2e-10 * np.abs(got).max())  # measured 3.3e-11
+    # what a gyroscope measures: unchanged by a rotation of the world frame
+    turn = qexp(np.array([0.3, -0.2, 0.5]))
+    turned = jm.retime(jm.interpolate(np.einsum("ij,nj->ni", np.asarray(jm.rotation_matrix(turn)), pos),
+                                      qmul(np.broadcast_to(turn, quat.shape), quat)), times)
+    np.testing.assert_allclose(np.asarray(turned.body_angular_velocity(tau)), got, rtol=0,
+                               atol=1e-12 * np.abs(got).max())
+
+
+def test_accelerations_at_a_knot_are_the_limits_from_the_right_and_at_the_end_from_the_left():
+    pos, quat, times = _smooth(seed=4, n=21)
+    timed = jm.retime(jm.interpolate(pos, quat), times)
+    knots, e = times[1:-1], 1e-7
+    for name in ("acceleration", "angular_acceleration"):
+        f = getattr(timed, name)
+        at, right, left = (np.asarray(f(x)) for x in (knots, knots + e, knots - e))
+        scale = np.abs(at).max()
+        assert np.abs(at - right).max() < 1e-4 * scale  # e times the jerk
+        assert np.abs(at - left).max() > 1e-2 * scale  # C1, not C2: the left limit differs
+        np.testing.assert_allclose(np.asarray(f(times[-1])), np.asarray(f(times[-1] - e)), rtol=0, atol=1e-4 * scale)
