@@ -22,8 +22,12 @@ from ._estimate import QuaternionEstimator as QuaternionEstimator
 from ._formats import Poses as Poses
 from ._formats import read_csv as read_csv
 from ._formats import read_euroc as read_euroc
+from ._formats import read_kitti as read_kitti
 from ._formats import read_tum as read_tum
 from ._formats import write_csv as write_csv
+from ._formats import write_euroc as write_euroc
+from ._formats import write_kitti as write_kitti
+from ._formats import write_tum as write_tum
 from ._interpolate import interpolate as interpolate
 from ._motion import Motion as Motion
 from ._objectives import AccelerationEnergy as AccelerationEnergy
@@ -97,8 +101,12 @@ __all__ = [
     "Poses",
     "read_csv",
     "read_euroc",
+    "read_kitti",
     "read_tum",
     "write_csv",
+    "write_euroc",
+    "write_kitti",
+    "write_tum",
     "StoredMotion",
     "read_motion",
     "write_motion",

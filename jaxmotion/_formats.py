@@ -1,4 +1,4 @@
-"""Pose files: readers (TUM, EuRoC, CSV with a header) and the CSV writer.
+"""Pose files: readers and writers of TUM, EuRoC, KITTI and CSV (with a header).
 
 Readers return scalar-first quaternions; conversions from scalar-last files are explicit.
 A bad row is a ``ValueError`` naming the file, the line and what was expected.
@@ -158,6 +158,99 @@ def read_euroc(path: str | os.PathLike, *, progress: Progress | None = None) -> 
     return _poses(path, rows, 8, linenos, 0, [1, 2, 3], [4, 5, 6, 7])
 
 
+ROTATION_TOLERANCE = 1e-6
+"""How far from a rotation (largest singular value of R^T R - I, and det R > 0) a KITTI
+matrix may be: within it, :func:`read_kitti` projects it onto the nearest rotation; beyond
+it, a ``ValueError`` naming the file and line. Files written with 9 significant digits (the
+KITTI devkit's ``%e``) sit near 1e-9."""
+
+
+def read_kitti(path: str | os.PathLike, times=None, *, progress: Progress | None = None) -> Poses:
+    """Read a KITTI odometry pose file: 12 numbers a line, the row-major 3x4 matrix [R | t]
+    (world from body), one pose per line.
+
+    - ``times``: None (times are the pose indices 0, 1, 2, ...), a path to a times file (one
+      number a line, seconds, as KITTI's ``times.txt``), or an array ``(n,)``.
+
+    Rotation matrices are turned into unit quaternions, scalar first, with the sign that
+    makes w >= 0; a matrix within :data:`ROTATION_TOLERANCE` of a rotation is first projected
+    onto the nearest one (SVD). Returns :class:`Poses` of float64 NumPy arrays.
+
+    Raises:
+        OSError: if a file cannot be opened.
+        ValueError: naming the file and line, for a line without 12 numbers, a NaN or inf,
+            or a matrix that is not a rotation within the tolerance; naming ``times``, for a
+            times file or array whose count differs from the poses' or that holds a value that
+            is not a finite number.
+    """
+    rows, linenos = array("d"), array("q")
+    for lineno, text in _data_lines(path, progress):
+        fields = text.replace(",", " ").split()
+        if len(fields) != 12:
+            raise ValueError(f"{path}:{lineno}: expected 12 numbers (the row-major 3x4 matrix [R | t]), "
+                             f"got {len(fields)}")
+        rows.extend(_numbers(path, lineno, fields, text))
+        linenos.append(lineno)
+    mats = np.frombuffer(rows, dtype=np.float64).reshape(-1, 3, 4)
+    rot = mats[:, :, :3]
+    u, sv, vt = np.linalg.svd(rot)
+    det = np.linalg.det(rot) if len(rot) else np.zeros(0)
+    off = np.max(np.abs(sv * sv - 1.0), axis=-1) if len(rot) else np.zeros(0)
+    bad = np.flatnonzero(~(off <= ROTATION_TOLERANCE) | ~(det > 0))
+    if bad.size:
+        i = int(bad[0])
+        what = "a reflection (det < 0)" if det[i] <= 0 else f"not orthonormal (|R^T R - I| = {off[i]:.2g})"
+        raise ValueError(f"{path}:{linenos[i]}: the 3x3 part is {what}, expected a rotation matrix (within "
+                         f"{ROTATION_TOLERANCE:g})")
+    quats = quaternions_from_matrices(u @ vt)
+    n = len(mats)
+    if times is None:
+        stamps = np.arange(n, dtype=np.float64)
+    else:
+        if isinstance(times, (str, os.PathLike)):
+            values = array("d")
+            for lineno, text in _data_lines(times):
+                fields = text.split()
+                if len(fields) != 1:
+                    raise ValueError(f"{times}:{lineno}: expected one timestamp a line, got {_shown(text)}")
+                values.extend(_numbers(times, lineno, fields, text))
+            stamps, where = np.frombuffer(values, dtype=np.float64).copy(), f"times file {times}"
+        else:
+            try:
+                stamps, where = np.asarray(times, dtype=np.float64).copy(), "times"
+            except (TypeError, ValueError):
+                raise ValueError(f"times: expected a path or an array of timestamps, got {times!r:.80}") from None
+            if stamps.ndim != 1 or not np.all(np.isfinite(stamps)):
+                raise ValueError(f"times: expected finite timestamps of shape ({n},), got shape {stamps.shape}")
+        if stamps.shape != (n,):
+            raise ValueError(f"{where}: {stamps.shape[0]} timestamps for the {n} poses of {path}")
+    return Poses(times=stamps, positions=mats[:, :, 3].copy(), quaternions=quats)
+
+
+def quaternions_from_matrices(rot: np.ndarray) -> np.ndarray:
+    """Unit quaternions (w, x, y, z), w >= 0, of rotation matrices ``(..., 3, 3)``: Shepperd's
+    method (the largest of 4w², 4x², 4y², 4z² picks the formula), exact to rounding for any
+    rotation, 180° turns included."""
+    r = np.asarray(rot, dtype=np.float64)
+    tr = np.trace(r, axis1=-2, axis2=-1)
+    d = np.stack([tr, r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]], axis=-1)
+    k = np.argmax(d, axis=-1)
+    q = np.empty(r.shape[:-2] + (4,))
+    w = 1.0 + 2.0 * d - tr[..., None]  # 4w², 4x², 4y², 4z² (for w: 1 + tr)
+    s = np.sqrt(np.maximum(np.take_along_axis(w, k[..., None], axis=-1)[..., 0], 0.0))  # 2|largest component|
+    c = {  # each formula gives 4 * component * (largest component)
+        0: (s * s, r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]),
+        1: (r[..., 2, 1] - r[..., 1, 2], s * s, r[..., 0, 1] + r[..., 1, 0], r[..., 0, 2] + r[..., 2, 0]),
+        2: (r[..., 0, 2] - r[..., 2, 0], r[..., 0, 1] + r[..., 1, 0], s * s, r[..., 1, 2] + r[..., 2, 1]),
+        3: (r[..., 1, 0] - r[..., 0, 1], r[..., 0, 2] + r[..., 2, 0], r[..., 1, 2] + r[..., 2, 1], s * s),
+    }
+    for case, comps in c.items():
+        sel = k == case
+        q[sel] = np.stack(comps, axis=-1)[sel] / (2.0 * s[sel, None])
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., :1] < 0, -q, q)
+
+
 _SCALAR_FIRST = ("x", "y", "z", "qw", "qx", "qy", "qz")
 _TIME_NAMES = ("t", "time", "timestamp")
 
@@ -250,6 +343,105 @@ def write_csv(path: str | os.PathLike, poses: Poses) -> None:
         fh.write(CSV_HEADER + "\n")
         for start in range(0, len(data), _CSV_CHUNK):
             fh.write(csv_rows(data[start : start + _CSV_CHUNK]))
+
+
+def _pose_rows(poses: Poses) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """float64 times (n,), positions (n, 3), unit quaternions (n, 4) of one motion's poses,
+    checked: same n, finite (a file the readers reject is never written)."""
+    times = np.asarray(poses.times, dtype=np.float64)
+    pos = np.asarray(poses.positions, dtype=np.float64)
+    quat = np.asarray(poses.quaternions, dtype=np.float64)
+    n = times.shape[0] if times.ndim == 1 else -1
+    for name, x, shape in (("times", times, (n,)), ("positions", pos, (n, 3)), ("quaternions", quat, (n, 4))):
+        if x.shape != shape or n < 0:
+            raise ValueError(f"poses.{name}: expected shape {shape if n >= 0 else '(n,)'} (one motion's poses), "
+                             f"got {x.shape}")
+        bad = np.argwhere(~np.isfinite(x))
+        if len(bad):
+            raise ValueError(f"poses.{name}: not finite at index {tuple(int(i) for i in bad[0])}; "
+                             "the file would not read back")
+    norm = np.linalg.norm(quat, axis=-1, keepdims=True)
+    if np.any(norm < ZERO_QUATERNION_NORM):
+        first = int(np.argmax(norm[:, 0] < ZERO_QUATERNION_NORM))
+        raise ValueError(f"poses.quaternions: zero quaternion at index {first}")
+    return times, pos, quat
+
+
+def matrices_from_quaternions(quat: np.ndarray) -> np.ndarray:
+    """Rotation matrices ``(..., 3, 3)`` of quaternions ``(..., 4)`` (w, x, y, z) of any
+    non-zero norm, in float64 NumPy (the files' precision, whatever JAX's x64 setting)."""
+    q = np.asarray(quat, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+
+
+def write_tum(path: str | os.PathLike, poses: Poses) -> None:
+    """Write poses as a TUM trajectory: ``timestamp tx ty tz qx qy qz qw`` (scalar last),
+    each number in the shortest form that reads back exactly, atomically (the file appears
+    complete or not at all). :func:`read_tum` reads it back bit for bit; evo and the TUM
+    tools read it as it is.
+
+    Raises:
+        OSError: if the file cannot be created.
+        ValueError: naming the field, if ``poses`` are not one motion's ``times (n,)``,
+            ``positions (n, 3)``, ``quaternions (n, 4)``, or hold a NaN, inf or zero
+            quaternion.
+    """
+    times, pos, quat = _pose_rows(poses)
+    data = np.hstack([times[:, None], pos, quat[:, 1:], quat[:, :1]])
+    with atomic_write(path, "w") as fh:
+        fh.write("# timestamp tx ty tz qx qy qz qw\n")
+        for start in range(0, len(data), _CSV_CHUNK):
+            fh.write(csv_rows(data[start : start + _CSV_CHUNK]).replace(",", " "))
+
+
+EUROC_HEADER = "#timestamp [ns],p_RS_R_x [m],p_RS_R_y [m],p_RS_R_z [m],q_RS_w [],q_RS_x [],q_RS_y [],q_RS_z []"
+
+
+def write_euroc(path: str | os.PathLike, poses: Poses) -> None:
+    """Write poses as EuRoC ground truth CSV: ``timestamp [ns], p_x, p_y, p_z, q_w, q_x, q_y,
+    q_z`` (scalar first), atomically. Timestamps become integer nanoseconds, the nearest to
+    the exact value of each float64 time; :func:`read_euroc` reads the file back bit for bit
+    where the times are below about 9e6 s (where a float64 second resolves 1 ns; epoch
+    times of ~1.4e9 s are resolved to ~240 ns by float64 seconds, so nanosecond timestamps
+    read and written again move by up to that).
+
+    Raises:
+        OSError: if the file cannot be created.
+        ValueError: as :func:`write_tum`.
+    """
+    from fractions import Fraction
+
+    times, pos, quat = _pose_rows(poses)
+    ns = [round(Fraction(t) * 1_000_000_000) for t in times.tolist()]
+    body = csv_rows(np.hstack([pos, quat])).splitlines() if len(times) else []
+    with atomic_write(path, "w") as fh:
+        fh.write(EUROC_HEADER + "\n")
+        fh.writelines(f"{k},{row}\n" for k, row in zip(ns, body))
+
+
+def write_kitti(path: str | os.PathLike, poses: Poses) -> None:
+    """Write poses as a KITTI odometry pose file: 12 numbers a line, the row-major 3x4
+    matrix [R | t], each number in the shortest form that reads back exactly, atomically.
+    KITTI files have no times (:func:`read_kitti` takes them separately); the rotation
+    matrices are those of the unit quaternions, which :func:`read_kitti` turns back into the
+    same quaternions (sign w >= 0) to rounding.
+
+    Raises:
+        OSError: if the file cannot be created.
+        ValueError: as :func:`write_tum`.
+    """
+    _, pos, quat = _pose_rows(poses)
+    rot = matrices_from_quaternions(quat)
+    data = np.concatenate([rot, pos[:, :, None]], axis=-1).reshape(-1, 12)
+    with atomic_write(path, "w") as fh:
+        for start in range(0, len(data), _CSV_CHUNK):
+            fh.write(csv_rows(data[start : start + _CSV_CHUNK]).replace(",", " "))
 
 
 _CSV_CHUNK = 1 << 16

@@ -198,3 +198,101 @@ def test_atomic_write_leaves_no_partial_file(tmp_path):
     with atomic_write(target, "w") as fh:
         fh.write("new")
     assert target.read_text() == "new" and oct(target.stat().st_mode & 0o777) != oct(0o600)
+
+
+def _random_poses(n, seed=0, t0=1305031102.175304):
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    q = Rotation.random(n, random_state=seed).as_quat()[:, [3, 0, 1, 2]]
+    q[0] = [0.0, 1.0, 0.0, 0.0]  # a half turn (w = 0), the hard case of matrix -> quaternion
+    q *= np.where(q[:, :1] < 0, -1.0, 1.0)
+    return jm.Poses(times=t0 + np.cumsum(rng.uniform(0.01, 0.05, n)), positions=rng.normal(size=(n, 3)) * 10,
+                    quaternions=q)
+
+
+def test_tum_writer_reads_back_bit_for_bit(tmp_path):
+    poses = _random_poses(50)
+    jm.write_tum(tmp_path / "out.txt", poses)
+    back = jm.read_tum(tmp_path / "out.txt")
+    for a, b in zip(back, poses):
+        np.testing.assert_array_equal(a, b)
+    # epoch timestamps as written by TUM's tools come back as they were written
+    first = (tmp_path / "out.txt").read_text().splitlines()[1].split()
+    assert float(first[0]) == poses.times[0] and first[0] == repr(float(poses.times[0]))
+
+
+def test_euroc_writer_gives_integer_nanoseconds_that_read_back(tmp_path):
+    rng = np.random.default_rng(1)
+    ns = np.cumsum(rng.integers(1, 10_000_000, size=30)) + 1_000_000  # times below 9e6 s: exact in float64
+    path = tmp_path / "in.csv"
+    positions = rng.normal(size=(30, 3)).tolist()
+    path.write_text("#timestamp [ns],x,y,z,w,x,y,z\n" + "".join(
+        f"{k},{p[0]!r},{p[1]!r},{p[2]!r},1.0,0.0,0.0,0.0\n" for k, p in zip(ns.tolist(), positions)))
+    poses = jm.read_euroc(path)
+    jm.write_euroc(tmp_path / "out.csv", poses)
+    text = (tmp_path / "out.csv").read_text().splitlines()
+    assert text[0].startswith("#timestamp [ns]")
+    assert [int(line.split(",")[0]) for line in text[1:]] == ns.tolist()  # the integers as they were
+    back = jm.read_euroc(tmp_path / "out.csv")
+    for a, b in zip(back, poses):
+        np.testing.assert_array_equal(a, b)
+    # epoch nanoseconds: the nearest integer to the exact float64 second, within its spacing
+    late = jm.Poses(times=np.array([1.4e9 + 0.123456789]), positions=np.zeros((1, 3)),
+                    quaternions=np.array([[1.0, 0, 0, 0]]))
+    jm.write_euroc(tmp_path / "late.csv", late)
+    k = int((tmp_path / "late.csv").read_text().splitlines()[1].split(",")[0])
+    assert k == round(Fraction(float(late.times[0])) * 10**9)
+
+
+def test_kitti_round_trip_and_times(tmp_path):
+    poses = _random_poses(40, seed=2)
+    jm.write_kitti(tmp_path / "poses.txt", poses)
+    lines = (tmp_path / "poses.txt").read_text().splitlines()
+    assert len(lines) == 40 and all(len(line.split()) == 12 for line in lines)
+    (tmp_path / "times.txt").write_text("".join(f"{t!r}\n" for t in poses.times.tolist()))
+    for times in (tmp_path / "times.txt", poses.times):
+        back = jm.read_kitti(tmp_path / "poses.txt", times=times)
+        np.testing.assert_array_equal(back.times, poses.times)  # times exact
+        np.testing.assert_array_equal(back.positions, poses.positions)
+        np.testing.assert_allclose(back.quaternions, poses.quaternions, rtol=0, atol=1e-15)  # target 1e-9
+    np.testing.assert_array_equal(jm.read_kitti(tmp_path / "poses.txt").times, np.arange(40.0))
+    # the rotation matrices against scipy's, and quaternions against scipy's from_matrix
+    from scipy.spatial.transform import Rotation
+
+    mats = np.array([[float(v) for v in line.split()] for line in lines]).reshape(-1, 3, 4)[:, :, :3]
+    np.testing.assert_allclose(mats, Rotation.from_quat(poses.quaternions[:, [1, 2, 3, 0]]).as_matrix(), atol=1e-15)
+    mine = jm.read_kitti(tmp_path / "poses.txt").quaternions
+    theirs = Rotation.from_matrix(mats).as_quat()[:, [3, 0, 1, 2]]
+    np.testing.assert_allclose(np.abs(np.sum(mine * theirs, -1)), 1.0, rtol=0, atol=1e-15)
+
+
+def test_kitti_reader_projects_near_rotations_and_names_bad_lines(tmp_path):
+    rot = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    row = lambda r: " ".join(repr(float(v)) for v in np.concatenate([r, [[1.0], [2.0], [3.0]]], 1).ravel()) + "\n"  # noqa: E731
+    path = tmp_path / "p.txt"
+    path.write_text(row(rot * (1 + 2e-7)) + row(rot))  # 9-digit files are this far off
+    q = jm.read_kitti(path).quaternions
+    np.testing.assert_allclose(q, [[np.sqrt(0.5), 0, 0, np.sqrt(0.5)]] * 2, atol=1e-15)
+    for bad, message in ((rot * 1.01, r"p.txt:2: the 3x3 part is not orthonormal"),
+                         (-rot, r"p.txt:2: the 3x3 part is a reflection")):
+        path.write_text(row(rot) + row(bad))
+        with pytest.raises(ValueError, match=message):
+            jm.read_kitti(path)
+    path.write_text(row(rot) + "1 2 3\n")
+    with pytest.raises(ValueError, match=r"p.txt:2: expected 12 numbers"):
+        jm.read_kitti(path)
+    path.write_text(row(rot) * 3)
+    with pytest.raises(ValueError, match=r"times: 2 timestamps for the 3 poses"):
+        jm.read_kitti(path, times=[0.0, 1.0])
+
+
+def test_writers_refuse_what_the_readers_reject_and_leave_no_file(tmp_path):
+    poses = _random_poses(5)
+    bad = poses._replace(positions=np.where(np.arange(5)[:, None] == 3, np.nan, poses.positions))
+    for write in (jm.write_tum, jm.write_euroc, jm.write_kitti):
+        with pytest.raises(ValueError, match=r"poses.positions: not finite at index \(3, 0\)"):
+            write(tmp_path / "x.txt", bad)
+        with pytest.raises(ValueError, match=r"poses.quaternions: expected shape \(5, 4\)"):
+            write(tmp_path / "x.txt", poses._replace(quaternions=poses.quaternions[:, :3]))
+        assert not (tmp_path / "x.txt").exists()
