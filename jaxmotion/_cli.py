@@ -17,7 +17,7 @@ from contextlib import contextmanager
 import numpy as np
 
 EXIT_ERROR, EXIT_USAGE, EXIT_INADMISSIBLE = 1, 2, 3
-FORMATS = ("tum", "euroc", "csv")
+FORMATS = ("tum", "euroc", "kitti", "csv")
 
 
 class UserError(Exception):
@@ -111,8 +111,9 @@ def print_pairs(motion, limit: int | None) -> None:
 
 # --- reading ----------------------------------------------------------------------------
 def detect_format(path: str) -> str:
-    """tum, euroc or csv from the first data line of ``path``: a header naming x,y,z → csv;
-    8 whitespace-separated numbers → tum; comma-separated numbers → euroc."""
+    """tum, euroc, kitti or csv from the first data line of ``path``: a header naming x,y,z →
+    csv; 12 whitespace-separated numbers → kitti; else whitespace-separated → tum;
+    comma-separated numbers → euroc."""
     from ._formats import _data_lines  # read as the readers read (comments, a byte-order mark, bytes not UTF-8)
 
     for _, text in _data_lines(path):
@@ -121,7 +122,9 @@ def detect_format(path: str) -> str:
             float(first)
         except ValueError:
             return "csv"
-        return "euroc" if "," in text and len(text.split(",")) >= 8 else "tum"
+        if "," in text and len(text.split(",")) >= 8:
+            return "euroc"
+        return "kitti" if len(text.split()) == 12 else "tum"
     return "tum"
 
 
@@ -138,15 +141,22 @@ def _line_of(path: str, fmt: str, index: int) -> int:
     return -1
 
 
-def read_poses(path: str, fmt: str | None, stride: int, trim: bool, reporter: Reporter, drop_repeats: bool = False):
-    """Poses of ``path`` (stride, repeats, trim and count checked) and the format read."""
-    from ._formats import read_csv, read_euroc, read_tum
+def read_poses(path: str, fmt: str | None, stride: int, trim: bool, reporter: Reporter, drop_repeats: bool = False,
+               times: str | None = None):
+    """Poses of ``path`` (stride, repeats, trim and count checked) and the format read;
+    ``times``: a KITTI times file."""
+    from ._formats import read_csv, read_euroc, read_kitti, read_tum
     from ._validate import repeated_poses
 
     if not os.path.isfile(path):
         raise UserError(f"{path}: no such file")
     fmt = fmt or detect_format(path)
-    reader = {"tum": read_tum, "euroc": read_euroc, "csv": read_csv}[fmt]
+    if times is not None and fmt != "kitti":
+        raise UserError(f"--times: only for KITTI files (they hold no timestamps); {path} is {fmt}")
+    if times is not None and not os.path.isfile(times):
+        raise UserError(f"{times}: no such file (--times)")
+    reader = {"tum": read_tum, "euroc": read_euroc, "csv": read_csv,
+              "kitti": lambda p, progress: read_kitti(p, times, progress=progress)}[fmt]
     try:
         poses = reader(path, progress=reporter.bar(f"reading {os.path.basename(path)} ({fmt})"))
     except ValueError as err:
@@ -176,8 +186,11 @@ def read_poses(path: str, fmt: str | None, stride: int, trim: bool, reporter: Re
 
 
 def use_time(args, fmt: str) -> bool:
-    """--time / --no-time; by default on for TUM and EuRoC (files with real timestamps)."""
-    return args.time if args.time is not None else fmt in ("tum", "euroc")
+    """--time / --no-time; by default on for TUM, EuRoC and KITTI with --times (files with
+    real timestamps)."""
+    if args.time is not None:
+        return args.time
+    return fmt in ("tum", "euroc") or (fmt == "kitti" and args.times is not None)
 
 
 def retime_or_explain(motion, poses, path: str, reporter: Reporter):
@@ -249,7 +262,7 @@ def _output_kind(path: str, allowed: tuple[str, ...], option: str) -> None:
 
 # --- commands ---------------------------------------------------------------------------
 def cmd_check(args, reporter: Reporter) -> int:
-    poses, fmt = read_poses(args.input, args.format, args.stride, args.trim, reporter, args.drop_repeats)
+    poses, fmt = read_poses(args.input, args.format, args.stride, args.trim, reporter, args.drop_repeats, args.times)
     motion = build(poses, args.tune, reporter, args.input, timed=use_time(args, fmt))
     timed = retime_or_explain(motion, poses, args.input, reporter) if use_time(args, fmt) else None
     s = summary(motion, poses.positions, poses.quaternions)
@@ -278,7 +291,7 @@ def cmd_interpolate(args, reporter: Reporter) -> int:
         _output_kind(args.samples_out, (".csv",), "--samples-out")
     if args.plot is not None:
         _output_kind(args.plot, (".png", ".pdf", ".svg"), "--plot")
-    poses, fmt = read_poses(args.input, args.format, args.stride, args.trim, reporter, args.drop_repeats)
+    poses, fmt = read_poses(args.input, args.format, args.stride, args.trim, reporter, args.drop_repeats, args.times)
     timed_on = use_time(args, fmt) or args.sample_dt is not None
     motion = build(poses, args.tune, reporter, args.input, timed=timed_on)
     timed = retime_or_explain(motion, poses, args.input, reporter) if timed_on else None
@@ -401,6 +414,8 @@ def _parser() -> argparse.ArgumentParser:
     def pose_input(p):
         p.add_argument("input", metavar="INPUT", help="pose file")
         p.add_argument("--format", choices=FORMATS, help="file format (default: detected from the content)")
+        p.add_argument("--times", metavar="FILE", help="KITTI: the times file (one timestamp a line, seconds); "
+                                                       "without it the times are the pose indices")
         p.add_argument("--stride", type=_positive, default=1, metavar="K", help="use every K-th pose")
         p.add_argument("--trim", action="store_true", help="drop the last pose if the count is even")
         p.add_argument("--drop-repeats", action="store_true",
@@ -408,7 +423,7 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--tune", action="store_true", help="tune the tangents (jaxmotion.tune) for admissibility")
         p.add_argument("--time", action=argparse.BooleanOptionalAction, default=None,
                        help="retime through the file's timestamps, C1 in time (jaxmotion.retime); "
-                            "default: on for TUM and EuRoC, off for CSV")
+                            "default: on for TUM, EuRoC and KITTI with --times, off for CSV")
 
     interp = sub.add_parser("interpolate", parents=[common], help="build the motion through a pose file and write it")
     pose_input(interp)

@@ -142,6 +142,27 @@ def test_interpolate_euroc_and_scalar_last_csv(tmp_path):
                                poses.times * 5e-3, atol=1e-6)
 
 
+def test_interpolate_kitti_with_and_without_a_times_file(tmp_path, capsys):
+    poses = cube_poses(3)
+    kitti, times = tmp_path / "poses.txt", tmp_path / "times.txt"
+    jm.write_kitti(kitti, poses)
+    times.write_text("".join(f"{0.1 * t!r}\n" for t in poses.times.tolist()))
+    assert detect_format(str(kitti)) == "kitti"
+    assert main(["interpolate", str(kitti), "--times", str(times), "-o", str(tmp_path / "k.npz")]) == 0
+    stored = read_motion(tmp_path / "k.npz")
+    np.testing.assert_array_equal(stored.poses.times, 0.1 * poses.times)  # the times file's, retimed by default
+    assert main(["interpolate", str(kitti), "-o", str(tmp_path / "i.npz")]) == 0  # no times: the indices
+    np.testing.assert_array_equal(read_motion(tmp_path / "i.npz").poses.times, np.arange(len(poses.times)))
+    ref = jm.interpolate(poses.positions, poses.quaternions)
+    t = np.linspace(0, 6, 61)
+    for a, b in zip(_eval(stored.motion, t), _eval(ref, t)):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-13)
+    capsys.readouterr()
+    jm.write_tum(tmp_path / "tum.txt", poses)
+    assert main(["check", str(tmp_path / "tum.txt"), "--times", str(times)]) == 1
+    assert "--times: only for KITTI files" in capsys.readouterr().err
+
+
 def test_time_summary_names_why_a_knot_is_only_c0(tum_excerpt, capsys):
     from helpers import SmoothMotion
 
