@@ -61,6 +61,7 @@ nav:
       - Time: guides/time.md
       - Collision queries: guides/contact.md
       - Files, command line, plots: guides/files.md
+      - Working with trajectory files: guides/trajectories.md
       - Bad input: guides/bad-input.md
       - Precision: guides/precision.md
       - Speed and scaling: guides/speed.md

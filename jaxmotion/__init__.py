@@ -43,6 +43,7 @@ from ._quaternion import multiply as quaternion_multiply
 from ._quaternion import rotation_matrix as rotation_matrix
 from ._quaternion import wxyz_from_xyzw as wxyz_from_xyzw
 from ._quaternion import xyzw_from_wxyz as xyzw_from_wxyz
+from ._resample import resample as resample
 from ._retime import TimedMotion as TimedMotion
 from ._retime import knot_factors as knot_factors
 from ._retime import retime as retime
@@ -107,6 +108,7 @@ __all__ = [
     "write_euroc",
     "write_kitti",
     "write_tum",
+    "resample",
     "StoredMotion",
     "read_motion",
     "write_motion",

@@ -142,9 +142,10 @@ def _line_of(path: str, fmt: str, index: int) -> int:
 
 
 def read_poses(path: str, fmt: str | None, stride: int, trim: bool, reporter: Reporter, drop_repeats: bool = False,
-               times: str | None = None):
+               times: str | None = None, check_count: bool = True):
     """Poses of ``path`` (stride, repeats, trim and count checked) and the format read;
-    ``times``: a KITTI times file."""
+    ``times``: a KITTI times file; ``check_count=False`` (a reference whose timestamps alone
+    are used): any number of poses, repeats kept."""
     from ._formats import read_csv, read_euroc, read_kitti, read_tum
     from ._validate import repeated_poses
 
@@ -163,6 +164,8 @@ def read_poses(path: str, fmt: str | None, stride: int, trim: bool, reporter: Re
         raise UserError(str(err)) from None
     sel = slice(None, None, stride)
     poses = type(poses)(*(a[sel] for a in poses))
+    if not check_count:
+        return poses, fmt
     repeats = np.asarray(repeated_poses(poses.positions, poses.quaternions))
     if repeats.any():
         if not drop_repeats:
@@ -395,6 +398,49 @@ def cmd_demo(args, reporter: Reporter) -> int:
     return 0
 
 
+def _output_format(path: str, ref_fmt: str) -> str:
+    """By the extension (.tum: TUM, .kitti: KITTI, .csv: EuRoC if the reference is, else
+    CSV), else the reference's format."""
+    ext = os.path.splitext(path)[1].lower()
+    if ext == ".csv":
+        return "euroc" if ref_fmt == "euroc" else "csv"
+    return {".tum": "tum", ".kitti": "kitti"}.get(ext, ref_fmt)
+
+
+def cmd_resample(args, reporter: Reporter) -> int:
+    """EST's motion (tuned and retimed through its timestamps) at REF's timestamps or a rate."""
+    from ._formats import write_csv, write_euroc, write_kitti, write_tum
+    from ._resample import resample
+
+    if (args.at is None) == (args.rate is None):
+        raise UserError("give the timestamps to resample at: --at REF (a pose file) or --rate HZ, not both")
+    if args.rate is not None and not args.rate > 0:
+        raise UserError(f"--rate {args.rate}: expected a positive number of poses per second")
+    directory = os.path.dirname(os.path.abspath(args.output))
+    if not os.path.isdir(directory):
+        raise UserError(f"-o {args.output}: directory {directory} does not exist")
+    poses, fmt = read_poses(args.input, args.format, 1, args.trim, reporter, args.drop_repeats, args.times)
+    if args.at is not None:
+        ref, ref_fmt = read_poses(args.at, args.at_format, 1, True, reporter, False, args.at_times, check_count=False)
+        at = ref.times
+    else:
+        ref_fmt = fmt
+        count = int(np.floor((poses.times[-1] - poses.times[0]) * args.rate + 1e-9)) + 1
+        at = poses.times[0] + np.arange(count) / args.rate
+    out_fmt = args.output_format or _output_format(args.output, ref_fmt)
+    try:
+        what = "tuning" if args.tune else "interpolating"
+        with reporter.stage(f"{what} {len(poses.times) // 2} pairs and resampling"):
+            out = resample(poses.positions, poses.quaternions, poses.times, at, tune=args.tune, outside=args.outside)
+    except ValueError as err:
+        raise UserError(f"{args.input}: {err}") from None
+    writer = {"tum": write_tum, "euroc": write_euroc, "kitti": write_kitti, "csv": write_csv}[out_fmt]
+    with reporter.stage(f"writing {args.output} ({out_fmt})"):
+        writer(args.output, out)
+    print(f"wrote {len(out.times)} poses to {args.output} ({out_fmt})")
+    return 0
+
+
 # --- entry point ------------------------------------------------------------------------
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -405,7 +451,7 @@ def _parser() -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                         help="progress on stderr (default: when stderr is a terminal)")
-    sub = parser.add_subparsers(dest="command", metavar="{demo,interpolate,check}")
+    sub = parser.add_subparsers(dest="command", metavar="{demo,interpolate,check,resample}")
 
     demo = sub.add_parser("demo", parents=[common], help="the paper's cube experiment and a real trajectory, as PNGs")
     demo.add_argument("-o", "--output", default="jaxmotion-demo", metavar="DIR",
@@ -442,6 +488,25 @@ def _parser() -> argparse.ArgumentParser:
     pose_input(check)
     check.add_argument("--all", action="store_true", help="list every pair (default: all if <= 50, else "
                                                           "the first 20 inadmissible)")
+    res = sub.add_parser("resample", parents=[common],
+                         help="EST's motion at the timestamps of REF (or at a rate), written as a pose file")
+    res.add_argument("input", metavar="EST", help="pose file whose motion is resampled")
+    res.add_argument("--format", choices=FORMATS, help="EST's format (default: detected from the content)")
+    res.add_argument("--times", metavar="FILE", help="KITTI: EST's times file")
+    res.add_argument("--at", metavar="REF", help="pose file whose timestamps are wanted")
+    res.add_argument("--at-format", choices=FORMATS, help="REF's format (default: detected)")
+    res.add_argument("--at-times", metavar="FILE", help="KITTI: REF's times file")
+    res.add_argument("--rate", type=float, metavar="HZ", help="instead of --at: poses at HZ from EST's first timestamp")
+    res.add_argument("-o", "--output", required=True, metavar="OUT",
+                     help="pose file to write (.tum: TUM, .kitti: KITTI, .csv: EuRoC or CSV as REF; else REF's format)")
+    res.add_argument("--output-format", choices=FORMATS, help="the output's format (default: by extension, else REF's)")
+    res.add_argument("--outside", choices=("error", "drop", "hold"), default="error",
+                     help="timestamps outside EST's span: an error (default, nothing written), dropped, or held at "
+                          "the nearer end pose")
+    res.add_argument("--no-tune", dest="tune", action="store_false",
+                     help="interpolate with the default estimates instead of tuning (faster, less admissible)")
+    res.add_argument("--trim", action="store_true", help="drop EST's last pose if the count is even")
+    res.add_argument("--drop-repeats", action="store_true", help="drop poses of EST that repeat the one before")
     return parser
 
 
@@ -495,7 +560,8 @@ def main(argv: list[str] | None = None) -> int:
     jax.config.update("jax_enable_x64", True)  # the CLI is an application: it may choose float64
     use_compile_cache(jax)
     reporter = Reporter(sys.stderr.isatty() if args.progress is None else args.progress)
-    command = {"demo": cmd_demo, "interpolate": cmd_interpolate, "check": cmd_check}[args.command]
+    commands = {"demo": cmd_demo, "interpolate": cmd_interpolate, "check": cmd_check, "resample": cmd_resample}
+    command = commands[args.command]
     try:
         return command(args, reporter)
     except UserError as err:

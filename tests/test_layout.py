@@ -14,7 +14,7 @@ LAYERS = [
     {"_pair", "_estimate", "_interpolate", "_feasibility", "_diagnostics"},
     {"_timing", "_retime"},
     {"_objectives", "_tune"},
-    {"_contact", "_formats", "_storage", "_examples"},
+    {"_contact", "_formats", "_storage", "_examples", "_resample"},
     {"__init__", "_cli", "__main__", "plot"},
 ]
 CYCLES = {frozenset({"_motion", "_native"})}  # the kernel evaluates a Motion; Motion calls the kernel
