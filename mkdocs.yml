@@ -2,6 +2,8 @@ site_name: jaxmotion
 site_description: Differentiable, batched G1 quartic rational spline motions in JAX
 repo_url: https://github.com/jaxmotion/jaxmotion
 strict: true
+exclude_docs: |
+  griffe_roles.py
 
 theme:
   name: material

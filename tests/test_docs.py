@@ -78,3 +78,18 @@ def test_plot_page_lists_the_plot_module_public_functions():
     listed = re.findall(r"^\s+- (\w+)\s*$", page, re.M)
     assert sorted(listed) == sorted(plot.__all__)
     assert all(callable(getattr(plot, name)) for name in plot.__all__)
+
+
+def test_every_notebook_in_the_site_keeps_its_figures():
+    """The site renders the notebooks as stored (not executed again): each must hold its
+    figures as outputs, and each must be in the navigation."""
+    import json
+
+    nav = (ROOT / "mkdocs.yml").read_text()
+    notebooks = sorted((ROOT / "notebooks").glob("*.ipynb"))
+    assert len(notebooks) == 6
+    for path in notebooks:
+        assert f"notebooks/{path.name}" in nav, path.name
+        cells = json.loads(path.read_text())["cells"]
+        images = sum("image/png" in out.get("data", {}) for c in cells for out in c.get("outputs", []))
+        assert images >= 1, f"{path.name}: no figure among its stored outputs"
