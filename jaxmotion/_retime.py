@@ -207,7 +207,7 @@ class TimedMotion(eqx.Module):
 
 
 def _check_times(times: Array, n: int) -> None:
-    if times.shape[-1] != n:
+    if times.ndim == 0 or times.shape[-1] != n:
         raise ValueError(f"times: expected {n} timestamps (one per pose, shape (..., {n})), got shape {times.shape}")
     if not is_concrete(times):
         return

@@ -162,6 +162,7 @@ def test_time_reversal_and_a_change_of_time_units():
     (lambda t: t[::-1].copy(), "strictly increasing"),
     (lambda t: np.concatenate([t[:4], t[3:4], t[5:]]), r"times\[3\].*times\[4\]"),
     (lambda t: t[:-1], "expected 13 timestamps"),
+    (lambda t: t[0], r"expected 13 timestamps .* got shape \(\)"),
     (lambda t: np.where(np.arange(t.size) == 2, np.nan, t), "finite"),
 ])
 def test_bad_times_are_clear_errors(times, match):
