@@ -77,6 +77,20 @@ def _numbers(path, lineno: int, fields: list[str], text: str) -> list[float]:
     return values
 
 
+def _numeric_rows(path, columns: int, expected: str, progress: Progress | None = None) -> tuple[array, array]:
+    """The data lines of ``path`` as flat float64 rows of ``columns`` numbers (separated by
+    blanks or commas) and their line numbers; a line with another count is a ``ValueError``
+    ``FILE:LINE: expected <expected>, got <count>``."""
+    rows, linenos = array("d"), array("q")
+    for lineno, text in _data_lines(path, progress):
+        fields = text.replace(",", " ").split()
+        if len(fields) != columns:
+            raise ValueError(f"{path}:{lineno}: expected {expected}, got {len(fields)}")
+        rows.extend(_numbers(path, lineno, fields, text))
+        linenos.append(lineno)
+    return rows, linenos
+
+
 def _poses(path, rows: array, ncols: int, linenos: array, time_col: int | None, pos_cols, quat_cols) -> Poses:
     """Split the flat rows into Poses (times 0, 1, 2, ... without a time column); reject
     zero quaternions by line."""
@@ -115,13 +129,7 @@ def read_tum(path: str | os.PathLike, *, progress: Progress | None = None) -> Po
             not a number, a NaN or inf, a zero quaternion or one whose norm is off 1 by more
             than 1e-2.
     """
-    rows, linenos = array("d"), array("q")
-    for lineno, text in _data_lines(path, progress):
-        fields = text.replace(",", " ").split()
-        if len(fields) != 8:
-            raise ValueError(f"{path}:{lineno}: expected 8 columns 'timestamp tx ty tz qx qy qz qw', got {len(fields)}")
-        rows.extend(_numbers(path, lineno, fields, text))
-        linenos.append(lineno)
+    rows, linenos = _numeric_rows(path, 8, "8 columns 'timestamp tx ty tz qx qy qz qw'", progress)
     return _poses(path, rows, 8, linenos, 0, [1, 2, 3], [7, 4, 5, 6])
 
 
@@ -183,14 +191,7 @@ def read_kitti(path: str | os.PathLike, times=None, *, progress: Progress | None
             times file or array whose count differs from the poses' or that holds a value that
             is not a finite number.
     """
-    rows, linenos = array("d"), array("q")
-    for lineno, text in _data_lines(path, progress):
-        fields = text.replace(",", " ").split()
-        if len(fields) != 12:
-            raise ValueError(f"{path}:{lineno}: expected 12 numbers (the row-major 3x4 matrix [R | t]), "
-                             f"got {len(fields)}")
-        rows.extend(_numbers(path, lineno, fields, text))
-        linenos.append(lineno)
+    rows, linenos = _numeric_rows(path, 12, "12 numbers (the row-major 3x4 matrix [R | t])", progress)
     mats = np.frombuffer(rows, dtype=np.float64).reshape(-1, 3, 4)
     rot = mats[:, :, :3]
     u, sv, vt = np.linalg.svd(rot)
@@ -339,10 +340,21 @@ def write_csv(path: str | os.PathLike, poses: Poses) -> None:
     """
     times = np.asarray(poses.times, dtype=np.float64).reshape(-1, 1)
     data = np.hstack([times, np.asarray(poses.positions, np.float64), np.asarray(poses.quaternions, np.float64)])
+    _write_table(path, CSV_HEADER, data)
+
+
+def _write_table(path, header: str | None, data: np.ndarray, separator: str = ",", stamps: list | None = None) -> None:
+    """Write the float64 rows of ``data`` atomically, :data:`_CSV_CHUNK` rows at a time, each
+    number as :func:`csv_rows` writes it, after ``header`` (a line, or None) and after the
+    row's entry of ``stamps`` (integers, EuRoC's nanoseconds) if given."""
     with atomic_write(path, "w") as fh:
-        fh.write(CSV_HEADER + "\n")
+        if header is not None:
+            fh.write(header + "\n")
         for start in range(0, len(data), _CSV_CHUNK):
-            fh.write(csv_rows(data[start : start + _CSV_CHUNK]))
+            text = csv_rows(data[start : start + _CSV_CHUNK])
+            if stamps is not None:
+                text = "".join(f"{k},{row}\n" for k, row in zip(stamps[start : start + _CSV_CHUNK], text.splitlines()))
+            fh.write(text if separator == "," else text.replace(",", separator))
 
 
 def _pose_rows(poses: Poses) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -393,11 +405,8 @@ def write_tum(path: str | os.PathLike, poses: Poses) -> None:
             quaternion.
     """
     times, pos, quat = _pose_rows(poses)
-    data = np.hstack([times[:, None], pos, quat[:, 1:], quat[:, :1]])
-    with atomic_write(path, "w") as fh:
-        fh.write("# timestamp tx ty tz qx qy qz qw\n")
-        for start in range(0, len(data), _CSV_CHUNK):
-            fh.write(csv_rows(data[start : start + _CSV_CHUNK]).replace(",", " "))
+    _write_table(path, "# timestamp tx ty tz qx qy qz qw", np.hstack([times[:, None], pos, quat[:, 1:], quat[:, :1]]),
+                 separator=" ")
 
 
 EUROC_HEADER = "#timestamp [ns],p_RS_R_x [m],p_RS_R_y [m],p_RS_R_z [m],q_RS_w [],q_RS_x [],q_RS_y [],q_RS_z []"
@@ -419,10 +428,7 @@ def write_euroc(path: str | os.PathLike, poses: Poses) -> None:
 
     times, pos, quat = _pose_rows(poses)
     ns = [round(Fraction(t) * 1_000_000_000) for t in times.tolist()]
-    body = csv_rows(np.hstack([pos, quat])).splitlines() if len(times) else []
-    with atomic_write(path, "w") as fh:
-        fh.write(EUROC_HEADER + "\n")
-        fh.writelines(f"{k},{row}\n" for k, row in zip(ns, body))
+    _write_table(path, EUROC_HEADER, np.hstack([pos, quat]), stamps=ns)
 
 
 def write_kitti(path: str | os.PathLike, poses: Poses) -> None:
@@ -438,10 +444,7 @@ def write_kitti(path: str | os.PathLike, poses: Poses) -> None:
     """
     _, pos, quat = _pose_rows(poses)
     rot = matrices_from_quaternions(quat)
-    data = np.concatenate([rot, pos[:, :, None]], axis=-1).reshape(-1, 12)
-    with atomic_write(path, "w") as fh:
-        for start in range(0, len(data), _CSV_CHUNK):
-            fh.write(csv_rows(data[start : start + _CSV_CHUNK]).replace(",", " "))
+    _write_table(path, None, np.concatenate([rot, pos[:, :, None]], axis=-1).reshape(-1, 12), separator=" ")
 
 
 _CSV_CHUNK = 1 << 16
