@@ -258,6 +258,10 @@ def _output_kind(path: str, allowed: tuple[str, ...], option: str) -> None:
     ext = os.path.splitext(path)[1].lower()
     if ext not in allowed:
         raise UserError(f"{option} {path}: expected a file name ending in {' or '.join(allowed)}")
+    _output_directory(path, option)
+
+
+def _output_directory(path: str, option: str) -> None:
     directory = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(directory):
         raise UserError(f"{option} {path}: directory {directory} does not exist")
@@ -416,9 +420,7 @@ def cmd_resample(args, reporter: Reporter) -> int:
         raise UserError("give the timestamps to resample at: --at REF (a pose file) or --rate HZ, not both")
     if args.rate is not None and not args.rate > 0:
         raise UserError(f"--rate {args.rate}: expected a positive number of poses per second")
-    directory = os.path.dirname(os.path.abspath(args.output))
-    if not os.path.isdir(directory):
-        raise UserError(f"-o {args.output}: directory {directory} does not exist")
+    _output_directory(args.output, "-o")
     poses, fmt = read_poses(args.input, args.format, 1, args.trim, reporter, args.drop_repeats, args.times)
     if args.at is not None:
         ref, ref_fmt = read_poses(args.at, args.at_format, 1, True, reporter, False, args.at_times, check_count=False)
