@@ -5,7 +5,6 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 from . import _bernstein as bz
@@ -16,7 +15,7 @@ from ._pair import fence_array, pair_fields, solve_pairs, tolerances
 from ._quaternion import align_quaternions
 from ._small import all_axis, cdot, components, dot
 from ._status import ADMISSIBLE_MAX, PairStatus
-from ._validate import QUAT_NORM_TOLERANCE, first_hit, host_blocks, prepare_inputs, repeated_neighbours
+from ._validate import QUAT_NORM_TOLERANCE, check_finite, prepare_inputs, repeated_neighbours
 
 
 def interpolate(
@@ -117,11 +116,8 @@ def interpolate(
         if offsets.shape[-2:] != shape[-2:]:
             raise ValueError(f"numerator_offsets: expected shape (..., {shape[-2]}, 3) (one offset per segment), "
                              f"got {offsets.shape}")
-        if throw and not isinstance(offsets, jax.core.Tracer):
-            hit = first_hit(host_blocks(offsets, "numerator_offsets", 1), lambda x: ~np.isfinite(x).all(axis=-1))
-            if hit is not None:
-                raise ValueError(f"numerator_offsets{list(hit[0])}: not finite ({hit[1][hit[2]]}); "
-                                 "expected a finite offset (3,) per segment")
+        if throw:
+            check_finite(offsets, "numerator_offsets", "batch..., segment, coordinate")
         offsets = jnp.broadcast_to(offsets, shape)
         numerator = motion.numerator_control.at[..., 2, :].add(offsets)
         # a non-finite offset (traced, or throw=False) leaves its pair NONFINITE_INPUT, not admissible

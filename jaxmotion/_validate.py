@@ -86,7 +86,7 @@ def first_hit(blocks: list[tuple[tuple[int, ...], np.ndarray]], mask_of) -> tupl
     return best
 
 
-def _check_finite(arr, name: str, axis_names: str) -> None:
+def check_finite(arr, name: str, axis_names: str) -> None:
     if not is_concrete(arr):
         return
     hit = first_hit(host_blocks(arr, name), lambda a: ~np.isfinite(a))
@@ -158,12 +158,12 @@ def prepare_inputs(positions, quaternions, tangents, quat_tangents, mid_tangents
         flags = scan_poses(pos, quat, quat_norm_tolerance) if is_concrete(pos) and is_concrete(quat) else None
         due = ~0 if flags is None else flags
         if due & POSITIONS_NONFINITE:
-            _check_finite(pos, "positions", "batch..., pose, coordinate")
+            check_finite(pos, "positions", "batch..., pose, coordinate")
         if due & QUATERNIONS_NONFINITE:
-            _check_finite(quat, "quaternions", "batch..., pose, component")
+            check_finite(quat, "quaternions", "batch..., pose, component")
         for name, arr in optional.items():
             if arr is not None:
-                _check_finite(arr, name, "batch..., index, coordinate")
+                check_finite(arr, name, "batch..., index, coordinate")
         if is_concrete(quat) and due & NORM_OUTSIDE:
             _check_norms(host_blocks(quat, "quaternions", whole=1), quat_norm_tolerance)
         if is_concrete(pos) and is_concrete(quat):

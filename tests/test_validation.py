@@ -58,7 +58,7 @@ def test_non_finite_numerator_offsets_are_an_error_or_a_status():
     p, q = _poses()
     offsets = np.zeros((p.shape[0] - 1, 3))
     offsets[3, 2] = np.nan  # segment 3: pair 1
-    with pytest.raises(ValueError, match=r"numerator_offsets\[3\]: not finite"):
+    with pytest.raises(ValueError, match=r"numerator_offsets: non-finite value nan at index \(3, 2\)"):
         jm.interpolate(p, q, numerator_offsets=offsets)
     clean = jm.interpolate(p, q)
     for motion in (jm.interpolate(p, q, numerator_offsets=offsets, throw=False),
@@ -327,8 +327,8 @@ def test_scan_flags_what_the_checks_reject_and_keeps_their_errors(dtype, monkeyp
     # every input that one of them rejects, flag nothing on clean data, and leave every
     # error as it was (each case through interpolate with the scan and without it).
     checks = {
-        _validate.POSITIONS_NONFINITE: lambda p, q, tol: _validate._check_finite(jnp.asarray(p), "positions", ""),
-        _validate.QUATERNIONS_NONFINITE: lambda p, q, tol: _validate._check_finite(jnp.asarray(q), "quaternions", ""),
+        _validate.POSITIONS_NONFINITE: lambda p, q, tol: _validate.check_finite(jnp.asarray(p), "positions", ""),
+        _validate.QUATERNIONS_NONFINITE: lambda p, q, tol: _validate.check_finite(jnp.asarray(q), "quaternions", ""),
         _validate.NORM_OUTSIDE: lambda p, q, tol: _validate._check_norms([((0, 0), q)], tol),
         _validate.POSITION_REPEATS: lambda p, q, tol: _validate._check_repeats(_validate._repeats(p, q)),
     }
