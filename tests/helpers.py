@@ -240,12 +240,9 @@ class CompileCounter:
 
 def tuning_state(pos, quat, t, u, t_ref, u_ref, tangent_scale=1.0, quat_tangent_scale=0.1):
     """The TuningState that objectives see for the motion built from tangents t (n, 3) at every
-    pose and u (m+1, 4) at the even poses, every pair counted (its motion: ``.motion``)."""
-    from jaxmotion._interpolate import assemble
-    from jaxmotion._objectives import TuningState
+    pose and u (m+1, 4) at the even poses, every pair counted (its motion: ``.motion``): the
+    state tune's solver builds (``_tune._state``)."""
+    from jaxmotion._tune import _state
 
-    motion, _ = assemble(pos, quat, t[::2], u, t[1::2])
-    m = quat.shape[0] // 2
-    return TuningState(motion, quat, t, u, t_ref, u_ref, jnp.asarray(tangent_scale), jnp.asarray(quat_tangent_scale),
-                       jnp.ones(m, bool))
-
+    scales = (jnp.asarray(tangent_scale), jnp.asarray(quat_tangent_scale))
+    return _state(pos, quat, t, u, t_ref, u_ref, scales, jnp.ones(quat.shape[0] // 2, bool))
