@@ -83,7 +83,9 @@ class Objective(eqx.Module):
     dtype, k fixed by the window's shape, zero for the pairs masked out by
     ``state.pair_mask``, traceable (it is differentiated inside :func:`jaxmotion.tune`).
     ``normalised = True`` (smoothness energies) makes :func:`jaxmotion.tune` divide the
-    objective by its value at the start of tuning, so that weights are relative.
+    objective by its value at the start of tuning, so that weights are relative. Declare
+    which tangents each residual depends on with :meth:`support`: the jacobian then takes
+    a few coloured products instead of one per unknown.
     """
 
     weight: eqx.AbstractVar[float]
@@ -92,6 +94,21 @@ class Objective(eqx.Module):
     @abc.abstractmethod
     def residuals(self, state: TuningState) -> Float[Array, " k"]:
         """Unweighted residuals ``(k,)`` of ``state`` (a :class:`TuningState`)."""
+
+    def support(self, m: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """Which poses' tangent data each residual depends on, for a window of ``m`` pairs:
+        ``(first, last)``, two integer arrays ``(k,)`` of pose indices (0 to 2m), residual i
+        depending only on the tangents at poses ``first[i]`` to ``last[i]``. Or ``None``
+        (the default): any residual may depend on any tangent.
+
+        :func:`jaxmotion.tune` builds the solver's jacobian from coloured
+        jacobian-vector products: with supports of one pair (poses 2p to 2p+2) or two
+        neighbouring pairs, 2 or 3 products per unknown of a pose (8 to 30 in all, whatever
+        the window size), instead of one per unknown (44 to 107 for windows of 10 pairs).
+        With ``None`` it computes the dense jacobian, right for any objective. A support
+        declared too small gives a wrong jacobian.
+        """
+        return None
 
     def __call__(self, state: TuningState) -> Float[Array, " k"]:
         return jnp.sqrt(self.weight) * self.residuals(state)
@@ -123,6 +140,12 @@ def image_jets(motion: Motion, s: Float[Array, " k"], length_scale: float) -> tu
     return jax.vmap(over_s, in_axes=(0, 0, None))(motion.quat_control, motion.numerator_control, s)
 
 
+def _per_pair(m: int, each: int, groups_per_pair: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """The support of residuals laid out as (m · groups_per_pair, each): pair by pair."""
+    first = np.repeat(2 * (np.arange(m * groups_per_pair) // groups_per_pair), each)
+    return first, first + 2
+
+
 def _quadrature(dtype, nodes: int) -> tuple[Array, Array]:
     x, w = np.polynomial.legendre.leggauss(nodes)
     return jnp.asarray(0.5 * (x + 1.0), dtype), jnp.asarray(0.5 * w, dtype)
@@ -149,6 +172,9 @@ class AccelerationEnergy(Objective):
     length_scale: float = 1.0
     nodes: int = eqx.field(static=True, default=4)
 
+    def support(self, m: int) -> tuple[np.ndarray, np.ndarray]:
+        return _per_pair(m, self.nodes * 12, 2)
+
     def residuals(self, state: TuningState) -> Array:
         nodes, weights = _quadrature(state.tangents.dtype, self.nodes)
         _, _, ddx = image_jets(state.motion, nodes, self.length_scale)
@@ -165,6 +191,9 @@ class AngularAcceleration(Objective):
     normalised: ClassVar[bool] = True
     weight: float = 1.0
     nodes: int = eqx.field(static=True, default=4)
+
+    def support(self, m: int) -> tuple[np.ndarray, np.ndarray]:
+        return _per_pair(m, self.nodes * 3, 2)
 
     def residuals(self, state: TuningState) -> Array:
         nodes, weights = _quadrature(state.tangents.dtype, self.nodes)
@@ -190,6 +219,10 @@ class G2Defect(Objective):
     normalised: ClassVar[bool] = True
     weight: float = 1.0
     length_scale: float = 1.0
+
+    def support(self, m: int) -> tuple[np.ndarray, np.ndarray]:
+        knot = np.arange(1, 2 * m)  # between segments knot-1 and knot: pairs (knot-1)//2 and knot//2
+        return np.repeat(2 * ((knot - 1) // 2), 12), np.repeat(2 * (knot // 2) + 2, 12)
 
     def residuals(self, state: TuningState) -> Array:
         dtype = state.tangents.dtype
@@ -228,6 +261,9 @@ class AdmissibilityBarrier(Objective):
     weight: float = 1e-2
     margin: float = 1e-4
 
+    def support(self, m: int) -> tuple[np.ndarray, np.ndarray]:
+        return _per_pair(m, 4)
+
     def residuals(self, state: TuningState) -> Array:
         mo = state.motion
         x = jnp.stack([mo.rho1, mo.sigma0, mo.sigma2, mo.lam1], axis=-1)
@@ -247,6 +283,11 @@ class TangentCloseness(Objective):
     normalised: ClassVar[bool] = False
     weight: float = 1e-2
     radial: float = 1e-2
+
+    def support(self, m: int) -> tuple[np.ndarray, np.ndarray]:
+        even = 2 * np.arange(m + 1)
+        poses = np.concatenate([np.repeat(np.arange(2 * m + 1), 3), np.repeat(even, 4), even])
+        return poses, poses
 
     def residuals(self, state: TuningState) -> Array:
         dt = (state.tangents - state.tangents_reference) / state.tangent_scale

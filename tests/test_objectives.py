@@ -122,3 +122,53 @@ def test_barrier_and_closeness_are_their_closed_forms(state):
     for name, weight, radial in (("closeness", 1e-2, 1e-2), ("closeness 2", 0.5, 1.0)):
         ref = weight * (np.sum(dt**2) + np.sum(perp**2) + radial * np.sum(along**2))
         assert values[name] == pytest.approx(ref, rel=TIGHT), name
+
+
+# --- supports: which tangents each residual depends on ------------------------------------
+
+
+@pytest.mark.parametrize("name", ["energy", "angular", "g2", "barrier", "closeness"])
+def test_each_residual_depends_only_on_the_tangents_its_support_declares(name):
+    # tune builds the jacobian from coloured products that are right only if the supports
+    # are: every non-zero of the dense jacobian (real data, 11 poses) lies inside
+    objective = {"energy": jm.AccelerationEnergy(), "angular": jm.AngularAcceleration(), "g2": jm.G2Defect(),
+                 "barrier": jm.AdmissibilityBarrier(), "closeness": jm.TangentCloseness()}[name]
+    poses = load_example(10)
+    pos = jnp.asarray(poses.positions[:11])
+    quat, _, _ = align_quaternions(jnp.asarray(poses.quaternions[:11]))
+    t = jm.BesselPositions()(pos)
+    u = jm.ProjectedBessel()(quat)[::2]
+    jt, ju = jax.jacfwd(lambda tt, uu: objective(tuning_state(pos, quat, tt, uu, t, u)), argnums=(0, 1))(t * 1.1, u)
+    first, last = objective.support(5)
+    assert first.shape == last.shape == (jt.shape[0],)
+    uses_t = np.abs(np.asarray(jt)).sum(-1) > 0  # (k, n)
+    uses_u = np.zeros_like(uses_t)
+    uses_u[:, ::2] = np.abs(np.asarray(ju)).sum(-1) > 0
+    pose = np.arange(11)[None]
+    outside = (uses_t | uses_u) & ((pose < first[:, None]) | (pose > last[:, None]))
+    assert not outside.any(), np.argwhere(outside)[:5]
+    assert (uses_t | uses_u).any(axis=1).mean() > 0.5  # the check is not vacuous
+
+
+def test_an_objective_without_a_support_is_tuned_with_a_dense_jacobian():
+    # the default support (None: any residual may depend on any tangent) gives the same
+    # tuned motion as the declared one, by the dense route
+    class Undeclared(jm.TangentCloseness):
+        def support(self, m):
+            return None
+
+    p, q, _, _ = SmoothMotion(np.random.default_rng(8)).samples(0.3, 9)
+    declared = jm.tune(p, q, objectives=(jm.AccelerationEnergy(), jm.TangentCloseness()), max_steps=30)
+    undeclared = jm.tune(p, q, objectives=(jm.AccelerationEnergy(), Undeclared()), max_steps=30)
+    np.testing.assert_allclose(undeclared.quat_control, declared.quat_control, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(undeclared.numerator_control, declared.numerator_control, rtol=1e-9, atol=1e-12)
+
+
+def test_a_support_of_the_wrong_shape_is_an_error():
+    class Wrong(jm.TangentCloseness):
+        def support(self, m):
+            return np.zeros(3, int), np.zeros(3, int)
+
+    p, q, _, _ = SmoothMotion(np.random.default_rng(8)).samples(0.3, 9)
+    with pytest.raises(ValueError, match=r"Wrong.support\(4\) must give two arrays of shape \(52,\)"):
+        jm.tune(p, q, objectives=(Wrong(),))
