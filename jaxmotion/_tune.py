@@ -26,19 +26,17 @@ C2 cubic spline's position halfway through every segment in time.
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Sequence
 
 import equinox as eqx
 import jax
-import jax.flatten_util
 import jax.numpy as jnp
 import lineax as lx
 import numpy as np
 import optimistix as optx
-from jax.custom_derivatives import SymbolicZero
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
+from ._banded import Band, banded_jacobian
 from ._estimate import BesselPositions, PositionEstimator, ProjectedBessel, QuaternionEstimator, _ghosts
 from ._feasibility import sweep_quat_tangents
 from ._interpolate import align_quat_tangents, assemble
@@ -178,7 +176,8 @@ def tune(
       (same windows, same result) with the default estimators.
     - ``chunk``: at most this many windows are solved at once (vectorised); the rest run
       in sequence. Bounds the memory (about 30 MB per window of 10 pairs in float64).
-      Default: 1 on CPU, where vectorising windows does not pay; 64 on other backends.
+      Default: 8 on CPU (2001 poses with times: 0.65 s, against 1.17 s one window at a
+      time and 1.08 s 32 at a time), 64 on other backends.
     - ``throw``, ``quat_norm_tolerance``: as for :func:`jaxmotion.interpolate`.
 
     **Returns:** a :class:`Motion` with batch shape ``*batch`` whose ``tuning`` field is a
@@ -221,7 +220,7 @@ def tune(
     if not isinstance(solver, (optx.AbstractLeastSquaresSolver, optx.AbstractMinimiser)):
         raise TypeError(f"solver must be an optimistix least-squares solver or minimiser, got {solver!r}")
     if chunk is None:
-        chunk = 1 if jax.default_backend() == "cpu" else 64
+        chunk = 8 if jax.default_backend() == "cpu" else 64
     if int(window) < 1 or int(passes) < 0 or int(max_steps) < 1 or int(chunk) < 1:
         raise ValueError(
             f"need window >= 1, passes >= 0, max_steps >= 1, chunk >= 1; got {window}, {passes}, {max_steps}, {chunk}"
@@ -398,10 +397,11 @@ def _solve_chunk(windows, solving: _Solving):
 
 
 def _solve_eager(windows, solving: _Solving, chunk: int):
-    """Solve the windows (leading axis) one compiled program at a time: one window, or
-    chunks of a power of two windows (the last one padded with copies of the last window)."""
+    """Solve the windows (leading axis) one compiled program at a time: chunks of ``chunk``
+    windows (the last one padded with copies of the last window), so that motions of every
+    length and batch share the one program."""
     count = windows[0].shape[0]
-    size = min(chunk, 1 << (count - 1).bit_length())
+    size = chunk
     if size == 1:  # no vmap: the solver's loop traced once, not batched
         parts = [_solve_single(jax.tree_util.tree_map(lambda x: x[i], windows), solving) for i in range(count)]
         return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *parts)
@@ -679,15 +679,37 @@ def _state(pos, quat, t, u, t_ref, u_ref, scales, pair_mask) -> TuningState:
 
 def _solve_window(pos, quat, t0, u0, t_ref, u_ref, free_t, free_u, pair_mask, scales, *, objectives, solver, max_steps,
                   positions=True):
-    ft = free_t[:, None].astype(pos.dtype)
-    fu = free_u[:, None].astype(pos.dtype)
+    """Refine the free tangents of one window of m pairs: ``(t (n, 3), u (m+1, 4), steps,
+    successful)``.
+
+    The unknowns are blocks, one per even pose 2k: the scaled changes of t_2k, u_k and
+    t_2k+1 (only u_k with times, where the position tangents follow from the timing). The
+    objectives' supports say which blocks each residual reaches (two for a pair, three for
+    a knot between pairs), and the jacobian is built from that many coloured products per
+    unknown of a block (:mod:`._banded`)."""
+    n = pos.shape[0]
+    m = n // 2
+    dtype = pos.dtype
+    ft = free_t[:, None].astype(dtype)
+    fu = free_u[:, None].astype(dtype)
     data = (pos, quat, t0, u0, t_ref, u_ref, ft, fu, scales, pair_mask)
-    x0 = (jnp.zeros_like(t0), jnp.zeros_like(u0)) if positions else (jnp.zeros_like(u0),)
-    z0, unravel = jax.flatten_util.ravel_pytree(x0)  # the solver works on one flat vector
+    size = 10 if positions else 4
+    z0 = jnp.zeros((m + 1, size), dtype)
+    # Unknowns that are not free (fixed, the boundary of a window, the last block's missing
+    # middle pose) get a residual of their own, z itself: zero where they stay (at 0), and
+    # it keeps the Hessian of the implicit adjoint nonsingular.
+    if positions:
+        odd = jnp.concatenate([ft[1::2], jnp.zeros((1, 1), dtype)])
+        free = jnp.concatenate([jnp.repeat(ft[::2], 3, 1), jnp.repeat(fu, 4, 1), jnp.repeat(odd, 3, 1)], axis=1)
+    else:
+        free = jnp.broadcast_to(fu, (m + 1, size))
 
     def tangents(z, data):
         _, _, t0, u0, _, _, ft, fu, (s_t, s_u), _ = data
-        xt, xu = unravel(z) if positions else (jnp.zeros_like(t0), *unravel(z))
+        if positions:
+            xt, xu = _interleave(z[:, :3], z[:m, 7:]), z[:, 3:7]
+        else:
+            xt, xu = jnp.zeros_like(t0), z
         return t0 + ft * s_t * xt, u0 + fu * s_u * xu
 
     def state(z, data):
@@ -701,20 +723,45 @@ def _solve_window(pos, quat, t0, u0, t_ref, u_ref, free_t, free_u, pair_mask, sc
             v = scaled_norm(o(state0))  # differentiable: the tuned result depends on it
             norms.append(jnp.where(v > 0, 1.0 / jnp.where(v > 0, v, 1.0), 1.0))
         else:
-            norms.append(jnp.ones((), pos.dtype))
+            norms.append(jnp.ones((), dtype))
 
     def residuals(z, args):
-        data, norms = args
+        data, norms, free = args
         s = state(z, data)
-        return jnp.concatenate([k * o(s) for k, o in zip(norms, objectives)])
+        return jnp.concatenate([k * o(s) for k, o in zip(norms, objectives)] + [((1.0 - free) * z).reshape(-1)])
 
+    band = _band(objectives, m, size, [o(state0).shape[0] for o in objectives])
     sol = optx.least_squares(
-        _with_dense_jacobian(residuals), solver, z0, args=(data, tuple(norms)),
+        banded_jacobian(residuals, band), solver, z0, args=(data, tuple(norms), free),
         max_steps=max_steps, throw=False, adjoint=_SymmetricAdjoint(),
     )
     t, u = tangents(sol.value, data)
     good = sol.result == optx.RESULTS.successful
     return t, u, sol.stats["num_steps"], good
+
+
+def _band(objectives: tuple[Objective, ...], m: int, size: int, counts: list[int]) -> Band:
+    """The jacobian's layout from the objectives' supports (pose j's tangents are in block
+    j // 2), then one residual per unknown (those that are not free); an objective without
+    a support makes it dense (one block reaching all)."""
+    homes, spans = [], []
+    for o, count in zip(objectives, counts):
+        support = o.support(m)
+        if support is None:
+            homes.append(np.zeros(count, np.int32))
+            spans.append(m + 1)
+            continue
+        first, last = (np.asarray(x) for x in support)
+        if first.shape != (count,) or last.shape != (count,):
+            raise ValueError(f"{type(o).__name__}.support({m}) must give two arrays of shape ({count},) (one "
+                             f"entry per residual), got {first.shape} and {last.shape}")
+        if np.any(first < 0) or np.any(last > 2 * m) or np.any(last < first):
+            raise ValueError(f"{type(o).__name__}.support({m}) must give pose indices with "
+                             f"0 <= first <= last <= {2 * m}")
+        homes.append(first // 2)
+        spans.append(int(np.max(last // 2 - first // 2, initial=0)) + 1)
+    homes.append(np.repeat(np.arange(m + 1), size))
+    return Band.of(np.concatenate(homes), max(spans), m + 1, size)
 
 
 class _SymmetricAdjoint(optx.ImplicitAdjoint):
@@ -727,46 +774,3 @@ class _SymmetricAdjoint(optx.ImplicitAdjoint):
 
     def apply(self, primal_fn, rewrite_fn, inputs, tags):
         return super().apply(primal_fn, rewrite_fn, inputs, tags | frozenset({lx.symmetric_tag}))
-
-
-def _with_dense_jacobian(fn):
-    """``fn(z, args) -> residuals`` whose derivative in ``z`` is its jacobian, materialised
-    once by forward mode (``z`` a flat vector).
-
-    A Gauss–Newton solver linearises its function and then applies the linear map several
-    times a step (to materialise it for the normal equations, and for the trust region's
-    predicted reduction); each application was a copy of the linearised construction in
-    the compiled program. With this rule it is one jacobian and matrix products. The
-    derivative in ``args`` (not used by the solver) is the plain forward mode of ``fn``.
-    """
-
-    @jax.custom_jvp
-    def f(z, args):
-        return fn(z, args)
-
-    @functools.partial(f.defjvp, symbolic_zeros=True)
-    def f_jvp(primals, tangents):
-        z, args = primals
-        dz, dargs = tangents
-        def with_value(x):  # one evaluation: the value rides along as jacfwd's aux
-            r = fn(x, args)
-            return r, r
-
-        jac, value = jax.jacfwd(with_value, has_aux=True)(z)
-        out = jnp.zeros_like(value) if type(dz) is SymbolicZero else jac @ dz
-        leaves, tree = jax.tree_util.tree_flatten(args)
-        dleaves = tree.flatten_up_to(dargs)
-        moved = [i for i, (a, d) in enumerate(zip(leaves, dleaves))
-                 if type(d) is not SymbolicZero and jnp.issubdtype(jnp.result_type(a), jnp.inexact)]
-        if moved:  # differentiated in args too (not by the solver)
-
-            def of_args(*xs):
-                new = list(leaves)
-                for i, x in zip(moved, xs):
-                    new[i] = x
-                return fn(z, tree.unflatten(new))
-
-            out = out + jax.jvp(of_args, [leaves[i] for i in moved], [dleaves[i] for i in moved])[1]
-        return value, out
-
-    return f

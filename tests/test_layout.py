@@ -13,7 +13,7 @@ LAYERS = [
     {"_precision", "_validate"},
     {"_pair", "_estimate", "_interpolate", "_feasibility", "_diagnostics"},
     {"_timing", "_retime"},
-    {"_objectives", "_tune"},
+    {"_objectives", "_banded", "_tune"},
     {"_contact", "_formats", "_storage", "_examples", "_resample"},
     {"__init__", "_cli", "__main__", "plot"},
 ]

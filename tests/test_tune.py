@@ -122,32 +122,6 @@ def test_the_solver_is_compiled_once_for_every_motion_shape(tum, monkeypatch):
     np.testing.assert_allclose(jm.interpolation_error(mo, p21[:21], q21[:21])[0], 0.0, atol=1e-9)
 
 
-def test_the_dense_jacobian_rule_is_the_derivative():
-    # the solver's residuals differentiate through one materialised jacobian in z; in the
-    # other arguments by plain forward mode
-    def fn(z, args):
-        a, b, mask = args
-        r = jnp.sin(a * z) * b[0] + jnp.roll(z, 1) ** 2 * b[1]
-        return jnp.where(mask, r, 0.5 * r)
-
-    rng = np.random.default_rng(0)
-    z, dz = jnp.asarray(rng.normal(size=5)), jnp.asarray(rng.normal(size=5))
-    args = (jnp.asarray(rng.normal(size=5)), jnp.asarray(rng.normal(size=2)), jnp.arange(5) % 2 == 0)
-    dargs = (jnp.asarray(rng.normal(size=5)), jnp.asarray(rng.normal(size=2)))
-    f = _tune._with_dense_jacobian(fn)
-    np.testing.assert_allclose(f(z, args), fn(z, args), rtol=1e-15)
-    in_z = lambda g: lambda z: g(z, args)  # noqa: E731
-    in_args = lambda g: lambda a, b: g(z, (a, b, args[2]))  # noqa: E731
-    both = lambda g: lambda z, a, b: g(z, (a, b, args[2]))  # noqa: E731
-    for wrap, primals, tangents in ((in_z, (z,), (dz,)), (in_args, args[:2], dargs),
-                                    (both, (z, *args[:2]), (dz, *dargs))):
-        np.testing.assert_allclose(jax.jvp(wrap(f), primals, tangents)[1], jax.jvp(wrap(fn), primals, tangents)[1],
-                                   rtol=1e-13, atol=1e-14)
-    np.testing.assert_allclose(jax.jacrev(in_z(f))(z), jax.jacfwd(in_z(fn))(z), rtol=1e-13, atol=1e-14)
-    _, lin = jax.linearize(in_z(f), z)  # how the solver uses it
-    np.testing.assert_allclose(lin(dz), jax.jvp(in_z(fn), (z,), (dz,))[1], rtol=1e-13, atol=1e-14)
-    check_grads(lambda z, a: jnp.sum(f(z, (a, args[1], args[2])) ** 2), (z, args[0]), rtol=1e-6)
-
 def test_fixed_derivative_data_is_kept(tum_single):
     p, q, _ = tum_single
     t_fixed = np.asarray(jm.BesselPositions()(jnp.asarray(p)))[::2] * 1.1
