@@ -18,6 +18,9 @@ All figures come from this one run: ``interpolate`` (default estimates) and ``tu
   program, side by side.
 - Timings (compile apart): 1000 motions of 21 poses in one batched call; one motion of
   2001 poses.
+- Speed targets, with times: one motion of 2001 poses in a fresh process (first call,
+  compile included, and again) and 100 motions of 201 poses (after compile), each beside
+  ``interpolate`` of the same data.
 
 Every time here is one call of ours, its result waited for (``timer.call_timed``, beside
 this script): the first call of a shape (compile included; the compile figures are the
@@ -65,6 +68,51 @@ def held_out(motion: jm.Motion, positions: np.ndarray, quaternions: np.ndarray) 
     rel = np.asarray(multiply(jnp.asarray(q), jnp.asarray(qt * np.array([1, -1, -1, -1]))))
     ang = 2 * np.arctan2(np.linalg.norm(rel[..., 1:], axis=-1), np.abs(rel[..., 0]))
     return float(np.median(pe)), float(np.median(ang))
+
+
+_FRESH = """
+import json, sys, time
+import jax
+jax.config.update("jax_enable_x64", True)
+import numpy as np
+import jaxmotion as jm
+from jaxmotion._examples import load_example
+n, count, poses = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
+full = load_example(1)
+times = np.asarray(full.times) - float(full.times[0])
+out = {}
+def timed(f):
+    t0 = time.perf_counter()
+    jax.block_until_ready(f())
+    return time.perf_counter() - t0
+p, q, t = np.asarray(full.positions)[:n], np.asarray(full.quaternions)[:n], times[:n]
+out["long_first_s"] = timed(lambda: jm.tune(p, q, times=t).quat_control)
+out["long_again_s"] = timed(lambda: jm.tune(p, q, times=t).quat_control)
+jm.interpolate(p, q)
+out["long_interpolate_s"] = timed(lambda: jm.interpolate(p, q).quat_control)
+idx = 10 * np.arange(count)[:, None] + np.arange(poses)[None]
+bp, bq, bt = (np.asarray(x)[idx] for x in (full.positions, full.quaternions, times))
+bt = bt - bt[:, :1]
+out["batch_first_s"] = timed(lambda: jm.tune(bp, bq, times=bt).quat_control)
+out["batch_run_s"] = timed(lambda: jm.tune(bp, bq, times=bt).quat_control)
+jm.interpolate(bp, bq)
+out["batch_interpolate_s"] = timed(lambda: jm.interpolate(bp, bq).quat_control)
+print(json.dumps(out))
+"""
+
+
+def speed_targets(quick: bool) -> dict:
+    """The tuning speed targets, measured in a fresh Python process (the first call
+    compiles everything): one motion of 2001 poses with times, first call and again; a
+    batch of 100 motions of 201 poses with times, after compile; and ``interpolate`` on
+    the same data, in the same process."""
+    import subprocess
+
+    n, count, poses = (401, 20, 201) if quick else (2001, 100, 201)
+    run = subprocess.run([sys.executable, "-c", _FRESH, str(n), str(count), str(poses)], capture_output=True,
+                         text=True, check=True)
+    out = json.loads(run.stdout.strip().splitlines()[-1])
+    return dict(long_poses=n, batch_motions=count, batch_poses=poses, quick=quick, **out)
 
 
 def main() -> None:
@@ -167,6 +215,14 @@ def main() -> None:
                                      per_pair_ms=1e3 * second / (n // 2))
     print(f"  1 motion x {n} poses: run {second:.2f} s ({1e3 * second / (n // 2):.2f} ms/pair), "
           f"compile {first - second:.1f} s")
+
+    print("\nSpeed targets (times given, default options; the construction of the same data beside it)")
+    results["targets"] = speed_targets(quick=args.quick)
+    t = results["targets"]
+    print(f"  1 motion x {t['long_poses']} poses, fresh process: first call {t['long_first_s']:.1f} s "
+          f"(target <= 20), again {t['long_again_s']:.2f} s (target <= 1); interpolate {t['long_interpolate_s']:.3f} s")
+    print(f"  {t['batch_motions']} motions x {t['batch_poses']} poses: run {t['batch_run_s']:.2f} s (target <= 2), "
+          f"compile {t['batch_first_s'] - t['batch_run_s']:.1f} s; interpolate {t['batch_interpolate_s']:.3f} s")
 
     Path(args.json).write_text(json.dumps(results, indent=1))
     print(f"\nwrote {args.json}")

@@ -42,10 +42,11 @@ def test_gradients_at_degenerate_inputs_finite_and_match_finite_differences_in_t
     in_s[..., 3] = 0.0
     in_s /= np.linalg.norm(in_s, axis=-1, keepdims=True)
     _, grad = gradient_programs(_objective, 2)  # one program for the three cases, and the test above
-    # relative errors of the jvp and vjp in p measured 6.9e-9, 3.7e-9, 1.8e-9
+    # relative errors of the jvp and vjp in p measured 6.9e-9, 3.7e-9, 1.8e-9 on one CPU and
+    # 8.3e-9 for the last on another: the differences' rounding, not the derivative, sets it
     for q, code, rtol in ((fixed_axis, jm.PairStatus.FIXED_AXIS, 5e-8),
                           (constant, jm.PairStatus.CONSTANT_ORIENTATION, 3e-8),
-                          (in_s, jm.PairStatus.POSES_IN_SUBSPACE, 5e-9)):
+                          (in_s, jm.PairStatus.POSES_IN_SUBSPACE, 3e-8)):
         assert np.all(np.asarray(jm.interpolate(p, q).status) == code)
         gp, gq = grad(jnp.asarray(p), jnp.asarray(q))
         assert np.isfinite(np.asarray(gp)).all() and np.isfinite(np.asarray(gq)).all(), code
