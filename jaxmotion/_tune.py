@@ -176,8 +176,8 @@ def tune(
       (same windows, same result) with the default estimators.
     - ``chunk``: at most this many windows are solved at once (vectorised); the rest run
       in sequence. Bounds the memory (about 30 MB per window of 10 pairs in float64).
-      Default: 8 on CPU (2001 poses with times: 0.65 s, against 1.17 s one window at a
-      time and 1.08 s 32 at a time), 64 on other backends.
+      Default: 8 on CPU, 64 on other backends. Every chunk is padded to ``chunk``
+      windows, so motions of every length share one compiled solver.
     - ``throw``, ``quat_norm_tolerance``: as for :func:`jaxmotion.interpolate`.
 
     **Returns:** a :class:`Motion` with batch shape ``*batch`` whose ``tuning`` field is a
