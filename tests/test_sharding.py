@@ -124,7 +124,9 @@ WORKER = textwrap.dedent(
     for motion, alone in runs:  # measured equal to the bit, but for retime's rounding (2.5e-16)
         for name in ("quat_control", "numerator_control", "rho1", "lam1", "status"):
             rows(getattr(motion, name), getattr(alone, name), name, rtol=0, atol=0)
-        rows(motion.position(t), alone.position(t), "position", rtol=0, atol=0)
+        # positions: equal to the bit on one CPU, within 5.5e-16 relative on another (the
+        # evaluation's vector code differs with the shard's shape)
+        rows(motion.position(t), alone.position(t), "position", rtol=2e-15, atol=0)
         with warnings.catch_warnings(record=True) as caught:  # C0 knots, named by their global index
             warnings.simplefilter("always")
             timed, timed_alone = jm.retime(motion, glob(times)), jm.retime(alone, times[mine], warn=False)
