@@ -7,8 +7,8 @@ blocks (2 for the per-pair objectives, 3 for a knot between two pairs). The colu
 the blocks with the same index mod ``span`` never meet in one residual, so one
 jacobian-vector product with all of them at once gives each residual's entries for its
 block of that colour (a coloured, or compressed, jacobian): span·B products instead of
-N·B. :func:`banded_jacobian` gives a residual function that derivative, stored as each
-residual's dense row over its ``span`` blocks.
+N·B. :func:`banded_jacobian` gives a residual function that derivative, the jacobian
+materialised once from those products.
 """
 
 from __future__ import annotations
@@ -40,29 +40,21 @@ class _Frozen:
 
 class Band(eqx.Module):
     """The static layout of a block-banded jacobian: N blocks of B unknowns, each residual's
-    first block ``homes (R,)`` and the most blocks any residual reaches, ``span``; and the
-    index arrays derived from it (all static NumPy)."""
+    first block ``homes (R,)`` (static NumPy) and the most blocks any residual reaches,
+    ``span``."""
 
     blocks: int = eqx.field(static=True)
     size: int = eqx.field(static=True)
     span: int = eqx.field(static=True)
     _homes: _Frozen = eqx.field(static=True)  # (R,) int
-    _colour_of: _Frozen = eqx.field(static=True)  # (R, span): the colour of block homes[r] + i
 
     @property
     def homes(self) -> np.ndarray:
         return self._homes.array
 
-    @property
-    def colour_of(self) -> np.ndarray:
-        return self._colour_of.array
-
     @classmethod
     def of(cls, homes: np.ndarray, span: int, blocks: int, size: int) -> Band:
-        homes = np.asarray(homes, np.int32)
-        span = int(max(span, 1))
-        colour_of = (homes[:, None] + np.arange(span)[None]) % span
-        return cls(blocks, size, span, _Frozen(homes), _Frozen(colour_of))
+        return cls(blocks, size, int(max(span, 1)), _Frozen(np.asarray(homes, np.int32)))
 
     def colours(self, dtype) -> Array:
         """``(span·B, N, B)``: the product directions, one per colour and component."""
@@ -72,21 +64,18 @@ class Band(eqx.Module):
             e[k % self.span, b, k, b] = 1.0
         return jnp.asarray(e.reshape(self.span * self.size, self.blocks, self.size), dtype)
 
-    def rows_from_products(self, products: Array) -> Array:
-        """Each residual's jacobian over its blocks, ``(R, span, B)``, from the products
-        with :meth:`colours`, ``(span·B, R)``."""
+    def jacobian(self, products: Array) -> Array:
+        """The jacobian ``(R, N·B)`` from the products with :meth:`colours`, ``(span·B, R)``:
+        residual r's entries for block k (k = homes[r] .. homes[r] + span - 1) are its
+        product with colour k mod span (small N: one window)."""
         compressed = products.reshape(self.span, self.size, -1).transpose(2, 0, 1)  # (R, colour, B)
-        return jnp.take_along_axis(compressed, self.colour_of[:, :, None], axis=1)
-
-    def dense(self, rows: Array) -> Array:
-        """The jacobian ``(R, N·B)`` from the rows of :meth:`rows_from_products` (small N:
-        one window)."""
-        r = np.arange(self.homes.shape[0])[:, None]
-        block = self.homes[:, None] + np.arange(self.span)[None]
+        rows = self.homes.shape[0]
+        r = np.repeat(np.arange(rows), self.span)
+        block = (self.homes[:, None] + np.arange(self.span)[None]).reshape(-1)
         keep = block < self.blocks
-        out = jnp.zeros((r.shape[0], self.blocks, self.size), rows.dtype)
-        out = out.at[np.broadcast_to(r, block.shape)[keep], block[keep]].set(rows[keep])
-        return out.reshape(r.shape[0], -1)
+        r, block = r[keep], block[keep]
+        out = jnp.zeros((rows, self.blocks, self.size), compressed.dtype)
+        return out.at[r, block].set(compressed[r, block % self.span]).reshape(rows, -1)
 
 
 def banded_jacobian(fn, band: Band):
@@ -106,7 +95,7 @@ def banded_jacobian(fn, band: Band):
         z, args = primals
         dz, dargs = tangents
         value, linear = jax.linearize(lambda x: fn(x, args), z)
-        jac = band.dense(band.rows_from_products(jax.vmap(linear)(band.colours(z.dtype))))
+        jac = band.jacobian(jax.vmap(linear)(band.colours(z.dtype)))
         out = jnp.zeros_like(value) if type(dz) is SymbolicZero else jac @ dz.reshape(-1)
         leaves, tree = jax.tree_util.tree_flatten(args)
         dleaves = tree.flatten_up_to(dargs)

@@ -401,15 +401,14 @@ def _solve_eager(windows, solving: _Solving, chunk: int):
     windows (the last one padded with copies of the last window), so that motions of every
     length and batch share the one program."""
     count = windows[0].shape[0]
-    size = chunk
-    if size == 1:  # no vmap: the solver's loop traced once, not batched
+    if chunk == 1:  # no vmap: the solver's loop traced once, not batched
         parts = [_solve_single(jax.tree_util.tree_map(lambda x: x[i], windows), solving) for i in range(count)]
         return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *parts)
-    padded = -(-count // size) * size
+    padded = -(-count // chunk) * chunk
     if padded > count:
         windows = jax.tree_util.tree_map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], padded - count, 0)]), windows)
-    parts = [_solve_chunk(jax.tree_util.tree_map(lambda x: x[i : i + size], windows), solving)
-             for i in range(0, padded, size)]
+    parts = [_solve_chunk(jax.tree_util.tree_map(lambda x: x[i : i + chunk], windows), solving)
+             for i in range(0, padded, chunk)]
     return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs)[:count], *parts)
 
 
@@ -717,10 +716,11 @@ def _solve_window(pos, quat, t0, u0, t_ref, u_ref, free_t, free_u, pair_mask, sc
         return _state(pos, quat, *tangents(z, data), t_ref, u_ref, scales, pair_mask)
 
     state0 = state(z0, data)
+    start = [o(state0) for o in objectives]
     norms = []
-    for o in objectives:
+    for o, r0 in zip(objectives, start):
         if o.normalised:  # 1 / sqrt(value), the square root taken before the squares overflow
-            v = scaled_norm(o(state0))  # differentiable: the tuned result depends on it
+            v = scaled_norm(r0)  # differentiable: the tuned result depends on it
             norms.append(jnp.where(v > 0, 1.0 / jnp.where(v > 0, v, 1.0), 1.0))
         else:
             norms.append(jnp.ones((), dtype))
@@ -730,7 +730,7 @@ def _solve_window(pos, quat, t0, u0, t_ref, u_ref, free_t, free_u, pair_mask, sc
         s = state(z, data)
         return jnp.concatenate([k * o(s) for k, o in zip(norms, objectives)] + [((1.0 - free) * z).reshape(-1)])
 
-    band = _band(objectives, m, size, [o(state0).shape[0] for o in objectives])
+    band = _band(objectives, m, size, [r0.shape[0] for r0 in start])
     sol = optx.least_squares(
         banded_jacobian(residuals, band), solver, z0, args=(data, tuple(norms), free),
         max_steps=max_steps, throw=False, adjoint=_SymmetricAdjoint(),
