@@ -71,20 +71,19 @@ def held_out(motion: jm.Motion, positions: np.ndarray, quaternions: np.ndarray) 
 
 
 _FRESH = """
-import json, sys, time
+import json, sys
 import jax
 jax.config.update("jax_enable_x64", True)
 import numpy as np
 import jaxmotion as jm
 from jaxmotion._examples import load_example
+sys.path.insert(0, sys.argv[4])
+from timer import call_timed
 n, count, poses = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
 full = load_example(1)
 times = np.asarray(full.times) - float(full.times[0])
 out = {}
-def timed(f):
-    t0 = time.perf_counter()
-    jax.block_until_ready(f())
-    return time.perf_counter() - t0
+timed = lambda f: call_timed(f)[1]
 p, q, t = np.asarray(full.positions)[:n], np.asarray(full.quaternions)[:n], times[:n]
 out["long_first_s"] = timed(lambda: jm.tune(p, q, times=t).quat_control)
 out["long_again_s"] = timed(lambda: jm.tune(p, q, times=t).quat_control)
@@ -109,7 +108,8 @@ def speed_targets(quick: bool) -> dict:
     import subprocess
 
     n, count, poses = (401, 20, 201) if quick else (2001, 100, 201)
-    run = subprocess.run([sys.executable, "-c", _FRESH, str(n), str(count), str(poses)], capture_output=True,
+    run = subprocess.run([sys.executable, "-c", _FRESH, str(n), str(count), str(poses),
+                          str(Path(__file__).resolve().parent)], capture_output=True,
                          text=True, check=True)
     out = json.loads(run.stdout.strip().splitlines()[-1])
     return dict(long_poses=n, batch_motions=count, batch_poses=poses, quick=quick, **out)
