@@ -187,8 +187,9 @@ def run(sizes, dtypes, results):
     evaluate_jit = jax.jit(lambda motion, t: motion.pose(t))
     points_jit = jax.jit(lambda motion, t, body: motion.points(t, body))
     # the JAX programs, which run where the kernel does not (GPU, several devices)
-    evaluate_programs = jax.jit(lambda m, t: _motion._pose_at(m.quat_control, m.numerator_control, t))
-    points_programs = jax.jit(lambda m, t, body: _motion._points_at(m.quat_control, m.numerator_control, t, body))
+    evaluate_programs = jax.jit(lambda m, t: _motion._pose_at(m.quat_control, m.numerator_control, m.origins, t))
+    points_programs = jax.jit(
+        lambda m, t, body: _motion._points_at(m.quat_control, m.numerator_control, m.origins, t, body))
     for dtype in dtypes:
         print(f"\n{np.dtype(dtype).name}")
         if dtype == np.float32:

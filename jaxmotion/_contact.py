@@ -1,12 +1,14 @@
 """Collision queries: moving body points against a fixed plane (quartic roots per segment),
 fixed points against a plane moving with the body (degree-8 roots per segment).
 
-For a body point p̂, segment j of its trajectory is N(s) / r(s) with N, r quartic
-(:meth:`Motion.point_bezier`) and r = |q|^2 > 0, so the signed distance to the plane
-n·x = offset changes sign exactly where the quartic n·N(s) - offset r(s) does. For a plane
-n̂·x̂ = d̂ fixed in the body, a fixed point X is at signed distance
-n(t)·(X - v(t)) - d̂ with n = R n̂ = M(s) n̂ / r and v = w / r, i.e. the degree-8 polynomial
-(M n̂·X) r - (M n̂)·w - d̂ r^2 over r^2 (docs/theory.md, §9). Both are solved by :mod:`._roots`.
+For a body point p̂, segment j of its trajectory is O + N(s) / r(s) with N, r quartic
+(:meth:`Motion.point_bezier` gives O r + N) and r = |q|^2 > 0, so the signed distance to
+the plane n·x = offset changes sign exactly where the quartic n·N(s) + (n·O - offset) r(s)
+does. For a plane n̂·x̂ = d̂ fixed in the body, a fixed point X is at signed distance
+n(t)·(X - v(t)) - d̂ with n = R n̂ = M(s) n̂ / r and v = O + w / r, i.e. the degree-8
+polynomial (M n̂·(X - O)) r - (M n̂)·w - d̂ r^2 over r^2 (docs/theory.md, §9). Both are
+solved by :mod:`._roots`. Written about each segment's origin O (``Motion.origins``), the
+coefficients keep their digits far from the origin.
 
 Parameters t are knot parameters in [0, 2m]; segment j reports its roots in (j, j+1]
 (segment 0 in [0, 1]), so a contact exactly at a knot is reported once.
@@ -24,7 +26,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from . import _bernstein as bz
-from ._motion import Motion
+from ._motion import Motion, _point_bezier_at
 from ._roots import compact_roots, roots_unit_interval
 from ._small import all_axis
 from ._validate import as_float_array, check_motion, is_concrete
@@ -120,9 +122,13 @@ def _checked(motion: Motion, points, normal, offset) -> tuple[Motion, Array, Arr
 
 
 def _point_plane_coefficients(motion: Motion, points: Array, normal: Array, offset: Array) -> Array:
-    """Bernstein coefficients (*batch, P, 2m, 5) of n·N(s) - offset r(s) per point and segment."""
-    bez = motion.point_bezier(points)  # (*batch, P, 2m, 5, 4)
-    return jnp.einsum("...k,k->...", bez[..., :3], normal) - offset * bez[..., 3]
+    """Bernstein coefficients (*batch, P, 2m, 5) of n·N(s) + (n·O - offset) r(s) per point and
+    segment (N relative to the segment's origin O)."""
+    qc, wc, cc = motion.quat_control, motion.numerator_control, motion.origins
+    bez = _point_bezier_at(qc, wc, jnp.zeros_like(cc), points)  # (*batch, P, 2m, 5, 4): N relative to O
+    gap = jnp.einsum("...k,k->...", cc, normal) - offset  # (*batch, 2m)
+    gap = jnp.expand_dims(gap, len(motion.batch_shape))[..., None]  # (*batch, 1, 2m, 1)
+    return jnp.einsum("...k,k->...", bez[..., :3], normal) + gap * bez[..., 3]
 
 
 @partial(jax.jit, static_argnums=(0, 1))
@@ -183,14 +189,15 @@ def _quartic_product(a: Array, b: Array) -> Array:
 
 
 def _plane_point_coefficients(motion: Motion, points: Array, normal: Array, offset: Array) -> Array:
-    """Bernstein coefficients (*batch, P, 2m, 9) of (M n̂·X) r - (M n̂)·w - d̂ r^2 per point
-    X and segment (module docstring)."""
+    """Bernstein coefficients (*batch, P, 2m, 9) of (M n̂·(X - O)) r - (M n̂)·w - d̂ r^2 per
+    point X and segment (module docstring)."""
     nb = len(motion.batch_shape)
-    bez = motion.point_bezier(normal)  # (*batch, 2m, 5, 4): W_k + (M n̂)_k, r_k
-    w = motion.numerator_control  # (*batch, 2m, 5, 3)
-    mn = bez[..., :3] - w  # Bernstein coefficients of M(s) n̂ = r R n̂
+    qc, w, cc = motion.quat_control, motion.numerator_control, motion.origins  # w (*batch, 2m, 5, 3)
+    bez = _point_bezier_at(qc, jnp.zeros_like(w), jnp.zeros_like(cc), normal)  # (*batch, 2m, 5, 4)
+    mn = bez[..., :3]  # Bernstein coefficients of M(s) n̂ = r R n̂
     r = bez[..., 3]  # (*batch, 2m, 5)
-    mn_x = jnp.einsum("...ck,pk->...pc", mn, points)  # (*batch, 2m, P, 5)
+    rel = points - jnp.expand_dims(cc, -2)  # (*batch, 2m, P, 3): X - O per segment
+    mn_x = jnp.einsum("...ck,...pk->...pc", mn, rel)  # (*batch, 2m, P, 5)
     mn_x = jnp.moveaxis(mn_x, -2, nb)  # (*batch, P, 2m, 5)
     r_p = jnp.expand_dims(r, nb)
     mn_w = sum(_quartic_product(mn[..., i], w[..., i]) for i in range(3))  # (*batch, 2m, 9)

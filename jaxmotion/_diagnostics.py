@@ -66,16 +66,17 @@ def interpolation_error(
             not broadcast against the motion's ``(*batch, 2m+1, 3)`` and
             ``(*batch, 2m+1, 4)`` (JAX's message, which does not name the argument).
     """
-    return _interpolation_error(motion.quat_control, motion.numerator_control, jnp.asarray(positions),
-                                jnp.asarray(quaternions))
+    return _interpolation_error(motion.quat_control, motion.numerator_control, motion.origins,
+                                jnp.asarray(positions), jnp.asarray(quaternions))
 
 
 @jax.jit
-def _interpolation_error(qc: Array, wc: Array, positions: Array, quaternions: Array) -> tuple[Array, Array]:
+def _interpolation_error(qc: Array, wc: Array, cc: Array, positions: Array,
+                         quaternions: Array) -> tuple[Array, Array]:
     positions = positions.astype(qc.dtype)
     quaternions = quaternions.astype(qc.dtype)
     knots = jnp.arange(qc.shape[-3] + 1, dtype=qc.dtype)
-    q, v = _frame(qc, wc, knots)
+    q, v = _frame(qc, wc, cc, knots)
     pos_err = scaled_norm(v - positions, axis=-1)
     q = _unit(q)
     qn = quaternions / jnp.linalg.norm(quaternions, axis=-1, keepdims=True)

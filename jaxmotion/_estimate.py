@@ -97,11 +97,24 @@ class PositionEstimator(eqx.Module):
     ``__call__(positions)`` maps a JAX array ``positions (*batch, n, 3)`` (n >= 3, float32
     or float64) to the tangents ``(*batch, n, 3)`` in the same dtype, traceable under jit,
     vmap and grad (it is called inside the construction's compiled program).
+
+    The construction passes the positions relative to the first one of each motion
+    (C_j - C_0, :func:`relative_estimate`): tangents do not depend on where the origin is,
+    and relative positions keep their digits far from it (geo-referenced data), where a
+    rule such as the ghost extrapolation 4 C_0 - 6 C_1 + ... would round at the scale of
+    |C|.
     """
 
     @abc.abstractmethod
     def __call__(self, positions: Float[Array, "*batch n 3"]) -> Float[Array, "*batch n 3"]:
         raise NotImplementedError
+
+
+def relative_estimate(estimator: PositionEstimator,
+                      positions: Float[Array, "*batch n 3"]) -> Float[Array, "*batch n 3"]:
+    """``estimator`` on the positions relative to each motion's first one (exact for data far
+    from the origin, where every C_j - C_0 is a difference of nearby numbers)."""
+    return estimator(positions - positions[..., :1, :])
 
 
 class QuaternionEstimator(eqx.Module):

@@ -9,7 +9,7 @@ from jaxtyping import Array, ArrayLike, Float
 
 from . import _bernstein as bz
 from . import _native
-from ._estimate import BesselPositions, PositionEstimator, ProjectedBessel, QuaternionEstimator
+from ._estimate import BesselPositions, PositionEstimator, ProjectedBessel, QuaternionEstimator, relative_estimate
 from ._motion import Motion, from_fields
 from ._pair import fence_array, pair_fields, solve_pairs, tolerances
 from ._quaternion import align_quaternions
@@ -79,8 +79,10 @@ def interpolate(
 
     The numerator w_j is the paper's cubic, built in a frame centred at the midpoint of
     the segment's two positions (the paper uses the world origin, which makes its scheme
-    depend on where the origin is), then written as a quartic: w_j = r_j C̄_j + ŵ_j. This
-    makes the motion equivariant under rigid changes of the fixed frame.
+    depend on where the origin is), then written as a quartic ŵ_j relative to the segment's
+    first position, which the motion stores (``Motion.origins``): v_j = C_j + ŵ_j / r_j.
+    This makes the motion equivariant under rigid changes of the fixed frame, and as
+    precise far from the origin (geo-referenced data) as near it.
 
     Raises:
         TypeError: if an array argument is not an array of real numbers: not numeric,
@@ -161,9 +163,9 @@ def _build(
         return _native.construct(*inputs)
     quat, u_even = inputs[1], inputs[3]
     fields = _stage_pairs(quat, u_even)
-    quat_control, numerator_control, admissible, status = _stage_motion(fields, *inputs)
+    quat_control, numerator_control, origins, admissible, status = _stage_motion(fields, *inputs)
     rho1, sigma0, sigma2, lam1 = fields[12:16]  # the pair stage's own arrays: not copied again
-    return from_fields((quat_control, numerator_control, rho1, sigma0, sigma2, lam1, admissible, status))
+    return from_fields((quat_control, numerator_control, origins, rho1, sigma0, sigma2, lam1, admissible, status))
 
 
 def _complete_inputs(
@@ -180,7 +182,7 @@ def _complete_inputs(
     quat, signs, norm = align_quaternions(quat)
     if u_even is not None:
         u_even = align_quat_tangents(u_even, signs, norm)
-    t_est = position_estimator(pos) if (t_even is None or t_mid is None) else None
+    t_est = relative_estimate(position_estimator, pos) if (t_even is None or t_mid is None) else None
     u_est = quaternion_estimator(quat) if (u_even is None or t_mid is None) else None
     if t_even is None:
         t_even = t_est[..., ::2, :]
@@ -213,10 +215,10 @@ def _stage_pairs(quat: Array, u_even: Array) -> tuple[Array, ...]:
 
 @jax.jit  # arrays, tuples and None only: jax.jit dispatches faster than eqx.filter_jit
 def _stage_motion(fields, pos, quat, t_even, u_even, t_mid, t_mid_estimate, u_mid_estimate) -> tuple:
-    """``(quat_control, numerator_control, admissible, status)`` of the motion; its ρ1, σ0, σ2
-    and λ1 are ``fields[12:16]`` (returned from here, they would be copied)."""
+    """``(quat_control, numerator_control, origins, admissible, status)`` of the motion; its ρ1,
+    σ0, σ2 and λ1 are ``fields[12:16]`` (returned from here, they would be copied)."""
     motion = _assemble_components(pos, quat, t_even, u_even, t_mid, t_mid_estimate, u_mid_estimate, fields=fields)
-    return motion.quat_control, motion.numerator_control, motion.admissible, motion.status
+    return motion.quat_control, motion.numerator_control, motion.origins, motion.admissible, motion.status
 
 
 def align_quat_tangents(u_even: Array, signs: Array, norm: Array) -> Array:
@@ -272,13 +274,15 @@ def assemble(
     c_start = jnp.stack([c0, c1], axis=-2)
     c_end = jnp.stack([c1, c2], axis=-2)
     flat = lambda x: x.reshape(x.shape[:-3] + (2 * m, 3))  # noqa: E731
-    numerator = _numerators(quat_control, flat(c_start), flat(c_end), flat(d_start), flat(d_end))
+    numerator, origins = _numerators(quat_control, flat(c_start), flat(c_end), flat(d_start), flat(d_end))
 
-    motion = _flagged_motion(pos, quat, quat_control, numerator, params["rho1"], sigma0, sigma2, lam1, status)
+    motion = _flagged_motion(pos, quat, quat_control, numerator, origins, params["rho1"], sigma0, sigma2, lam1,
+                             status)
     return motion, t_mid
 
 
-def _flagged_motion(pos, quat, quat_control, numerator_control, rho1, sigma0, sigma2, lam1, status) -> Motion:
+def _flagged_motion(pos, quat, quat_control, numerator_control, origins, rho1, sigma0, sigma2, lam1,
+                    status) -> Motion:
     """The Motion of :func:`assemble` and :func:`_assemble_components`, with the statuses
     that only the whole pair shows: REPEATED_POSE where its poses repeat (it cannot be G1
     there), NONFINITE_INPUT where its control points are not all finite (NaN/inf positions
@@ -288,7 +292,7 @@ def _flagged_motion(pos, quat, quat_control, numerator_control, rho1, sigma0, si
     def pair_finite(x: Array) -> Array:  # x (..., 2m, k, d); sizes explicit for an empty batch
         return all_axis(jnp.isfinite(x.reshape(batch + (m, 2 * x.shape[-2] * x.shape[-1]))), -1)
 
-    finite = pair_finite(quat_control) & pair_finite(numerator_control)
+    finite = pair_finite(quat_control) & pair_finite(numerator_control) & pair_finite(origins[..., None, :])
     repeats = repeated_neighbours(pos, quat)  # (..., 2m): segment j repeats its start pose
     repeated = repeats[..., 0::2] | repeats[..., 1::2]
     status = jnp.where(repeated, jnp.int8(PairStatus.REPEATED_POSE), status)
@@ -296,6 +300,7 @@ def _flagged_motion(pos, quat, quat_control, numerator_control, rho1, sigma0, si
     return Motion(
         quat_control=quat_control,
         numerator_control=numerator_control,
+        origins=origins,
         rho1=rho1,
         sigma0=sigma0,
         sigma2=sigma2,
@@ -305,11 +310,13 @@ def _flagged_motion(pos, quat, quat_control, numerator_control, rho1, sigma0, si
     )
 
 
-def _numerators(quat_control: Array, c_a: Array, c_b: Array, d_a: Array, d_b: Array) -> Array:
-    """Quartic numerators w_j (…, 2m, 5, 3) from end positions and end derivatives of v.
+def _numerators(quat_control: Array, c_a: Array, c_b: Array, d_a: Array, d_b: Array) -> tuple[Array, Array]:
+    """Quartic numerators ŵ_j (…, 2m, 5, 3) and origins C_a (…, 2m, 3) from end positions and
+    end derivatives of v = C_a + ŵ / r.
 
-    w = r C̄ + ŵ with C̄ = (C_a + C_b)/2 and ŵ the paper's cubic Hermite numerator for the
-    positions relative to C̄, degree-elevated.
+    The paper's cubic Hermite numerator for the positions relative to the midpoint
+    C̄ = (C_a + C_b)/2 (from δ = C_b - C_a alone, so that C̄ is never rounded),
+    degree-elevated, then moved to C_a: ŵ = w - r C_a with w = r C̄ + (the cubic).
     """
     p0, p1, p2 = quat_control[..., 0, :], quat_control[..., 1, :], quat_control[..., 2, :]
 
@@ -319,15 +326,15 @@ def _numerators(quat_control: Array, c_a: Array, c_b: Array, d_a: Array, d_b: Ar
     r0, r1, r3, r4 = d(p0, p0), d(p0, p1), d(p1, p2), d(p2, p2)
     r2 = (2.0 * d(p0, p2) + 4.0 * d(p1, p1)) / 6.0
     dr0, dr1 = 4.0 * (r1 - r0), 4.0 * (r4 - r3)
-    centre = 0.5 * (c_a + c_b)
-    ra, rb = c_a - centre, c_b - centre
+    half = 0.5 * (c_b - c_a)
+    ra, rb = -half, half
     w0 = r0 * ra
     w3 = r4 * rb
     w1 = w0 + (r0 * d_a + dr0 * ra) / 3.0
     w2 = w3 - (r4 * d_b + dr1 * rb) / 3.0
     cubic = jnp.stack([w0, w1, w2, w3], axis=-2)
     weights = jnp.stack([r0, r1, r2, r3, r4], axis=-2)  # (..., 5, 1)
-    return bz.elevate(cubic) + weights * jnp.expand_dims(centre, -2)
+    return bz.elevate(cubic) + weights * jnp.expand_dims(half, -2), c_a
 
 
 def _assemble_components(
@@ -374,34 +381,31 @@ def _assemble_components(
 
     C0, C1, C2 = components(pos[..., 0:-1:2, :]), components(pos[..., 1::2, :]), components(pos[..., 2::2, :])
     T0, T2 = components(t_even[..., :-1, :]), components(t_even[..., 1:, :])
-    numerator = (
-        *_numerator(Q0, q01, q1r, C0, C1, tuple(sigma0 * c for c in T0), t1),
-        *_numerator(q1r, q12, Q2, C1, C2, tuple(lam1 * c for c in t1), tuple(sigma2 * c for c in T2)),
-    )
+    w0, origin0 = _numerator(Q0, q01, q1r, C0, C1, tuple(sigma0 * c for c in T0), t1)
+    w1, origin1 = _numerator(q1r, q12, Q2, C1, C2, tuple(lam1 * c for c in t1), tuple(sigma2 * c for c in T2))
     batch, m = rho1.shape[:-1], rho1.shape[-1]
     quat_control = jnp.stack([*Q0, *q01, *q1r, *q1r, *q12, *Q2], axis=-1).reshape(batch + (2 * m, 3, 4))
-    numerator_control = jnp.stack(numerator, axis=-1).reshape(batch + (2 * m, 5, 3))
+    numerator_control = jnp.stack((*w0, *w1), axis=-1).reshape(batch + (2 * m, 5, 3))
+    origins = jnp.stack((*origin0, *origin1), axis=-1).reshape(batch + (2 * m, 3))
 
-    return _flagged_motion(pos, quat, quat_control, numerator_control, rho1, sigma0, sigma2, lam1, status)
+    return _flagged_motion(pos, quat, quat_control, numerator_control, origins, rho1, sigma0, sigma2, lam1, status)
 
 
-def _numerator(p0, p1, p2, c_a, c_b, d_a, d_b) -> tuple[Array, ...]:
-    """The quartic numerator w of one segment, its 5 x 3 control points flattened, from the
-    quaternion control points p0, p1, p2 (4 components each), end positions c_a, c_b and end
-    derivatives d_a, d_b of v (3 components each).
-
-    w = r C̄ + ŵ with r = |q|^2, C̄ = (C_a + C_b)/2 and ŵ the paper's cubic Hermite
-    numerator for the positions relative to C̄, degree-elevated.
+def _numerator(p0, p1, p2, c_a, c_b, d_a, d_b) -> tuple[tuple[Array, ...], tuple[Array, ...]]:
+    """The quartic numerator ŵ of one segment relative to its first position C_a (its 5 x 3
+    control points flattened) and C_a (3 components), from the quaternion control points
+    p0, p1, p2 (4 components each), end positions c_a, c_b and end derivatives d_a, d_b of
+    v (3 components each): :func:`_numerators`, component by component.
     """
     r = (cdot(p0, p0), cdot(p0, p1), (2.0 * cdot(p0, p2) + 4.0 * cdot(p1, p1)) / 6.0, cdot(p1, p2), cdot(p2, p2))
     dr0, dr1 = 4.0 * (r[1] - r[0]), 4.0 * (r[4] - r[3])
     out: list[list[Array]] = [[], [], [], [], []]
     for ca, cb, da, db in zip(c_a, c_b, d_a, d_b):
-        centre = 0.5 * (ca + cb)
-        ra, rb = ca - centre, cb - centre
+        half = 0.5 * (cb - ca)
+        ra, rb = -half, half
         w0, w3 = r[0] * ra, r[4] * rb
         w1 = w0 + (r[0] * da + dr0 * ra) / 3.0
         w2 = w3 - (r[4] * db + dr1 * rb) / 3.0
         for k, wk in enumerate(bz.elevate_points((w0, w1, w2, w3))):
-            out[k].append(wk + r[k] * centre)
-    return tuple(c for point in out for c in point)
+            out[k].append(wk + r[k] * half)
+    return tuple(c for point in out for c in point), tuple(c_a)

@@ -16,8 +16,9 @@
 //   in:  pos (B, n, 3), quat (B, n, 4) unit and sign-aligned, t_even (B, m+1, 3),
 //        u_even (B, m+1, 4), t_mid (B, m, 3) given or estimated, u_mid (B, m, 4) the
 //        estimates at the odd poses (read only when the attribute given_mid is false)
-//   out: quat_control (B, 2m, 3, 4), numerator_control (B, 2m, 5, 3), rho1, sigma0,
-//        sigma2, lam1 (B, m), admissible (B, m) bool, status (B, m) int8 (PairStatus).
+//   out: quat_control (B, 2m, 3, 4), numerator_control (B, 2m, 5, 3), origins (B, 2m, 3),
+//        rho1, sigma0, sigma2, lam1 (B, m), admissible (B, m) bool, status (B, m) int8
+//        (PairStatus).
 //   construct_estimated: in pos (B, n, 3), quat (B, n, 4) of any norm and sign; out the
 //        same, then its scratch qhat (B, n, 4), sign (B, n), ghost (B, 2, 7).
 #include <Python.h>
@@ -390,21 +391,23 @@ JM_INLINE Pair<E> solve_pair(const V4<typename Lanes<E>::P>& Q0, const V4<typena
   return out;
 }
 
-// _interpolate._numerator: the quartic numerator of one segment, 5 x 3 control points.
+// _interpolate._numerator: the quartic numerator of one segment relative to the position of
+// its first pose, 5 x 3 control points, and that position.
 template <typename E, typename P>
 JM_INLINE void numerator(const V4<P>& p0, const V4<P>& p1, const V4<P>& p2, const P* c_a, const P* c_b, const P* d_a,
-                         const P* d_b, P* out) {
+                         const P* d_b, P* out, P* origin_out) {
   const P r[5] = {dot4(p0, p0), dot4(p0, p1), (E(2) * dot4(p0, p2) + E(4) * dot4(p1, p1)) / E(6), dot4(p1, p2),
                   dot4(p2, p2)};
   const P dr0 = E(4) * (r[1] - r[0]), dr1 = E(4) * (r[4] - r[3]);
   for (int i = 0; i < 3; ++i) {
-    const P centre = E(0.5) * (c_a[i] + c_b[i]);
-    const P ra = c_a[i] - centre, rb = c_b[i] - centre;
+    const P half = E(0.5) * (c_b[i] - c_a[i]);
+    const P ra = -half, rb = half;
     const P w0 = r[0] * ra, w3 = r[4] * rb;
     const P w1 = w0 + (r[0] * d_a[i] + dr0 * ra) / E(3);
     const P w2 = w3 - (r[4] * d_b[i] + dr1 * rb) / E(3);
     const P w[5] = {w0, E(0.25) * w0 + E(0.75) * w1, E(0.5) * w1 + E(0.5) * w2, E(0.75) * w2 + E(0.25) * w3, w3};
-    for (int k = 0; k < 5; ++k) out[3 * k + i] = w[k] + r[k] * centre;
+    for (int k = 0; k < 5; ++k) out[3 * k + i] = w[k] + r[k] * half;
+    origin_out[i] = c_a[i];
   }
 }
 
@@ -423,7 +426,7 @@ struct Job {
   T* qhat;
   T* sign;
   T* ghost;
-  T *quat_control, *numerator_control, *rho1, *sigma0, *sigma2, *lam1;
+  T *quat_control, *numerator_control, *origins, *rho1, *sigma0, *sigma2, *lam1;
   bool* admissible;
   int8_t* status;
 };
@@ -514,8 +517,9 @@ JM_INLINE void estimate_at(const typename Lanes<E>::P (*qw)[4], const typename L
 
 // construct_estimated: aligned unit quaternions and positions at poses 2k-2 .. 2k+4 of
 // each lane's pair (the rows _estimate._stencil reads: ghosts at -1 and n, NaN beyond),
-// then BesselPositions and ProjectedBessel at 2k, 2k+1, 2k+2; at 2k from carry where it
-// holds them (the same operations on the same rows: the same numbers), and carry updated.
+// then BesselPositions and ProjectedBessel at 2k, 2k+1, 2k+2 (of the positions relative to
+// the motion's first, _estimate.relative_estimate); at 2k from carry where it holds them
+// (the same operations on the same rows: the same numbers), and carry updated.
 template <typename E>
 JM_INLINE PackInputs<E> load_estimated(const Job<E>& job, const int64_t* idx, const int64_t* motion,
                                        const int64_t* within, int owned, EvenCarry<E>& carry) {
@@ -533,7 +537,13 @@ JM_INLINE PackInputs<E> load_estimated(const Job<E>& job, const int64_t* idx, co
   // lanes 0 .. W-1 are W consecutive pairs of one motion, so lane l's last pose is lane
   // l+1's first
   const bool chained = owned == W && motion[0] == motion[W - 1];
-  P qw[7][4], cw[7][3];
+  P qw[7][4], cw[7][3], cr[7][3];  // cr: cw relative to the motion's first position
+  P x0[3];
+  {
+    const E* c0[W];
+    for (int l = 0; l < W; ++l) c0[l] = job.pos + first[l] * 3;
+    L::template load_rows<3>(c0, x0);
+  }
   if (interior) {  // each lane's 7 rows are consecutive poses of its motion
     const E *qh[W], *c[W], *sg[W];
     for (int l = 0; l < W; ++l) {
@@ -544,8 +554,10 @@ JM_INLINE PackInputs<E> load_estimated(const Job<E>& job, const int64_t* idx, co
     L::template load_rows<28>(qh, &qw[0][0]);
     L::template load_rows<21>(c, &cw[0][0]);
     L::template load_rows<7>(sg, s);
-    for (int w = 0; w < 7; ++w)
+    for (int w = 0; w < 7; ++w) {
       for (int i = 0; i < 4; ++i) qw[w][i] = s[w] * qw[w][i];  // exact: a sign
+      for (int i = 0; i < 3; ++i) cr[w][i] = cw[w][i] - x0[i];
+    }
   } else {  // the two pairs at each end of a motion: rows clamped, then ghosts and NaN pads
     for (int w = 0; w < 7; ++w) {
       const E *qh[W], *c[W], *sg[W];
@@ -558,24 +570,25 @@ JM_INLINE PackInputs<E> load_estimated(const Job<E>& job, const int64_t* idx, co
       L::template load_rows<3>(c, cw[w]);
       L::template load_rows<1>(sg, &s);
       for (int i = 0; i < 4; ++i) qw[w][i] = s * qw[w][i];
-      for (int l = 0; l < W; ++l) {
+      for (int i = 0; i < 3; ++i) cr[w][i] = cw[w][i] - x0[i];
+      for (int l = 0; l < W; ++l) {  // rows past the ends: ghosts (relative already), NaN pads
         const int64_t r = row0[l] + w;
         if (r >= 0 && r < n) continue;
         const E* g = job.ghost + (first[l] / n * 2 + (r < 0 ? 0 : 1)) * 7;
         const bool pad = r < -1 || r > n;
         for (int i = 0; i < 4; ++i) qw[w][i][l] = pad ? std::numeric_limits<E>::quiet_NaN() : g[i];
-        for (int i = 0; i < 3; ++i) cw[w][i][l] = pad ? std::numeric_limits<E>::quiet_NaN() : g[4 + i];
+        for (int i = 0; i < 3; ++i) cr[w][i][l] = pad ? std::numeric_limits<E>::quiet_NaN() : g[4 + i];
       }
     }
   }
   PackInputs<E> in;  // poses 2k + j at window rows 2 + j
-  estimate_at<E>(qw, cw, 3, in.U_mid, in.t_mid);
-  estimate_at<E>(qw, cw, 4, in.U2, in.t2);
+  estimate_at<E>(qw, cr, 3, in.U_mid, in.t_mid);
+  estimate_at<E>(qw, cr, 4, in.U2, in.t2);
   if (chained && carry.next == idx[0]) {  // the first pose's from the pack before, the others' from lane l - 1
     for (int i = 0; i < 4; ++i) in.U0[i] = L::shift_in(in.U2[i], carry.u[i]);
     for (int i = 0; i < 3; ++i) in.t0[i] = L::shift_in(in.t2[i], carry.t[i]);
   } else {
-    estimate_at<E>(qw, cw, 2, in.U0, in.t0);
+    estimate_at<E>(qw, cr, 2, in.U0, in.t0);
   }
   carry.next = chained && within[W - 1] + 1 < m ? idx[W - 1] + 1 : -1;
   for (int i = 0; i < 4; ++i) carry.u[i] = in.U2[i][W - 1];
@@ -630,16 +643,17 @@ JM_INLINE void run_pairs_body(const Job<E>& job, int64_t lo, int64_t hi) {
       d1[c] = p.lam * t1[c];
       d2[c] = p.sigma2 * in.t2[c];
     }
-    P qc[24], wc[30];
+    P qc[24], wc[30], cc[6];
     for (int c = 0; c < 4; ++c) {
       qc[c] = Q0[c], qc[4 + c] = p.q01[c], qc[8 + c] = p.mid[c];
       qc[12 + c] = p.mid[c], qc[16 + c] = p.q12[c], qc[20 + c] = Q2[c];
     }
-    numerator<E>(Q0, p.q01, p.mid, in.C0, in.C1, d0, t1, wc);
-    numerator<E>(p.mid, p.q12, Q2, in.C1, in.C2, d1, d2, wc + 15);
+    numerator<E>(Q0, p.q01, p.mid, in.C0, in.C1, d0, t1, wc, cc);
+    numerator<E>(p.mid, p.q12, Q2, in.C1, in.C2, d1, d2, wc + 15, cc + 3);
 
     // _flagged_motion: repeated poses, then non-finite control points.
-    const M finite = L::template all_finite<24>(qc) & L::template all_finite<30>(wc);
+    const M finite =
+        L::template all_finite<24>(qc) & L::template all_finite<30>(wc) & L::template all_finite<6>(cc);
     M rep0 = (in.C0[0] == in.C1[0]) & (in.C0[1] == in.C1[1]) & (in.C0[2] == in.C1[2]);
     M rep1 = (in.C1[0] == in.C2[0]) & (in.C1[1] == in.C2[1]) & (in.C1[2] == in.C2[2]);
     for (int c = 0; c < 4; ++c) {
@@ -649,11 +663,14 @@ JM_INLINE void run_pairs_body(const Job<E>& job, int64_t lo, int64_t hi) {
     M s = L::sel(rep0 | rep1, L::splat_mask(kRepeated), p.code);
     s = L::sel(finite, s, L::splat_mask(kNonfinite));
     if (owned == W) {  // a full pack: W consecutive pairs, their rows of memory transposed
-      E *qo[W], *wo[W];
-      for (int l = 0; l < W; ++l)
+      E *qo[W], *wo[W], *co[W];
+      for (int l = 0; l < W; ++l) {
         qo[l] = job.quat_control + (i0 + l) * 24, wo[l] = job.numerator_control + (i0 + l) * 30;
+        co[l] = job.origins + (i0 + l) * 6;
+      }
       L::template store_rows<24>(qc, qo);
       L::template store_rows<30>(wc, wo);
+      L::template store_rows<6>(cc, co);
       L::store(job.rho1 + i0, p.rho), L::store(job.sigma0 + i0, p.sigma0);
       L::store(job.sigma2 + i0, p.sigma2), L::store(job.lam1 + i0, p.lam);
       for (int l = 0; l < W; ++l) job.status[i0 + l] = int8_t(s[l]), job.admissible[i0 + l] = s[l] <= kInSubspace;
@@ -663,8 +680,10 @@ JM_INLINE void run_pairs_body(const Job<E>& job, int64_t lo, int64_t hi) {
       const int64_t i = i0 + l;
       E* qo = job.quat_control + i * 24;
       E* wo = job.numerator_control + i * 30;
+      E* co = job.origins + i * 6;
       for (int c = 0; c < 24; ++c) qo[c] = qc[c][l];
       for (int c = 0; c < 30; ++c) wo[c] = wc[c][l];
+      for (int c = 0; c < 6; ++c) co[c] = cc[c][l];
       job.status[i] = int8_t(s[l]);
       job.admissible[i] = s[l] <= kInSubspace;
       job.rho1[i] = p.rho[l], job.sigma0[i] = p.sigma0[l], job.sigma2[i] = p.sigma2[l], job.lam1[i] = p.lam[l];
@@ -746,7 +765,7 @@ JM_INLINE void run_unit_body(const Job<E>& job, int64_t lo, int64_t hi) {
 }
 
 // Second half, motions [lo, hi): the running product of the flips, then the ghosts of
-// _estimate._ghosts from the aligned end poses.
+// _estimate._ghosts from the aligned end poses (positions relative to the first).
 template <typename E>
 void run_signs(const Job<E>& job, int64_t lo, int64_t hi) {
   const int64_t n = 2 * job.m + 1;
@@ -757,8 +776,11 @@ void run_signs(const Job<E>& job, int64_t lo, int64_t hi) {
       negative = negative != (f[j] < E(0));
       f[j] = negative ? E(-1) : E(1);
     }
-    auto x = [&](int64_t j, int c) {  // aligned pose j: quaternion (c < 4), position (c >= 4)
-      return c < 4 ? f[j] * job.qhat[(b * n + j) * 4 + c] : job.pos[(b * n + j) * 3 + c - 4];  // exact: a sign
+    // aligned pose j: quaternion (c < 4), position relative to the first (c >= 4; what
+    // _interpolate._complete_inputs gives the estimator, _estimate.relative_estimate)
+    auto x = [&](int64_t j, int c) {
+      return c < 4 ? f[j] * job.qhat[(b * n + j) * 4 + c]  // exact: a sign
+                   : job.pos[(b * n + j) * 3 + c - 4] - job.pos[b * n * 3 + c - 4];
     };
     E* g = job.ghost + b * 14;
     for (int c = 0; c < 7; ++c) {
@@ -776,18 +798,20 @@ void run_signs(const Job<E>& job, int64_t lo, int64_t hi) {
 // --- Evaluation (jaxmotion/_motion.py: _locate, _frame, _unit, _points_at) ---------------
 // Per sample k of motion b: segment j = clip(floor(t_k), 0, seg - 1), s = t_k - j, the
 // quadratic q and quartic w of segment j at s (Bernstein sums), and from them the outputs
-// the mode asks for: the position v = w / |q|^2 and the unit quaternion q / |q|, or the
+// the mode asks for: the position v = c + w / |q|^2 (c the position of its first pose) and the unit
+// quaternion q / |q|, or the
 // body points v + R(q) p̂. A NaN parameter gives NaN outputs (segment 0 read, as XLA's
 // saturating conversion and take(mode="clip") do).
-//   in:  quat_control (B, seg, 3, 4), numerator_control (B, seg, 5, 3), t (S) shared by the
-//        motions, or (B, S), each motion its own (t_per_motion), body (P, 3) (points mode only)
+//   in:  quat_control (B, seg, 3, 4), numerator_control (B, seg, 5, 3), origins (B, seg, 3),
+//        t (S) shared by the motions, or (B, S), each motion its own (t_per_motion), body
+//        (P, 3) (points mode only)
 //   out: position (B, S, 3), quaternion (B, S, 4) (each empty where not asked for), or
 //        points (B, S, P, 3)
 enum EvalMode : int64_t { kPosition = 1, kQuaternion = 2, kPose = 3, kPoints = 4 };
 
 template <typename E>
 struct EvalJob {
-  const E *qc = nullptr, *wc = nullptr, *t = nullptr, *body = nullptr;
+  const E *qc = nullptr, *wc = nullptr, *cc = nullptr, *t = nullptr, *body = nullptr;
   int64_t seg = 0, samples = 0, points = 0;
   bool t_per_motion = false;  // t (B, S): sample i = b * S + k reads t[i], else t[k]
   E *position = nullptr, *quaternion = nullptr, *out_points = nullptr;
@@ -809,6 +833,7 @@ JM_INLINE void run_eval_body(const EvalJob<E>& job, int64_t lo, int64_t hi) {
     // per lane: its parameter, its segment's control points and its sample index
     const E* qrow[W];
     const E* wrow[W];
+    const E* crow[W];
     int64_t at[W];  // sample index, or -1 past hi
     P s;
     for (int l = 0; l < W; ++l) {
@@ -819,10 +844,11 @@ JM_INLINE void run_eval_body(const EvalJob<E>& job, int64_t lo, int64_t hi) {
         const int64_t seg = j >= E(0) && j <= last ? int64_t(j) : 0;
         s[l] = t - j;
         qrow[l] = job.qc + (b * job.seg + seg) * 12, wrow[l] = job.wc + (b * job.seg + seg) * 15;
+        crow[l] = job.cc + (b * job.seg + seg) * 3;
         at[l] = i0 + l;
         if (++k == job.samples) k = 0, ++b;
       } else {
-        s[l] = E(0), qrow[l] = spare_rows, wrow[l] = spare_rows, at[l] = -1;
+        s[l] = E(0), qrow[l] = spare_rows, wrow[l] = spare_rows, crow[l] = spare_rows, at[l] = -1;
       }
     }
     const P one = L::splat(E(1)), o = one - s;
@@ -844,15 +870,16 @@ JM_INLINE void run_eval_body(const EvalJob<E>& job, int64_t lo, int64_t hi) {
       L::template store_rows<4>(out, rows);
     }
     if constexpr (kFrame) {
-      P Wc[15];
+      P Wc[15], Cc[3];
       L::template load_rows<15>(wrow, Wc);
+      L::template load_rows<3>(crow, Cc);
       const P o2 = o * o, s2 = s * s, four = L::splat(E(4));
       const P c0 = o2 * o2, c1 = four * s * o2 * o, c2 = L::splat(E(6)) * s2 * o2, c3 = four * s2 * s * o,
               c4 = s2 * s2;
       const P inv2 = inv * inv;
       P v[3];
       for (int c = 0; c < 3; ++c)
-        v[c] = (c0 * Wc[c] + c1 * Wc[3 + c] + c2 * Wc[6 + c] + c3 * Wc[9 + c] + c4 * Wc[12 + c]) * inv2;
+        v[c] = Cc[c] + (c0 * Wc[c] + c1 * Wc[3 + c] + c2 * Wc[6 + c] + c3 * Wc[9 + c] + c4 * Wc[12 + c]) * inv2;
       if constexpr (kMode & kPosition) {
         point_rows(job.position, 3, 0);
         L::template store_rows<3>(v, rows);
@@ -997,14 +1024,16 @@ using Out = ffi::Result<ffi::Buffer<D>>;
 // outputs, their sizes checked, and the job's fields for them.
 template <ffi::DataType D>
 ffi::Error bind_common(Job<ffi::NativeType<D>>& job, int64_t& total, ffi::Buffer<D>& pos, ffi::Buffer<D>& quat,
-                       Out<D>& quat_control, Out<D>& numerator_control, Out<D>& rho1, Out<D>& sigma0,
-                       Out<D>& sigma2, Out<D>& lam1, Out<ffi::PRED>& admissible, Out<ffi::S8>& status) {
+                       Out<D>& quat_control, Out<D>& numerator_control, Out<D>& origins, Out<D>& rho1,
+                       Out<D>& sigma0, Out<D>& sigma2, Out<D>& lam1, Out<ffi::PRED>& admissible,
+                       Out<ffi::S8>& status) {
   using T = ffi::NativeType<D>;
   const auto dims = rho1->dimensions();
   if (dims.size() < 1) return ffi::Error::InvalidArgument("rho1: expected shape (..., m)");
   job.m = dims.back(), total = rho1->element_count();
   if (total == 0) return ffi::Error::Success();
   if (quat_control->element_count() != total * 24 || numerator_control->element_count() != total * 30 ||
+      origins->element_count() != total * 6 ||
       sigma0->element_count() != total || sigma2->element_count() != total || lam1->element_count() != total ||
       admissible->element_count() != total || status->element_count() != total)
     return ffi::Error::InvalidArgument("jaxmotion kernel: inconsistent output sizes");
@@ -1015,10 +1044,12 @@ ffi::Error bind_common(Job<ffi::NativeType<D>>& job, int64_t& total, ffi::Buffer
   const T eps = std::numeric_limits<T>::epsilon();
   job.tol = T(64) * eps, job.tol_c = eps < T(1e-10) ? std::sqrt(eps) : T(32) * eps;
   job.quat_control = quat_control->typed_data(), job.numerator_control = numerator_control->typed_data();
+  job.origins = origins->typed_data();
   job.rho1 = rho1->typed_data(), job.sigma0 = sigma0->typed_data(), job.sigma2 = sigma2->typed_data();
   job.lam1 = lam1->typed_data(), job.admissible = admissible->typed_data(), job.status = status->typed_data();
   advise_huge_pages(job.quat_control, size_t(total) * 24 * sizeof(T));
   advise_huge_pages(job.numerator_control, size_t(total) * 30 * sizeof(T));
+  advise_huge_pages(job.origins, size_t(total) * 6 * sizeof(T));
   for (T* field : {job.rho1, job.sigma0, job.sigma2, job.lam1}) advise_huge_pages(field, size_t(total) * sizeof(T));
   return ffi::Error::Success();
 }
@@ -1029,13 +1060,13 @@ constexpr int64_t kMinPairsPerTask = 256;
 template <ffi::DataType D>
 ffi::Error construct(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Buffer<D> quat, ffi::Buffer<D> t_even,
                      ffi::Buffer<D> u_even, ffi::Buffer<D> t_mid, ffi::Buffer<D> u_mid, bool given_mid,
-                     Out<D> quat_control, Out<D> numerator_control, Out<D> rho1, Out<D> sigma0, Out<D> sigma2,
-                     Out<D> lam1, Out<ffi::PRED> admissible, Out<ffi::S8> status) {
+                     Out<D> quat_control, Out<D> numerator_control, Out<D> origins, Out<D> rho1,
+                     Out<D> sigma0, Out<D> sigma2, Out<D> lam1, Out<ffi::PRED> admissible, Out<ffi::S8> status) {
   using T = ffi::NativeType<D>;
   Job<T> job{};
   int64_t total = 0;
-  ffi::Error err = bind_common<D>(job, total, pos, quat, quat_control, numerator_control, rho1, sigma0, sigma2, lam1,
-                                  admissible, status);
+  ffi::Error err = bind_common<D>(job, total, pos, quat, quat_control, numerator_control, origins, rho1, sigma0,
+                                  sigma2, lam1, admissible, status);
   if (err.failure() || total == 0) return err;
   const int64_t m = job.m, motions = total / m;
   if (t_even.element_count() != motions * (m + 1) * 3 || u_even.element_count() != motions * (m + 1) * 4 ||
@@ -1054,14 +1085,15 @@ ffi::Error construct(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Buffer<D> qu
 // poses), signs and ghosts (over motions), the pairs (parallel over pairs).
 template <ffi::DataType D>
 ffi::Error construct_estimated(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Buffer<D> quat, double zero_norm,
-                               Out<D> quat_control, Out<D> numerator_control, Out<D> rho1, Out<D> sigma0,
-                               Out<D> sigma2, Out<D> lam1, Out<ffi::PRED> admissible, Out<ffi::S8> status,
+                               Out<D> quat_control, Out<D> numerator_control, Out<D> origins, Out<D> rho1,
+                               Out<D> sigma0, Out<D> sigma2, Out<D> lam1, Out<ffi::PRED> admissible,
+                               Out<ffi::S8> status,
                                Out<D> qhat, Out<D> sign, Out<D> ghost) {
   using T = ffi::NativeType<D>;
   Job<T> job{};
   int64_t total = 0;
-  ffi::Error err = bind_common<D>(job, total, pos, quat, quat_control, numerator_control, rho1, sigma0, sigma2, lam1,
-                                  admissible, status);
+  ffi::Error err = bind_common<D>(job, total, pos, quat, quat_control, numerator_control, origins, rho1, sigma0,
+                                  sigma2, lam1, admissible, status);
   if (err.failure() || total == 0) return err;
   const int64_t m = job.m, n = 2 * m + 1, motions = total / m;
   if (qhat->element_count() != motions * n * 4 || sign->element_count() != motions * n ||
@@ -1081,7 +1113,7 @@ ffi::Error construct_estimated(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Bu
 // intra-op threads, at least 4096 a task (256 with many body points).
 template <ffi::DataType D>
 ffi::Error evaluate(ffi::ThreadPool pool, ffi::Buffer<D> quat_control, ffi::Buffer<D> numerator_control,
-                    ffi::Buffer<D> t, ffi::Buffer<D> body, int64_t mode, bool t_per_motion, Out<D> position,
+                    ffi::Buffer<D> origins, ffi::Buffer<D> t, ffi::Buffer<D> body, int64_t mode, bool t_per_motion, Out<D> position,
                     Out<D> quaternion, Out<D> points) {
   using T = ffi::NativeType<D>;
   const auto dims = quat_control.dimensions();
@@ -1094,14 +1126,15 @@ ffi::Error evaluate(ffi::ThreadPool pool, ffi::Buffer<D> quat_control, ffi::Buff
     return ffi::Error::InvalidArgument("jaxmotion evaluate: per-motion parameters not a multiple of the motions");
   job.samples = t_per_motion ? (motions ? t.element_count() / motions : 0) : t.element_count();
   const int64_t total = motions * job.samples;
-  if (numerator_control.element_count() != motions * job.seg * 15)
+  if (numerator_control.element_count() != motions * job.seg * 15 || origins.element_count() != motions * job.seg * 3)
     return ffi::Error::InvalidArgument("jaxmotion evaluate: inconsistent control sizes");
   const bool pos = mode & kPosition, quat = mode & kQuaternion, pts = mode == kPoints;
   if (position->element_count() != (pos ? total * 3 : 0) || quaternion->element_count() != (quat ? total * 4 : 0) ||
       points->element_count() != (pts ? total * job.points * 3 : 0))
     return ffi::Error::InvalidArgument("jaxmotion evaluate: inconsistent output sizes");
   if (total == 0 || (pts && job.points == 0)) return ffi::Error::Success();
-  job.qc = quat_control.typed_data(), job.wc = numerator_control.typed_data(), job.t = t.typed_data();
+  job.qc = quat_control.typed_data(), job.wc = numerator_control.typed_data(), job.cc = origins.typed_data();
+  job.t = t.typed_data();
   job.body = body.typed_data();
   job.position = position->typed_data(), job.quaternion = quaternion->typed_data();
   job.out_points = points->typed_data();
@@ -1123,18 +1156,20 @@ ffi::Error evaluate(ffi::ThreadPool pool, ffi::Buffer<D> quat_control, ffi::Buff
 }  // namespace
 
 // The handlers' signatures: the thread pool, then buffers and attributes in the order of
-// the functions above (construct: 6 inputs, given_mid, the 8 Motion fields; estimated: 2
-// inputs, zero_norm, the fields and 3 scratch buffers; evaluate: 4 inputs, mode, t_per_motion,
+// the functions above (construct: 6 inputs, given_mid, the 9 Motion fields; estimated: 2
+// inputs, zero_norm, the fields and 3 scratch buffers; evaluate: 5 inputs, mode, t_per_motion,
 // 3 outputs).
 #define JM_ARGS2(D) .Arg<ffi::Buffer<D>>().Arg<ffi::Buffer<D>>()
 #define JM_RETS3(D) .Ret<ffi::Buffer<D>>().Ret<ffi::Buffer<D>>().Ret<ffi::Buffer<D>>()
-#define JM_FIELDS(D) JM_RETS3(D) JM_RETS3(D).Ret<ffi::Buffer<ffi::PRED>>().Ret<ffi::Buffer<ffi::S8>>()
+#define JM_FIELDS(D) \
+  JM_RETS3(D) JM_RETS3(D).Ret<ffi::Buffer<D>>().Ret<ffi::Buffer<ffi::PRED>>().Ret<ffi::Buffer<ffi::S8>>()
 #define JM_BIND(D) \
   ffi::Ffi::Bind().Ctx<ffi::ThreadPool>() JM_ARGS2(D) JM_ARGS2(D) JM_ARGS2(D).Attr<bool>("given_mid") JM_FIELDS(D)
 #define JM_BIND_ESTIMATED(D) \
   ffi::Ffi::Bind().Ctx<ffi::ThreadPool>() JM_ARGS2(D).Attr<double>("zero_norm") JM_FIELDS(D) JM_RETS3(D)
 #define JM_BIND_EVALUATE(D) \
-  ffi::Ffi::Bind().Ctx<ffi::ThreadPool>() JM_ARGS2(D) JM_ARGS2(D).Attr<int64_t>("mode").Attr<bool>("t_per_motion") \
+  ffi::Ffi::Bind().Ctx<ffi::ThreadPool>() JM_ARGS2(D) JM_ARGS2(D).Arg<ffi::Buffer<D>>().Attr<int64_t>("mode") \
+      .Attr<bool>("t_per_motion") \
       JM_RETS3(D)
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(jaxmotion_construct_f64, construct<ffi::F64>, JM_BIND(ffi::F64));

@@ -74,8 +74,12 @@ class Motion(eqx.Module):
 
     Segment j (parameter s = t - j in [0, 1]) has a quadratic quaternion piece q_j with
     Bézier control points ``quat_control[..., j, :, :]`` (scalar first, not unit) and a
-    trajectory v_j = w_j / |q_j|^2 of the origin, w_j quartic with Bernstein control
-    points ``numerator_control[..., j, :, :]``. The rotation is R(q) = q p q̄ / |q|^2.
+    trajectory v_j = O_j + w_j / |q_j|^2 of the origin: O_j = ``origins[..., j, :]`` the
+    position of the segment's first pose (C_j), w_j quartic with Bernstein control points
+    ``numerator_control[..., j, :, :]``, the numerator relative to O_j. Stored about its
+    own first position, a segment keeps its digits far from the world origin
+    (geo-referenced data); the homogeneous form in world coordinates is
+    :meth:`point_bezier`. The rotation is R(q) = q p q̄ / |q|^2.
 
     Per pair k (poses 2k, 2k+1, 2k+2): ``rho1`` = ρ_{2k+1}, ``sigma0``, ``sigma2`` = σ at
     poses 2k and 2k+2 as solved in pair k, ``lam1`` = λ_{2k+1}, ``admissible`` (all four
@@ -85,7 +89,8 @@ class Motion(eqx.Module):
     Fields (leading axes ``*batch``, the batch shape; floats in the motion's dtype, float32
     or float64):
 
-    - ``quat_control (*batch, 2m, 3, 4)``, ``numerator_control (*batch, 2m, 5, 3)``;
+    - ``quat_control (*batch, 2m, 3, 4)``, ``numerator_control (*batch, 2m, 5, 3)``,
+      ``origins (*batch, 2m, 3)``;
     - ``rho1``, ``sigma0``, ``sigma2``, ``lam1 (*batch, m)``;
     - ``admissible (*batch, m)`` bool, ``status (*batch, m)`` int8.
 
@@ -99,6 +104,7 @@ class Motion(eqx.Module):
 
     quat_control: Float[Array, "*batch segments 3 4"]
     numerator_control: Float[Array, "*batch segments 5 3"]
+    origins: Float[Array, "*batch segments 3"]
     rho1: Float[Array, "*batch pairs"]
     sigma0: Float[Array, "*batch pairs"]
     sigma2: Float[Array, "*batch pairs"]
@@ -135,7 +141,7 @@ class Motion(eqx.Module):
     @pytree_method
     def quaternion(self, t: ArrayLike) -> Float[Array, "*batch *t 4"]:
         """Unit quaternion q(t) / |q(t)|, scalar first (w, x, y, z): ``(*batch, *t.shape, 4)``."""
-        return _frame_quantity(self.quat_control, self.numerator_control, _as_array(t), "quaternion")
+        return _frame_quantity(self.quat_control, self.numerator_control, self.origins, _as_array(t), "quaternion")
 
     @pytree_method
     def rotation(self, t: ArrayLike) -> Float[Array, "*batch *t 3 3"]:
@@ -145,13 +151,13 @@ class Motion(eqx.Module):
     @pytree_method
     def position(self, t: ArrayLike) -> Float[Array, "*batch *t 3"]:
         """Position v(t) of the origin of the moving frame: ``(*batch, *t.shape, 3)``."""
-        return _frame_quantity(self.quat_control, self.numerator_control, _as_array(t), "position")
+        return _frame_quantity(self.quat_control, self.numerator_control, self.origins, _as_array(t), "position")
 
     @pytree_method
     def pose(self, t: ArrayLike) -> tuple[Float[Array, "*batch *t 3"], Float[Array, "*batch *t 4"]]:
         """``(position(t), quaternion(t))`` in one pass (the segment looked up once):
         ``(*batch, *t.shape, 3)`` and ``(*batch, *t.shape, 4)``."""
-        return _frame_quantity(self.quat_control, self.numerator_control, _as_array(t), "pose")
+        return _frame_quantity(self.quat_control, self.numerator_control, self.origins, _as_array(t), "pose")
 
     @pytree_method
     def velocity(self, t: ArrayLike) -> Float[Array, "*batch *t 3"]:
@@ -181,13 +187,13 @@ class Motion(eqx.Module):
         t, body_points = _as_array(t), _as_array(body_points)
         if jnp.ndim(body_points) < 1 or jnp.shape(body_points)[-1] != 3:
             raise ValueError(f"body_points: expected shape (..., 3), got {jnp.shape(body_points)}")
-        qc, wc = self.quat_control, self.numerator_control
-        if not _traced(qc, wc, t, body_points):
-            if _native.eager_kernel(qc, wc, t, body_points):
-                return _native.evaluate(qc, wc, t, "points", body_points)
-        elif _native.traceable(qc, wc, t, body_points):
-            return _native.evaluate_traced(qc, wc, t, "points", body_points)
-        return _points_at(qc, wc, t, body_points)
+        qc, wc, cc = self.quat_control, self.numerator_control, self.origins
+        if not _traced(qc, wc, cc, t, body_points):
+            if _native.eager_kernel(qc, wc, cc, t, body_points):
+                return _native.evaluate(qc, wc, cc, t, "points", body_points)
+        elif _native.traceable(qc, wc, cc, t, body_points):
+            return _native.evaluate_traced(qc, wc, cc, t, "points", body_points)
+        return _points_at(qc, wc, cc, t, body_points)
 
     # --- exact rational forms -------------------------------------------------------------
     @pytree_method
@@ -201,11 +207,13 @@ class Motion(eqx.Module):
         """Homogeneous Bézier control points (x, y, z, weight) of body-point trajectories.
 
         Segment j of the trajectory of p̂ is Σ_k N_k B_k(s) / Σ_k r_k B_k(s) with
-        N_k = W_k + Σ_{i+l=k} c_il vec(P_i p̂ P̄_l), r_k the coefficients of |q_j|^2; the
+        N_k = W_k + r_k O_j + Σ_{i+l=k} c_il vec(P_i p̂ P̄_l), r_k the coefficients of
+        |q_j|^2 (world coordinates: far from the world origin, N_k / r_k rounds at the scale
+        of |O_j|, where the evaluation methods do not); the
         returned last axis is (N_k, r_k). Body points ``(*p, 3)``; p̂ = 0 gives the origin.
         Shape ``(*batch, *p, 2m, 5, 4)``, in the motion's dtype.
         """
-        return _point_bezier_at(self.quat_control, self.numerator_control, _as_array(body_points))
+        return _point_bezier_at(self.quat_control, self.numerator_control, self.origins, _as_array(body_points))
 
     # --- one-sided derivatives at the knots -----------------------------------------------
     @pytree_method
@@ -265,23 +273,23 @@ def _traced(*args) -> bool:
     return False
 
 
-def _frame_quantity(qc: Array, wc: Array, t: ArrayLike, quantity: str):
+def _frame_quantity(qc: Array, wc: Array, cc: Array, t: ArrayLike, quantity: str):
     """Motion.position, quaternion or pose (``quantity``) at t: the evaluation kernel where
     it applies (eagerly, ``_native.eager_kernel``; traced, ``_native.traceable``), else the
     jitted program."""
-    if not _traced(qc, wc, t):
-        if _native.eager_kernel(qc, wc, t):
-            return _native.evaluate(qc, wc, t, quantity)
-    elif _native.traceable(qc, wc, t):
-        return _native.evaluate_traced(qc, wc, t, quantity)
-    return _frame_program(qc, wc, t, quantity)
+    if not _traced(qc, wc, cc, t):
+        if _native.eager_kernel(qc, wc, cc, t):
+            return _native.evaluate(qc, wc, cc, t, quantity)
+    elif _native.traceable(qc, wc, cc, t):
+        return _native.evaluate_traced(qc, wc, cc, t, quantity)
+    return _frame_program(qc, wc, cc, t, quantity)
 
 
-def _frame_program(qc: Array, wc: Array, t: ArrayLike, quantity: str):
+def _frame_program(qc: Array, wc: Array, cc: Array, t: ArrayLike, quantity: str):
     """The jitted JAX program of Motion.position, quaternion or pose (``quantity``) at t."""
     if quantity == "quaternion":
         return _quaternion_at(qc, t)
-    return (_position_at if quantity == "position" else _pose_at)(qc, wc, t)
+    return (_position_at if quantity == "position" else _pose_at)(qc, wc, cc, t)
 
 
 def _locate(qc: Array, t: Array) -> tuple[Array, Array]:
@@ -294,6 +302,11 @@ def _locate(qc: Array, t: Array) -> tuple[Array, Array]:
 def _segment(control: Array, j: Array) -> Array:
     """The control points (*batch, *j.shape, n, d) of segments j (control (*batch, seg, n, d))."""
     return jnp.take(control, j, axis=control.ndim - 3, mode="clip")
+
+
+def _origin(origins: Array, j: Array) -> Array:
+    """The origins (*batch, *j.shape, 3) of segments j (origins (*batch, seg, 3))."""
+    return jnp.take(origins, j, axis=origins.ndim - 2, mode="clip")
 
 
 def _pieces(qc: Array, wc: Array, j: Array, s: Array) -> tuple[Array, Array, Array, Array]:
@@ -320,13 +333,13 @@ def _quaternion_piece(qc: Array, t: Array) -> Array:
     return bz.evaluate(_segment(qc, j), s)
 
 
-def _frame(qc: Array, wc: Array, t: Array) -> tuple[Array, Array]:
-    """(q(t) not normalised, v(t) = w(t) / |q(t)|^2), the segment looked up once."""
+def _frame(qc: Array, wc: Array, cc: Array, t: Array) -> tuple[Array, Array]:
+    """(q(t) not normalised, v(t) = O + w(t) / |q(t)|^2), the segment looked up once."""
     j, s = _locate(qc, t)
     q = bz.evaluate(_segment(qc, j), s)
     w = bz.evaluate(_segment(wc, j), s)
     inv = lax.rsqrt(dot(q, q, keepdims=True))
-    return q, w * (inv * inv)
+    return q, _origin(cc, j) + w * (inv * inv)
 
 
 def _unit(q: Array) -> Array:
@@ -344,13 +357,13 @@ def _rotation_at(qc: Array, t: Array) -> Array:
 
 
 @jax.jit
-def _position_at(qc: Array, wc: Array, t: Array) -> Array:
-    return _frame(qc, wc, t)[1]
+def _position_at(qc: Array, wc: Array, cc: Array, t: Array) -> Array:
+    return _frame(qc, wc, cc, t)[1]
 
 
 @jax.jit
-def _pose_at(qc: Array, wc: Array, t: Array) -> tuple[Array, Array]:
-    q, v = _frame(qc, wc, t)
+def _pose_at(qc: Array, wc: Array, cc: Array, t: Array) -> tuple[Array, Array]:
+    q, v = _frame(qc, wc, cc, t)
     return v, _unit(q)
 
 
@@ -368,12 +381,12 @@ def _angular_velocity_at(qc: Array, wc: Array, t: Array) -> Array:
 
 
 @jax.jit
-def _points_at(qc: Array, wc: Array, t: Array, body_points: Array) -> Array:
+def _points_at(qc: Array, wc: Array, cc: Array, t: Array, body_points: Array) -> Array:
     body_points = jnp.asarray(body_points, dtype=qc.dtype)
     pshape = body_points.shape[:-1]
     flat = body_points.reshape(-1, 3)
     count = flat.shape[0]
-    q, v = _frame(qc, wc, t)
+    q, v = _frame(qc, wc, cc, t)
     rot = rotation_matrix(q)
     if count == 1:  # a matrix-vector product, fused with the translation
         out = jnp.expand_dims(v + jnp.einsum("...ij,j->...i", rot, flat[0]), -2)
@@ -405,7 +418,7 @@ _weight_control_at = jax.jit(_weight_control)
 
 
 @jax.jit
-def _point_bezier_at(qc: Array, wc: Array, body_points: Array) -> Array:
+def _point_bezier_at(qc: Array, wc: Array, cc: Array, body_points: Array) -> Array:
     body_points = jnp.asarray(body_points, dtype=qc.dtype)
     pshape = body_points.shape[:-1]
     flat = body_points.reshape(-1, 3)
@@ -419,7 +432,8 @@ def _point_bezier_at(qc: Array, wc: Array, body_points: Array) -> Array:
         return multiply(a, conjugate(b))[..., 1:]
 
     rot = _quad_product(left, jnp.broadcast_to(qc_p, left.shape), sandwich)
-    num = jnp.expand_dims(wc, nb) + rot
-    weight = jnp.broadcast_to(jnp.expand_dims(_weight_control(qc), nb)[..., None], num.shape[:-1] + (1,))
+    r = _weight_control(qc)[..., None]  # (*batch, seg, 5, 1)
+    num = jnp.expand_dims(wc + r * cc[..., None, :], nb) + rot
+    weight = jnp.broadcast_to(jnp.expand_dims(r, nb), num.shape[:-1] + (1,))
     out = jnp.concatenate([num, weight], axis=-1)
     return out.reshape(qc.shape[:nb] + pshape + out.shape[nb + 1 :])

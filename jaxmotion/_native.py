@@ -71,7 +71,8 @@ def _registered() -> bool:
             jax.device_put(jnp.zeros(shape), cpu) for shape in ((3, 3), (3, 4), (2, 3), (2, 4), (1, 3), (1, 4)))
         jax.block_until_ready(_construct(pos, quat, t_even, u_even, None, t_est, u_est))
         motion = _construct_estimated(pos, quat + 1.0)
-        jax.block_until_ready(_eager_evaluation("points")(motion[0], motion[1], jnp.zeros(1), jnp.zeros((1, 3))))
+        jax.block_until_ready(_eager_evaluation("points")(motion[0], motion[1], motion[2], jnp.zeros(1),
+                                                          jnp.zeros((1, 3))))
     except Exception as err:  # any failure means: do not use the kernel
         warnings.warn(f"jaxmotion: the compiled CPU kernel could not be used ({type(err).__name__}: {err}); "
                       "interpolate runs its pure-JAX stages and Motion its jitted evaluation instead",
@@ -157,6 +158,7 @@ def _field_shapes(batch: tuple, m: int, dtype) -> tuple:
     return (
         out(batch + (2 * m, 3, 4), dtype),
         out(batch + (2 * m, 5, 3), dtype),
+        out(batch + (2 * m, 3), dtype),
         *(out(batch + (m,), dtype) for _ in range(4)),
         out(batch + (m,), jnp.bool_),
         out(batch + (m,), jnp.int8),
@@ -187,7 +189,7 @@ def _construct(pos, quat, t_even, u_even, t_mid, t_mid_estimate, u_mid_estimate)
     return call(pos, quat, t_even, u_even, mid, u_mid, given_mid=given)
 
 
-def evaluate(quat_control: Array, numerator_control: Array, t: ArrayLike, mode: str,
+def evaluate(quat_control: Array, numerator_control: Array, origins: Array, t: ArrayLike, mode: str,
              body_points: ArrayLike | None = None) -> tuple[Array, Array] | Array:
     """The evaluation kernel, called eagerly (:func:`eager_kernel`): ``mode`` "position"
     (*b, *t, 3), "quaternion" (*b, *t, 4), "pose" (both, one pass) or "points"
@@ -197,21 +199,22 @@ def evaluate(quat_control: Array, numerator_control: Array, t: ArrayLike, mode: 
     the casts and reshapes are in it, so a call is one dispatch."""
     if not _registered():
         raise RuntimeError("jaxmotion's compiled kernel is not built (see docs/guides/speed.md)")
-    return _eager_evaluation(mode)(quat_control, numerator_control, t, body_points)
+    return _eager_evaluation(mode)(quat_control, numerator_control, origins, t, body_points)
 
 
-def eager_kernel(qc: Array, wc: Array, t: ArrayLike, body_points: ArrayLike | None = None) -> bool:
+def eager_kernel(qc: Array, wc: Array, cc: Array, t: ArrayLike, body_points: ArrayLike | None = None) -> bool:
     """True where :func:`evaluate` applies to arguments held as values (not traced): the
     kernel is available and not switched off, the control arrays are float32 or float64 with
     segments, and they and the parameters and body points that are arrays live on one CPU
     device (in a process with one device, all do)."""
-    if switched_off() or not available() or qc.dtype not in _TARGETS or wc.dtype != qc.dtype or qc.shape[-3] == 0:
+    if (switched_off() or not available() or qc.dtype not in _TARGETS or wc.dtype != qc.dtype
+            or cc.dtype != qc.dtype or qc.shape[-3] == 0):
         return False
-    return _only_one_cpu_device() or _on_one_cpu_device([a for a in (qc, wc, t, body_points)
+    return _only_one_cpu_device() or _on_one_cpu_device([a for a in (qc, wc, cc, t, body_points)
                                                         if isinstance(a, jax.Array)])
 
 
-def traceable(qc: Array, wc: Array, t, body_points=None) -> bool:
+def traceable(qc: Array, wc: Array, cc: Array, t, body_points=None) -> bool:
     """True where a traced evaluation (under the caller's ``jit``, ``vmap`` or ``grad``)
     runs the kernel through :func:`evaluate_traced`: some argument is a tracer, the kernel
     is available and not switched off (read when the caller's function is traced), the
@@ -219,16 +222,16 @@ def traceable(qc: Array, wc: Array, t, body_points=None) -> bool:
     device. With several (forced host devices, ``jax.distributed``) a traced operand may be
     sharded, and XLA would gather the operands of the kernel's custom call onto every
     device; there the jitted JAX programs run, which XLA partitions."""
-    if not any(isinstance(a, jax.core.Tracer) for a in (qc, wc, t, body_points)):
+    if not any(isinstance(a, jax.core.Tracer) for a in (qc, wc, cc, t, body_points)):
         return False
     if switched_off() or not available():
         return False
-    if jnp.dtype(qc.dtype) not in _TARGETS or wc.dtype != qc.dtype or qc.shape[-3] == 0:
+    if jnp.dtype(qc.dtype) not in _TARGETS or wc.dtype != qc.dtype or cc.dtype != qc.dtype or qc.shape[-3] == 0:
         return False
     return len(jax.devices("cpu")) == 1
 
 
-def evaluate_traced(quat_control: Array, numerator_control: Array, t: Array, mode: str,
+def evaluate_traced(quat_control: Array, numerator_control: Array, origins: Array, t: Array, mode: str,
                     body_points: Array | None = None) -> tuple[Array, Array] | Array:
     """:func:`evaluate` for traced code: on CPU the kernel's custom call, on any other
     platform the jitted JAX programs (``jax.lax.platform_dependent``, decided when XLA
@@ -240,7 +243,7 @@ def evaluate_traced(quat_control: Array, numerator_control: Array, t: Array, mod
     programs. ``t`` and ``body_points (*p, 3)`` are cast to the motion's dtype."""
     dtype = quat_control.dtype
     body = np.zeros((0, 3), dtype) if body_points is None else jnp.asarray(body_points, dtype)
-    out = _traced(mode)(quat_control, numerator_control, jnp.asarray(t, dtype), body.reshape(-1, 3))
+    out = _traced(mode)(quat_control, numerator_control, origins, jnp.asarray(t, dtype), body.reshape(-1, 3))
     return _point_sets(out, body) if mode == "points" else out
 
 
@@ -249,22 +252,22 @@ def _point_sets(points: Array, body: Array) -> Array:
     return points.reshape(points.shape[:-2] + body.shape[:-1] + (3,))
 
 
-def _programs(qc, wc, t, body, mode: str, per_motion: bool = False):
+def _programs(qc, wc, cc, t, body, mode: str, per_motion: bool = False):
     """The jitted JAX programs of ``_motion``: what the kernel computes, in its layout
     (``per_motion``: vmapped over the motions' batch axes, each with its own parameters)."""
     if per_motion:
         one = functools.partial(_programs, mode=mode)
         for _ in range(qc.ndim - 3):
-            one = jax.vmap(one, in_axes=(0, 0, 0, None))
-        return one(qc, wc, t, body)
+            one = jax.vmap(one, in_axes=(0, 0, 0, 0, None))
+        return one(qc, wc, cc, t, body)
     if mode == "points":
-        return _motion._points_at(qc, wc, t, body)
-    return _motion._frame_program(qc, wc, t, mode)
+        return _motion._points_at(qc, wc, cc, t, body)
+    return _motion._frame_program(qc, wc, cc, t, mode)
 
 
-def _kernel_call(qc, wc, t, body, mode: str, per_motion: bool = False):
+def _kernel_call(qc, wc, cc, t, body, mode: str, per_motion: bool = False):
     """The kernel's outputs for ``mode``: an array, or (position, quaternion) for "pose"."""
-    position, quaternion, points = _evaluate(qc, wc, t, body, mode, per_motion)
+    position, quaternion, points = _evaluate(qc, wc, cc, t, body, mode, per_motion)
     if mode == "pose":
         return position, quaternion
     return position if mode == "position" else quaternion if mode == "quaternion" else points
@@ -277,15 +280,15 @@ def _traced(mode: str, per_motion: bool = False):
     parameters are shared by the motions, or (``per_motion``) ``t (*b, *s)`` gives each
     motion its own."""
 
-    def on_platform(qc, wc, t, body):
+    def on_platform(qc, wc, cc, t, body):
         return jax.lax.platform_dependent(
-            qc, wc, t, body, cpu=functools.partial(_kernel_call, mode=mode, per_motion=per_motion),
+            qc, wc, cc, t, body, cpu=functools.partial(_kernel_call, mode=mode, per_motion=per_motion),
             default=functools.partial(_programs, mode=mode, per_motion=per_motion))
 
     batched = jax.custom_batching.custom_vmap(on_platform)
 
     @batched.def_vmap
-    def _rule(axis_size, in_batched, qc, wc, t, body):
+    def _rule(axis_size, in_batched, qc, wc, cc, t, body):
         # custom_vmap puts every batched axis first. The kernel evaluates each motion of
         # its batch at every parameter (shared), or at its own (per motion). A batch of
         # parameters alone, shared, lands behind the motions' own batch axes (moved to the
@@ -295,34 +298,34 @@ def _traced(mode: str, per_motion: bool = False):
         # batch axis moved to the front). Other combinations (body points batched with
         # motions or parameters; per motion, a batch of parameters alone) run the JAX
         # programs, vmapped.
-        qc_b, wc_b, t_b, body_b = in_batched
+        qc_b, wc_b, cc_b, t_b, body_b = in_batched
 
         def stacked(a, is_batched):
             return a if is_batched else jnp.broadcast_to(a, (axis_size,) + a.shape)
 
-        motions_b = qc_b or wc_b
+        motions_b = qc_b or wc_b or cc_b
         lead = qc.ndim - 3 - int(qc_b)  # the motions' own batch axes
         if body_b and not (motions_b or t_b):  # body (A, P, 3): the A * P points at once
-            out = batched(qc, wc, t, body.reshape(-1, 3))  # (*b, *t, A * P, 3)
+            out = batched(qc, wc, cc, t, body.reshape(-1, 3))  # (*b, *t, A * P, 3)
             out = jnp.moveaxis(out.reshape(out.shape[:-2] + body.shape[:2] + (3,)), -3, 0)
         elif body_b or (per_motion and not motions_b):
             axes = tuple(0 if b else None for b in in_batched)
             programs = functools.partial(_programs, mode=mode, per_motion=per_motion)
-            out = jax.vmap(programs, in_axes=axes)(qc, wc, t, body)
+            out = jax.vmap(programs, in_axes=axes)(qc, wc, cc, t, body)
         elif not motions_b:  # shared parameters, batched
-            out = jax.tree.map(lambda a: jnp.moveaxis(a, lead, 0), batched(qc, wc, t, body))
+            out = jax.tree.map(lambda a: jnp.moveaxis(a, lead, 0), batched(qc, wc, cc, t, body))
         elif not (t_b or per_motion):  # a batch of motions at shared parameters
-            out = batched(stacked(qc, qc_b), stacked(wc, wc_b), t, body)
+            out = batched(stacked(qc, qc_b), stacked(wc, wc_b), stacked(cc, cc_b), t, body)
         else:  # a batch of motions, each at parameters of its own
-            qc, wc = stacked(qc, qc_b), stacked(wc, wc_b)
+            qc, wc, cc = stacked(qc, qc_b), stacked(wc, wc_b), stacked(cc, cc_b)
             if not per_motion:  # t (B, *s): repeat each row for the motions' own batch axes
                 t = jnp.broadcast_to(jnp.expand_dims(t, tuple(range(1, 1 + lead))), qc.shape[:-3] + t.shape[1:])
-            out = _traced(mode, True)(qc, wc, stacked(t, t_b), body)
+            out = _traced(mode, True)(qc, wc, cc, stacked(t, t_b), body)
         return out, jax.tree.map(lambda _: True, out)
 
     @jax.custom_jvp
-    def traced(qc, wc, t, body):
-        return batched(qc, wc, t, body)
+    def traced(qc, wc, cc, t, body):
+        return batched(qc, wc, cc, t, body)
 
     @traced.defjvp
     def _jvp(primals, tangents):
@@ -333,18 +336,18 @@ def _traced(mode: str, per_motion: bool = False):
 
 @functools.cache
 def _eager_evaluation(mode: str):
-    """The jitted program of :func:`evaluate` for one mode, ``f(qc, wc, t, body)``."""
+    """The jitted program of :func:`evaluate` for one mode, ``f(qc, wc, cc, t, body)``."""
 
-    def run(qc, wc, t, body):  # body None: no points
+    def run(qc, wc, cc, t, body):  # body None: no points
         body = jnp.zeros((0, 3), qc.dtype) if body is None else jnp.asarray(body, qc.dtype)
         t = jnp.asarray(t, qc.dtype)
-        out = _kernel_call(qc, wc, t, body.reshape(-1, 3), mode)
+        out = _kernel_call(qc, wc, cc, t, body.reshape(-1, 3), mode)
         return _point_sets(out, body) if mode == "points" else out
 
     return jax.jit(run)
 
 
-def _evaluate(qc, wc, t, body, mode, per_motion=False) -> tuple:
+def _evaluate(qc, wc, cc, t, body, mode, per_motion=False) -> tuple:
     """The kernel's three outputs. ``t`` is shared by the motions (every motion at every
     parameter: ``(*b, *t.shape, ...)``), or, ``per_motion``, ``(*b, *s)``: motion i at its
     own parameters ``t[i]``, ``(*b, *s, ...)``."""
@@ -357,4 +360,4 @@ def _evaluate(qc, wc, t, body, mode, per_motion=False) -> tuple:
         jax.ShapeDtypeStruct(lead + (body.shape[0], 3) if mode == "points" else (0,), dtype),
     )
     call = jax.ffi.ffi_call(_TARGETS_EVALUATE[jnp.dtype(dtype)][0], shapes)
-    return call(qc, wc, t.reshape(-1), body, mode=np.int64(code), t_per_motion=per_motion)
+    return call(qc, wc, cc, t.reshape(-1), body, mode=np.int64(code), t_per_motion=per_motion)

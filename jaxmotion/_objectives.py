@@ -128,7 +128,8 @@ def _segment_image(qc: Array, wc: Array, s: Array, length_scale: float) -> Array
 
 def image_jets(motion: Motion, s: Float[Array, " k"], length_scale: float) -> tuple[Array, Array, Array]:
     """(X, X', X'') of the 12-D image on every segment at local parameters ``s``:
-    three arrays ``(2m, k, 12)``. ``motion`` must be unbatched."""
+    three arrays ``(2m, k, 12)``, X with its positions relative to the segment's origin
+    (``Motion.origins``; the derivatives are the image's). ``motion`` must be unbatched."""
 
     def one(qc: Array, wc: Array, si: Array) -> tuple[Array, Array, Array]:
         f = lambda x: _segment_image(qc, wc, x, length_scale)  # noqa: E731

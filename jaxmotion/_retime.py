@@ -346,7 +346,7 @@ def _evaluate(timed: TimedMotion, tau: Array, quantity: str) -> Array:
     t, rate, _ = timed._local(tau)
 
     def program(m: Motion, x: Array):
-        return _frame_program(m.quat_control, m.numerator_control, x, quantity)
+        return _frame_program(m.quat_control, m.numerator_control, m.origins, x, quantity)
 
     out = timed._per_batch(program if quantity in ("position", "quaternion", "pose") else getattr(Motion, quantity), t)
     return out * rate[..., None] if quantity in ("velocity", "angular_velocity") else out

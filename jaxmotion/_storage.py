@@ -1,13 +1,14 @@
 """Motion files: a built Motion and its input poses as NPZ or JSON, and the loader.
 
-Schema (format ``"jaxmotion.motion"``, version 1). Arrays, with ``*batch`` the motion's
+Schema (format ``"jaxmotion.motion"``, version 2). Arrays, with ``*batch`` the motion's
 batch shape (empty for one motion), m pairs, 2m segments, n = 2m+1 poses:
 
 =====================  ==========================  =============================================
 key                    shape                       meaning (as the :class:`Motion` attributes)
 =====================  ==========================  =============================================
 ``quat_control``       (*batch, 2m, 3, 4)          Bézier control quaternions, scalar first
-``numerator_control``  (*batch, 2m, 5, 3)          Bernstein coefficients of w_j (v = w/|q|^2)
+``numerator_control``  (*batch, 2m, 5, 3)          Bernstein coefficients of w_j (v = O + w/|q|^2)
+``origins``            (*batch, 2m, 3)             O_j, the position of segment j's first pose
 ``rho1``, ``sigma0``,  (*batch, m)                 the pair parameters ρ1, σ0, σ2, λ1
 ``sigma2``, ``lam1``
 ``admissible``         (*batch, m) bool            all four parameters in PARAMETER_RANGE
@@ -19,7 +20,9 @@ key                    shape                       meaning (as the :class:`Motio
 
 plus ``format`` and ``version``. NPZ stores the arrays as they are (dtype kept); JSON stores
 nested lists of numbers in their shortest exact form (Python repr), so float64 round-trips exactly.
-The tuning report of :func:`tune` is not stored.
+The tuning report of :func:`tune` is not stored. Version 1 files (written before segments
+had origins: ``numerator_control`` in world coordinates, no ``origins``) are read with
+origins zero, which is the same motion.
 """
 
 from __future__ import annotations
@@ -40,8 +43,9 @@ from ._motion import Motion
 from ._precision import PrecisionWarning
 
 FORMAT = "jaxmotion.motion"
-VERSION = 1
-_FIELDS = ("quat_control", "numerator_control", "rho1", "sigma0", "sigma2", "lam1", "admissible", "status")
+VERSION = 2
+_READABLE = (1, 2)
+_FIELDS = ("quat_control", "numerator_control", "origins", "rho1", "sigma0", "sigma2", "lam1", "admissible", "status")
 _POSE_FIELDS = ("times", "positions", "quaternions")
 
 
@@ -69,10 +73,10 @@ def write_motion(path: str | os.PathLike, motion: Motion, poses: Poses | None = 
     or not at all).
 
     The file holds the motion's arrays under their attribute names (``quat_control``,
-    ``numerator_control``, ``rho1``, ``sigma0``, ``sigma2``, ``lam1``, ``admissible``,
-    ``status``), with ``poses`` also ``times (*batch, n)``, ``positions (*batch, n, 3)``
-    and ``quaternions (*batch, n, 4)`` (scalar first, n = 2m+1), and ``format =
-    "jaxmotion.motion"``, ``version = 1`` (docs/guides/files.md). NPZ keeps the dtypes;
+    ``numerator_control``, ``origins``, ``rho1``, ``sigma0``, ``sigma2``, ``lam1``,
+    ``admissible``, ``status``), with ``poses`` also ``times (*batch, n)``, ``positions
+    (*batch, n, 3)`` and ``quaternions (*batch, n, 4)`` (scalar first, n = 2m+1), and
+    ``format = "jaxmotion.motion"``, ``version = 2`` (docs/guides/files.md). NPZ keeps the dtypes;
     JSON writes each number in its shortest exact form and records the dtype. The tuning
     report is not stored.
 
@@ -130,8 +134,8 @@ def read_motion(path: str | os.PathLike) -> StoredMotion:
     Raises:
         ValueError: naming the file, if ``path`` does not end in ``.npz`` or ``.json``, is
             not a readable NPZ archive or valid JSON (a JSON object), has another
-            ``format`` or ``version`` than ``"jaxmotion.motion"``, 1, lacks one of the
-            motion's keys, or holds a key that is not an array of numbers or does not have
+            ``format`` or ``version`` than ``"jaxmotion.motion"``, 2 or 1, lacks one of
+            the motion's keys, or holds a key that is not an array of numbers or does not have
             the schema's shape (``quat_control (*batch, 2m, 3, 4)`` and the others to
             match; docs/guides/files.md).
         OSError: if the file cannot be opened (``FileNotFoundError``, ...).
@@ -169,9 +173,10 @@ def read_motion(path: str | os.PathLike) -> StoredMotion:
         version = int(data.get("version", -1))
     except (TypeError, ValueError):
         version = None
-    if version != VERSION:
-        raise ValueError(f"{path}: expected schema version {VERSION}, got {data.get('version')!r}")
-    missing = [k for k in _FIELDS if k not in data]
+    if version not in _READABLE:
+        raise ValueError(f"{path}: expected schema version {VERSION} (or {', '.join(map(str, _READABLE[:-1]))}), "
+                         f"got {data.get('version')!r}")
+    missing = [k for k in _FIELDS if k not in data and not (version == 1 and k == "origins")]
     if missing:
         raise ValueError(f"{path}: missing key(s) {', '.join(missing)}")
 
@@ -185,7 +190,10 @@ def read_motion(path: str | os.PathLike) -> StoredMotion:
     if qc.ndim < 3 or qc.shape[-2:] != (3, 4) or qc.shape[-3] % 2:
         raise ValueError(f"{path}: key 'quat_control': expected shape (..., 2m, 3, 4), got {qc.shape}")
     batch, segs = qc.shape[:-3], qc.shape[-3]
-    expected = {"numerator_control": batch + (segs, 5, 3), **{k: batch + (segs // 2,) for k in _FIELDS[2:]}}
+    if version == 1:  # world numerators: origins zero
+        data = {**data, "origins": np.zeros(batch + (segs, 3), dtype)}
+    expected = {"numerator_control": batch + (segs, 5, 3), "origins": batch + (segs, 3),
+                **{k: batch + (segs // 2,) for k in _FIELDS[3:]}}
     fields = {"quat_control": qc}
     for name, shape in expected.items():
         dt = bool if name == "admissible" else (np.int8 if name == "status" else dtype)

@@ -68,12 +68,13 @@ def time_map(u: Array, a: Array, b: Array) -> tuple[Array, Array]:
 def knot_poses(motion: Motion) -> tuple[Array, Array]:
     """The poses the motion passes at its knots: positions (…, 2m+1, 3) and unit,
     sign-aligned quaternions (…, 2m+1, 4), read from the control points."""
-    qc, wc = motion.quat_control, motion.numerator_control
+    qc, wc, cc = motion.quat_control, motion.numerator_control, motion.origins
     q = jnp.concatenate([qc[..., :, 0, :], qc[..., -1:, 2, :]], axis=-2)
     r = jnp.sum(q * q, axis=-1, keepdims=True)
     w = jnp.concatenate([wc[..., :, 0, :], wc[..., -1:, 4, :]], axis=-2)
+    c = jnp.concatenate([cc, cc[..., -1:, :]], axis=-2)
     quat, _, _ = align_quaternions(q)
-    return w / r, quat
+    return c + w / r, quat
 
 
 def segment_ends(motion: Motion) -> tuple[Array, Array]:
@@ -227,7 +228,8 @@ def midpoint_offsets(motion: Motion, times: Array, positions: Array, velocity: A
     h, _ = steps(times)
     a, b = slopes[..., 0], slopes[..., 1]
     s, _ = time_map(jnp.full_like(a, 0.5), a, b)  # (…, 2m): the knot parameter at the time midpoint
-    target = 0.5 * (positions[..., :-1, :] + positions[..., 1:, :]) + (h[..., None] / 8.0) * (
+    # relative to each segment's origin (its first position), from the steps alone
+    target = 0.5 * jnp.diff(positions, axis=-2) + (h[..., None] / 8.0) * (
         velocity[..., :-1, :] - velocity[..., 1:, :])
     q = bz.evaluate(motion.quat_control, s)
     w = bz.evaluate(motion.numerator_control, s)

@@ -37,7 +37,14 @@ import optimistix as optx
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from ._banded import Band, banded_jacobian
-from ._estimate import BesselPositions, PositionEstimator, ProjectedBessel, QuaternionEstimator, _ghosts
+from ._estimate import (
+    BesselPositions,
+    PositionEstimator,
+    ProjectedBessel,
+    QuaternionEstimator,
+    _ghosts,
+    relative_estimate,
+)
 from ._feasibility import sweep_quat_tangents
 from ._interpolate import align_quat_tangents, assemble
 from ._motion import Motion, _angular_velocity
@@ -469,7 +476,7 @@ def _setup(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, length, times, es
     position_estimator, quaternion_estimator = estimators
     quat_unit = quat_ext / jnp.linalg.norm(quat_ext, axis=-1, keepdims=True)
     if times is None:
-        t_est = position_estimator(pos)
+        t_est = relative_estimate(position_estimator, pos)
         u_est = quaternion_estimator(quat_ext)
         data = None
     else:  # derivatives in time, per unit of the knot parameter (the mean of the two steps at a pose)

@@ -92,7 +92,7 @@ def test_g1_check_detects_a_kink_at_its_knot_and_only_there():
     p, q, _ = _data()
     motion = jm.interpolate(p, q)
     nc = motion.numerator_control.at[2, 1].add(0.3)  # move an inner control point of segment 2
-    bent = jm.Motion(motion.quat_control, nc, motion.rho1, motion.sigma0, motion.sigma2, motion.lam1,
+    bent = jm.Motion(motion.quat_control, nc, motion.origins, motion.rho1, motion.sigma0, motion.sigma2, motion.lam1,
                      motion.admissible, motion.status)
     defect = np.asarray(jm.g1_check(bent).defect)
     assert defect[1] > 0.3, defect  # 0.94 (0.85-0.995 on seeds 0-2); knot 2, where segment 2 starts
@@ -398,15 +398,17 @@ def test_eager_stages_and_one_program_agree_on_every_kind_of_pair(data):
     # values to rounding: the parameters' and the controls' (relative to the largest) needs
     # here, with (in brackets) the largest over seeds 1-3; the precision law at the generic
     # motion's median step (9.7e-13 in float64, 5.2e-4 in float32) is of the parameters' order
-    rtol, control_rtol = {
-        "estimated": (1e-11, 8e-13),  # needs 3.4e-12 (6.5e-12), 1e-13 (1e-13)
-        "all tangents": (3e-12, 1.5e-13),  # 4.9e-13 (1.9e-12), 2e-14 (3e-14)
-        "float32": (5e-3, 5e-4),  # 1.3e-3 (4.4e-3), 8e-5 (1e-4)
+    # (the numerators, stored relative to each segment's first position, carry the
+    # parameters' rounding, at the scale of a step)
+    rtol, control_rtol, numerator_rtol = {
+        "estimated": (1e-11, 8e-13, 5e-12),  # needs 3.4e-12 (6.5e-12), 1.9e-13 (1.9e-13), 6.6e-13 (1e-12)
+        "all tangents": (3e-12, 1.5e-13, 3e-12),  # 4.9e-13 (1.9e-12), 1.1e-13 (1.1e-13), 5.4e-13 (7.1e-13)
+        "float32": (5e-3, 5e-4, 3e-3),  # 1.3e-3 (4.4e-3), 7.4e-5 (7.6e-5), 3.2e-4 (7.5e-4)
     }[data]
     ok = status != PairStatus.NONFINITE_INPUT
     for name in ("rho1", "sigma0", "sigma2", "lam1"):
         np.testing.assert_allclose(np.asarray(getattr(staged, name))[ok], np.asarray(getattr(one, name))[ok], rtol=rtol)
     seg_ok = np.repeat(ok, 2, axis=-1)
-    for name in ("quat_control", "numerator_control"):
+    for name, tol in (("quat_control", control_rtol), ("numerator_control", numerator_rtol), ("origins", 0.0)):
         a, b = np.asarray(getattr(staged, name))[seg_ok], np.asarray(getattr(one, name))[seg_ok]
-        np.testing.assert_allclose(a, b, rtol=control_rtol, atol=control_rtol * np.abs(b).max())
+        np.testing.assert_allclose(a, b, rtol=tol, atol=tol * np.abs(b).max(), err_msg=name)

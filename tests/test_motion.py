@@ -170,16 +170,16 @@ def test_points_of_traced_body_points_on_an_eager_motion_are_vmapped_and_differe
 
 
 def test_from_fields_is_the_untuned_motion_of_its_arrays_in_field_order():
-    """The kernel's eight outputs become a Motion by unflattening (_motion.from_fields):
+    """The kernel's nine outputs become a Motion by unflattening (_motion.from_fields):
     each array lands in the field of its position, as Motion(*arrays) puts it."""
     import dataclasses
 
     from jaxmotion._motion import from_fields
 
-    arrays = tuple(jnp.full((1 + i,), float(i)) for i in range(8))
+    arrays = tuple(jnp.full((1 + i,), float(i)) for i in range(9))
     motion = from_fields(arrays)
     names = [f.name for f in dataclasses.fields(jm.Motion)]
-    assert type(motion) is jm.Motion and names[8:] == ["tuning"] and motion.tuning is None
+    assert type(motion) is jm.Motion and names[9:] == ["tuning"] and motion.tuning is None
     for name, array in zip(names, arrays):
         assert getattr(motion, name) is array, name
     assert jax.tree_util.tree_structure(motion) == jax.tree_util.tree_structure(jm.Motion(*arrays))
@@ -196,7 +196,7 @@ def test_methods_bind_as_pytrees_over_the_motion():
     for name in ("position", "quaternion", "pose", "velocity", "angular_velocity", "rotation"):
         bound = getattr(motion, name)
         leaves = jax.tree_util.tree_leaves(bound)
-        assert len(leaves) == 8 and all(a is b for a, b in zip(leaves, jax.tree_util.tree_leaves(motion))), name
+        assert len(leaves) == 9 and all(a is b for a, b in zip(leaves, jax.tree_util.tree_leaves(motion))), name
         jax.tree_util.tree_map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13),
                                call(bound, T), bound(T))
         size = call._cache_size()

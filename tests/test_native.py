@@ -54,9 +54,9 @@ def _every_kind(n=9, seed=0):
 def _stage_motion(inputs) -> dict:
     """The Motion's fields from the pure-JAX pair and motion stages on complete inputs."""
     fields = _interpolate._stage_pairs(inputs[1], inputs[3])
-    qc, wc, adm, status = _interpolate._stage_motion(fields, *inputs)
-    return dict(quat_control=qc, numerator_control=wc, rho1=fields[12], sigma0=fields[13], sigma2=fields[14],
-                lam1=fields[15], admissible=adm, status=status)
+    qc, wc, cc, adm, status = _interpolate._stage_motion(fields, *inputs)
+    return dict(quat_control=qc, numerator_control=wc, origins=cc, rho1=fields[12], sigma0=fields[13],
+                sigma2=fields[14], lam1=fields[15], admissible=adm, status=status)
 
 
 def _stages(pos, quat, **tangents):
@@ -73,8 +73,8 @@ def _assert_agree(native, xla, quat, u_even, rtol, max_differ=1, threshold=1e-10
     ``max_differ`` such pairs): a pair whose exact parameters (50 digits, from the stages'
     rounded inputs ``quat``, ``u_even``) have one within ``threshold`` of zero, or whose Q0
     and Q1 lie within a factor 2 of the classification tolerance from S (POSES_IN_SUBSPACE's
-    test); equal NaN patterns; values within ``rtol`` (the precision law's rounding) where
-    the statuses agree."""
+    test); equal patterns of non-finite values; values within ``rtol`` (the precision law's
+    rounding) where the statuses agree."""
     status = np.asarray(xla["status"])
     differ = np.argwhere(np.asarray(native["status"]) != status)
     assert len(differ) <= max_differ, differ
@@ -93,13 +93,15 @@ def _assert_agree(native, xla, quat, u_even, rtol, max_differ=1, threshold=1e-10
             PairStatus.PARAMETER_OUT_OF_RANGE}
     same = np.asarray(native["status"]) == status
     np.testing.assert_array_equal(np.asarray(native["admissible"])[same], np.asarray(xla["admissible"])[same])
-    for name in ("rho1", "sigma0", "sigma2", "lam1", "quat_control", "numerator_control"):
+    for name in ("rho1", "sigma0", "sigma2", "lam1", "quat_control", "numerator_control", "origins"):
         a, b = np.asarray(native[name]), np.asarray(xla[name])
         assert a.dtype == b.dtype, name
         pair_same = same if a.ndim == same.ndim else np.repeat(same, 2, axis=-1)
         pair_same = pair_same.reshape(pair_same.shape + (1,) * (a.ndim - pair_same.ndim))
         a, b = np.where(pair_same, a, 0.0), np.where(pair_same, b, 0.0)
-        np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=name)
+        # the same non-finite entries (inf or NaN alike: next to an inf position, whether
+        # inf - inf or inf + inf arises depends on the order of the operations)
+        np.testing.assert_array_equal(np.isfinite(a), np.isfinite(b), err_msg=name)
         ok = np.isfinite(b)
         np.testing.assert_allclose(a[ok], b[ok], rtol=rtol, atol=rtol * np.abs(b[ok]).max(), err_msg=name)
     return status
@@ -165,7 +167,7 @@ def _assert_in_subspace_pairs_agree(dtype, n, count):
     possible = [PairStatus.POSES_IN_SUBSPACE, PairStatus.OK, PairStatus.DEGENERATE_SUBSPACE,
                 PairStatus.LAMBDA_NONPOSITIVE, PairStatus.SIGMA_NONPOSITIVE, PairStatus.RHO_NONPOSITIVE]
     assert np.isin(a, possible).all() and np.isin(b, possible).all(), (a, b)
-    for name in ("rho1", "sigma0", "sigma2", "lam1", "quat_control", "numerator_control"):
+    for name in ("rho1", "sigma0", "sigma2", "lam1", "quat_control", "numerator_control", "origins"):
         x, y = np.asarray(getattr(native, name)), np.asarray(xla[name])
         mask = both if x.ndim == both.ndim else np.repeat(both, 2, axis=-1)
         x, y = x[mask], y[mask]
@@ -205,7 +207,7 @@ def test_the_kernel_with_its_own_estimates_matches_the_stages(dtype, n, count):
     flagged = np.isin(np.asarray(native["status"]), list(bad))
     np.testing.assert_array_equal(flagged, np.isin(status, list(bad)))  # the same missing poses, either way
     clean = ~flagged
-    for name in ("quat_control", "numerator_control"):
+    for name in ("quat_control", "numerator_control", "origins"):
         x = np.asarray(native[name])
         pair_clean = np.repeat(clean, 2, axis=-1).reshape(clean.shape[:-1] + (-1,) + (1,) * (x.ndim - clean.ndim))
         assert np.isfinite(np.where(pair_clean, x, 0.0)).all(), name
@@ -255,7 +257,8 @@ def test_interpolate_uses_the_kernel_eagerly_and_the_switch_turns_it_off(batch, 
     assert calls == ["construct_estimated"]
     np.testing.assert_array_equal(np.asarray(with_kernel.status), np.asarray(stages.status))
     rtol = 2e-11  # rounding: needed 4.0e-12 (one motion) and 3.6e-12 (3 x 2); seeds 2-4: <= 8.8e-12
-    for name in ("quat_control", "numerator_control", "rho1", "sigma0", "sigma2", "lam1", "admissible", "status"):
+    for name in ("quat_control", "numerator_control", "origins", "rho1", "sigma0", "sigma2", "lam1", "admissible",
+                 "status"):
         a, b = getattr(with_kernel, name), getattr(stages, name)
         assert a.shape == b.shape and a.dtype == b.dtype, name
         atol = rtol * max(1.0, np.abs(b).max(initial=0))
@@ -265,12 +268,14 @@ def test_interpolate_uses_the_kernel_eagerly_and_the_switch_turns_it_off(batch, 
         assert float(pos_err.max()) < 5e-15 and float(rot_err.max()) < 5e-15  # needs 8.3e-16, 5.1e-16
 
 
-RTOL_GIVEN = {"quat_control": 2e-14, "numerator_control": 2e-14, "rho1": 2e-13, "sigma0": 2e-13, "sigma2": 2e-13,
-              "lam1": 2e-13}
+RTOL_GIVEN = {"quat_control": 2e-14, "numerator_control": 1e-13, "origins": 0.0, "rho1": 2e-13, "sigma0": 2e-13,
+              "sigma2": 2e-13, "lam1": 2e-13}
 """The kernel against the stages from the same complete inputs (tangent data or other
-estimators), relative to each field's largest value: needed <= 2e-15 for the controls and
-<= 2.8e-14 for the parameters over the five cases (seeds 5 and 6 of the same data: up to
-3e-13 and 9e-13, where a pair is worse conditioned)."""
+estimators), relative to each field's largest value: needed <= 8.8e-15 for the quaternion
+controls, <= 2.9e-14 for the numerators (relative to the segment's first position: their
+largest value is a step, not a position) and <= 2.8e-14 for the parameters over the five
+cases (seeds 5 and 6 of the same data: up to 5.9e-13, 4e-13 and 9e-13, where a pair is
+worse conditioned); the origins are the positions, copied."""
 
 
 class _ShiftedBessel(jm.BesselPositions):
@@ -296,7 +301,7 @@ def test_tangent_data_or_other_estimators_use_the_inputs_stage_and_then_the_kern
     monkeypatch.setenv("JAXMOTION_NATIVE", "0")
     stages = jm.interpolate(p, q, **kwargs)
     np.testing.assert_array_equal(np.asarray(with_kernel.status), np.asarray(stages.status))
-    for name in ("quat_control", "numerator_control", "rho1", "sigma0", "sigma2", "lam1"):
+    for name in ("quat_control", "numerator_control", "origins", "rho1", "sigma0", "sigma2", "lam1"):
         a, b = np.asarray(getattr(with_kernel, name)), np.asarray(getattr(stages, name))
         np.testing.assert_allclose(a, b, rtol=0, atol=RTOL_GIVEN[name] * np.abs(b).max(), err_msg=name)
 
@@ -327,7 +332,7 @@ def test_one_bad_motion_leaves_its_neighbours_alone_in_the_kernel(estimated):
         batch = jm.interpolate(pos, quats, throw=False, **kwargs(slice(None)))
         for i in good:
             alone = jm.interpolate(pos[i], quats[i], throw=False, **kwargs(i))
-            for name in ("quat_control", "numerator_control", "lam1", "status"):
+            for name in ("quat_control", "numerator_control", "origins", "lam1", "status"):
                 np.testing.assert_array_equal(np.asarray(getattr(batch, name))[i], np.asarray(getattr(alone, name)))
     status = np.asarray(batch.status)
     if not estimated:
@@ -379,16 +384,17 @@ def _evaluations(t, body):
     over all three)."""
     def ref_points(points):
         def f(m):
-            v, rot = _motion._position_at(m.quat_control, m.numerator_control, t), m.rotation(t)
+            v, rot = _motion._position_at(m.quat_control, m.numerator_control, m.origins, t), m.rotation(t)
             flat = points.reshape(-1, 3)
             out = v[..., None, :] + jnp.einsum("...ij,pj->...pi", rot, flat, precision="highest")
             return out.reshape(out.shape[:-2] + points.shape[:-1] + (3,))
         return f
 
     cases = {
-        "position": (lambda m: m.position(t), lambda m: _motion._position_at(m.quat_control, m.numerator_control, t)),
+        "position": (lambda m: m.position(t),
+                     lambda m: _motion._position_at(m.quat_control, m.numerator_control, m.origins, t)),
         "quaternion": (lambda m: m.quaternion(t), lambda m: _motion._quaternion_at(m.quat_control, t)),
-        "pose": (lambda m: m.pose(t), lambda m: _motion._pose_at(m.quat_control, m.numerator_control, t)),
+        "pose": (lambda m: m.pose(t), lambda m: _motion._pose_at(m.quat_control, m.numerator_control, m.origins, t)),
     }
     for name, points in (("points", body), ("one point", body[0, 0]), ("no points", body[:, :0])):
         cases[name] = (lambda m, p=points: m.points(t, p), ref_points(points))
@@ -414,14 +420,15 @@ def test_the_evaluation_kernel_matches_the_jitted_programs(dtype, samples, monke
     body = np.random.default_rng(5).normal(size=(2, 3, 3)).astype(dtype)
     calls = []
     original = _native.evaluate
-    monkeypatch.setattr(_native, "evaluate", lambda *a: calls.append(a[3]) or original(*a))
+    monkeypatch.setattr(_native, "evaluate", lambda *a: calls.append(a[4]) or original(*a))
     tol = 5e-15 if dtype == np.float64 else 2e-6  # needs 5.2e-16, 3.2e-7 (of the largest value)
     for name, (method, reference) in _evaluations(t, body).items():
         eager = method(motion)
         assert all(x.dtype == dtype for x in jax.tree.leaves(eager)), name
         _agree(eager, jax.jit(reference)(motion), tol, name)
     assert calls == ["position", "quaternion", "pose", "points", "points", "points"]
-    traced = np.asarray(_motion._points_at(motion.quat_control, motion.numerator_control, t, body))  # where finite
+    traced = np.asarray(_motion._points_at(motion.quat_control, motion.numerator_control, motion.origins, t,
+                                           body))  # where finite
     eager = np.asarray(motion.points(t, body))
     both = np.isfinite(traced)
     assert both.any()
@@ -440,17 +447,17 @@ def test_eager_evaluation_casts_parameters_and_body_points_inside_its_one_progra
         warnings.simplefilter("ignore", jm.PrecisionWarning)
         pos, quat = SmoothMotion(np.random.default_rng(8)).samples(0.3, 9)[:2]
         motion = jm.interpolate(pos.astype(np.float32), quat.astype(np.float32))
-    qc, wc = motion.quat_control, motion.numerator_control
+    qc, wc, cc = motion.quat_control, motion.numerator_control, motion.origins
     calls = []
     original = _native.evaluate
-    monkeypatch.setattr(_native, "evaluate", lambda *a: calls.append(a[3]) or original(*a))
+    monkeypatch.setattr(_native, "evaluate", lambda *a: calls.append(a[4]) or original(*a))
     body = np.random.default_rng(9).normal(size=(2, 1, 3))  # float64, (*p, 3)
     for t in ([0.5, 2.25, 7.0], 3.75, np.arange(8), jnp.asarray([1.5, 6.5], jnp.float64), np.asarray(4.125)):
         t32 = np.asarray(t, np.float32)
-        _agree(motion.pose(t), _motion._pose_at(qc, wc, t32), 1e-6, repr(t))  # need 1.7e-7
+        _agree(motion.pose(t), _motion._pose_at(qc, wc, cc, t32), 1e-6, repr(t))  # need 1.7e-7
         points = motion.points(t, body)
         assert points.dtype == np.float32 and points.shape == t32.shape + (2, 1, 3), points.shape
-        _agree(points, _motion._points_at(qc, wc, t32, body.astype(np.float32)), 1e-6, repr(t))
+        _agree(points, _motion._points_at(qc, wc, cc, t32, body.astype(np.float32)), 1e-6, repr(t))
     assert calls == ["pose", "points"] * 5
 
 
@@ -472,7 +479,7 @@ def test_evaluation_runs_the_kernel_eagerly_and_traced_and_the_switch_turns_it_o
     batch = jm.interpolate(*[np.stack(x) for x in zip(*[SmoothMotion(rng).samples(0.2, 9)[:2] for _ in range(2)])])
     calls = []
     original = _native.evaluate
-    monkeypatch.setattr(_native, "evaluate", lambda *a: calls.append(a[3]) or original(*a))
+    monkeypatch.setattr(_native, "evaluate", lambda *a: calls.append(a[4]) or original(*a))
     t = np.linspace(0.0, 8.0, 5)
     eager = motion.position(t)
     assert calls == ["position"]
@@ -520,63 +527,67 @@ def test_traced_evaluation_matches_the_programs_under_every_transformation(dtype
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", jm.PrecisionWarning)
         motion = jm.interpolate(pos.astype(dtype), quats.astype(dtype), throw=False)  # batch (9,)
-    qc, wc = motion.quat_control, motion.numerator_control
+    qc, wc, cc = motion.quat_control, motion.numerator_control, motion.origins
     t = jnp.asarray(np.array([0.0, 1.0, 8.0, -0.7, 8.6, np.nan, np.inf, 3.5, 2.25, 7.5, 5.0, 0.3]).reshape(3, 4), dtype)
     body = jnp.asarray(np.random.default_rng(5).normal(size=(2, 3)), dtype)
     bodies = jnp.asarray(np.random.default_rng(8).normal(size=(4, 2, 1, 3)), dtype)  # 4 sets of (2, 1) points
     tol = 1e-14 if dtype == np.float64 else 1e-6  # needs 1.4e-15, 5e-7 (of the largest value)
     first, three = jax.tree.map(lambda a: a[0], motion), jax.tree.map(lambda a: a[:3], motion)
     nine = jax.tree.map(lambda a: a.reshape((3, 3) + a.shape[1:]), motion)  # batch (3, 3)
-    qc9, wc9 = nine.quat_control, nine.numerator_control
+    qc9, wc9, cc9 = nine.quat_control, nine.numerator_control, nine.origins
     per_motion = jnp.asarray(np.random.default_rng(6).uniform(-0.5, 8.5, (3, 3, 4)), dtype).at[0, 1, 2].set(np.nan)
     many = jnp.asarray(np.random.default_rng(7).uniform(-0.5, 8.5, (3, 3, 2501)), dtype)
-    q0, w0 = first.quat_control, first.numerator_control
+    q0, w0, c0 = first.quat_control, first.numerator_control, first.origins
 
-    def points(a, b, s, p):  # v + R p̂ (the programs' matrix product spreads a NaN of v over x, y, z)
+    def points(a, b, c, s, p):  # v + R p̂ (the programs' matrix product spreads a NaN of v over x, y, z)
         rot = _motion._rotation_at(a, s)
-        return _motion._position_at(a, b, s)[..., None, :] + jnp.einsum("...ij,pj->...pi", rot, p, precision="highest")
+        return _motion._position_at(a, b, c, s)[..., None, :] + jnp.einsum("...ij,pj->...pi", rot, p,
+                                                                            precision="highest")
 
     def with_controls(a, b):
         return eqx.tree_at(lambda m: (m.quat_control, m.numerator_control), first, (a, b))
 
     cases = {
-        "jit pose": (lambda: jax.jit(lambda m, s: m.pose(s))(motion, t), lambda: _motion._pose_at(qc, wc, t)),
+        "jit pose": (lambda: jax.jit(lambda m, s: m.pose(s))(motion, t), lambda: _motion._pose_at(qc, wc, cc, t)),
         "jit points": (lambda: jax.jit(lambda m, s: m.points(s, body))(motion, t),
-                       lambda: points(qc, wc, t, body)),
-        "vmap over t": (lambda: jax.vmap(first.pose)(t), lambda: jax.vmap(lambda s: _motion._pose_at(q0, w0, s))(t)),
+                       lambda: points(qc, wc, cc, t, body)),
+        "vmap over t": (lambda: jax.vmap(first.pose)(t),
+                        lambda: jax.vmap(lambda s: _motion._pose_at(q0, w0, c0, s))(t)),
         "vmap over t, batch of motions": (lambda: jax.jit(jax.vmap(motion.quaternion))(t),
                                           lambda: jax.vmap(lambda s: _motion._quaternion_at(qc, s))(t)),
         "vmap over motions": (lambda: jax.vmap(lambda m: m.points(t, body))(motion),
-                              lambda: points(qc, wc, t, body)),
+                              lambda: points(qc, wc, cc, t, body)),
         "vmap over motions and t": (lambda: jax.vmap(lambda m, s: m.position(s))(three, t),
-                                    lambda: jax.vmap(_motion._position_at)(qc[:3], wc[:3], t)),
-        "nested vmap": (lambda: jax.vmap(jax.vmap(first.position))(t), lambda: _motion._position_at(q0, w0, t)),
+                                    lambda: jax.vmap(_motion._position_at)(qc[:3], wc[:3], cc[:3], t)),
+        "nested vmap": (lambda: jax.vmap(jax.vmap(first.position))(t), lambda: _motion._position_at(q0, w0, c0, t)),
         "nested vmap over motions and t": (  # as TimedMotion evaluates a batch: each motion its own times
             lambda: jax.vmap(jax.vmap(lambda m, s: m.pose(s)))(nine, per_motion),
-            lambda: jax.vmap(jax.vmap(lambda a, b, s: _motion._pose_at(a, b, s)))(qc9, wc9, per_motion)),
+            lambda: jax.vmap(jax.vmap(lambda a, b, c, s: _motion._pose_at(a, b, c, s)))(qc9, wc9, cc9, per_motion)),
         "the same, 2501 parameters a motion (packs across motions, tasks over threads)": (
             lambda: jax.jit(jax.vmap(jax.vmap(lambda m, s: m.position(s))))(nine, many),
-            lambda: jax.vmap(jax.vmap(lambda a, b, s: _motion._position_at(a, b, s)))(qc9, wc9, many)),
+            lambda: jax.vmap(jax.vmap(lambda a, b, c, s: _motion._position_at(a, b, c, s)))(qc9, wc9, cc9, many)),
         "t outside, motions inside": (lambda: jax.vmap(lambda s: jax.vmap(lambda m: m.quaternion(s))(motion))(t),
                                       lambda: jax.vmap(lambda s: _motion._quaternion_at(qc, s))(t)),
         "vmap over motions, t shared within": (
             lambda: jax.vmap(lambda m, s: m.points(s, body))(nine, t[:, :3]),
-            lambda: jax.vmap(lambda a, b, s: points(a, b, s, body))(qc9, wc9, t[:, :3])),
+            lambda: jax.vmap(lambda a, b, c, s: points(a, b, c, s, body))(qc9, wc9, cc9, t[:, :3])),
         "vmap over body points": (lambda: jax.vmap(lambda b: first.points(t, b))(body),
-                                  lambda: jnp.moveaxis(_motion._points_at(q0, w0, t, body), -2, 0)),
+                                  lambda: jnp.moveaxis(_motion._points_at(q0, w0, c0, t, body), -2, 0)),
         "vmap over sets of body points, batch of motions": (
             lambda: jax.vmap(lambda b: nine.points(t, b))(bodies),
-            lambda: jax.vmap(lambda b: points(qc9, wc9, t, b.reshape(-1, 3)).reshape((3, 3, 3, 4) + b.shape))(bodies)),
+            lambda: jax.vmap(lambda b: points(qc9, wc9, cc9, t, b.reshape(-1, 3)).reshape((3, 3, 3, 4) + b.shape))(
+                bodies)),
         "vmap over body points and t (the programs)": (
             lambda: jax.vmap(lambda b, s: first.points(s, b))(body, t[:2]),
-            lambda: jax.vmap(lambda b, s: _motion._points_at(q0, w0, s, b))(body, t[:2])),
+            lambda: jax.vmap(lambda b, s: _motion._points_at(q0, w0, c0, s, b))(body, t[:2])),
         "jvp in t": (lambda: jax.jvp(first.pose, (t,), (jnp.ones_like(t),)),
-                     lambda: jax.jvp(lambda s: _motion._pose_at(q0, w0, s), (t,), (jnp.ones_like(t),))),
+                     lambda: jax.jvp(lambda s: _motion._pose_at(q0, w0, c0, s), (t,), (jnp.ones_like(t),))),
         "vmapped grad": (lambda: jax.vmap(jax.grad(lambda s: first.position(s).sum()))(t[0]),
-                         lambda: jax.vmap(jax.grad(lambda s: _motion._position_at(q0, w0, s).sum()))(t[0])),
+                         lambda: jax.vmap(jax.grad(lambda s: _motion._position_at(q0, w0, c0, s).sum()))(t[0])),
         "grad in the controls": (
             lambda: jax.grad(lambda a, b: jnp.nansum(with_controls(a, b).points(t[:2], body)), argnums=(0, 1))(q0, w0),
-            lambda: jax.grad(lambda a, b: jnp.nansum(_motion._points_at(a, b, t[:2], body)), argnums=(0, 1))(q0, w0)),
+            lambda: jax.grad(lambda a, b: jnp.nansum(_motion._points_at(a, b, c0, t[:2], body)),
+                             argnums=(0, 1))(q0, w0)),
     }
     for name, (ours, programs) in cases.items():
         _agree(ours(), programs(), tol, name)

@@ -308,3 +308,52 @@ def test_exactly_degenerate_float32_data_keep_their_closed_forms():
         if code == jm.PairStatus.CONSTANT_ORIENTATION:
             np.testing.assert_allclose(np.asarray(motion.quaternion(t)), np.broadcast_to(q[0], (33, 4)), rtol=0,
                                        atol=2 * EPS32)
+
+
+UTM_SHIFT = np.array([5.4e6, 4.2e5, 120.0])
+"""A geo-referenced origin: the scale of UTM easting and northing (metres), where float64
+spaces numbers 9.3e-10 apart."""
+
+
+@pytest.mark.parametrize("build", ["interpolate", "interpolate, pure JAX", "tune with times"])
+def test_far_from_the_origin_a_motion_is_as_precise_as_at_it(build, monkeypatch):
+    """The bundled TUM trajectory moved by UTM_SHIFT (``far``) against the same numbers moved
+    back, exactly (``near``): each segment's numerator is stored relative to its first
+    position (``Motion.origins``) and the estimators see the positions relative to the
+    first, so the G1 defects, the velocities and the accelerations in time are the same
+    (equal to the bit here; the targets are 10x and 1e-10 relative), and positions differ
+    by the rounding of the far coordinates only. With the numerators in world coordinates
+    (as before) the defect was 4.3e-8 at the median knot against 1.9e-14 near the origin
+    and velocities differed by 2e-8 relative; with the estimators on world coordinates
+    velocities still differed by 5e-10 (the end ghosts, 4 C_0 - 6 C_1 + ..., round at |C|)."""
+    poses = load_example()
+    if build == "tune with times":  # every fifth pose: the shape of test_timing's tuned excerpt
+        times, pos, quat = poses.times[::5][:101], poses.positions[::5][:101], poses.quaternions[::5][:101]
+    else:  # 100 Hz: steps of about 1 mm, the hardest for rounding at 5.4e6 m
+        times, pos, quat = poses.times[:999], poses.positions[:999], poses.quaternions[:999]
+    if build == "interpolate, pure JAX":
+        monkeypatch.setenv("JAXMOTION_NATIVE", "0")
+    far = pos + UTM_SHIFT
+    near = far - UTM_SHIFT  # exact (Sterbenz): the same data at the origin
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # untuned: retime reports its C0 knots
+        if build == "tune with times":
+            motions = [jm.tune(x, quat, times=times) for x in (near, far)]
+        else:
+            motions = [jm.interpolate(x, quat) for x in (near, far)]
+        timed = [jm.retime(m, times) for m in motions]
+    (g_near, g_far) = (np.asarray(jm.g1_check(m).defect) for m in motions)
+    g1 = g_near <= 1e-9  # the knots that are G1 at the origin
+    assert g1.mean() > 0.6, g1.mean()
+    assert g_far[g1].max() <= 10 * g_near[g1].max() and g_far[g1].max() <= 1e-9, (g_far[g1].max(), g_near[g1].max())
+    tau = np.linspace(times[0], times[-1], 1501)
+    for name in ("velocity", "angular_velocity", "acceleration", "body_angular_velocity"):
+        a, b = (np.asarray(getattr(tm, name)(tau)) for tm in timed)
+        scale = np.linalg.norm(a, axis=-1).max()
+        assert np.linalg.norm(b - a, axis=-1).max() <= 1e-10 * scale, name  # need 0
+    ulp = np.spacing(np.abs(UTM_SHIFT))
+    moved = np.asarray(timed[1].position(tau)) - UTM_SHIFT
+    assert (np.abs(moved - np.asarray(timed[0].position(tau))) <= 2 * ulp).all()
+    assert np.array_equal(np.asarray(motions[1].origins), far[:-1])  # the data themselves, not rounded
+    pos_err, _ = jm.interpolation_error(motions[1], far, quat)
+    assert float(pos_err.max()) <= ulp.max()  # need 0 at the segments' first poses, rounding at the last

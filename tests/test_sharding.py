@@ -35,14 +35,14 @@ SCRIPT = textwrap.dedent(
     del os.environ["JAXMOTION_NATIVE"]
     runs = ((build(pos_s, quat_s), build(pos, quat)), (jm.interpolate(pos_s, quat_s), eager_single))
     for sharded, single in runs:
-        for name in ("quat_control", "numerator_control", "rho1", "sigma0", "sigma2", "lam1", "status"):
+        for name in ("quat_control", "numerator_control", "origins", "rho1", "sigma0", "sigma2", "lam1", "status"):
             a, b = getattr(sharded, name), getattr(single, name)
             assert a.sharding.is_equivalent_to(shard, a.ndim), (name, a.sharding)
             # measured equal to the bit: each motion runs the same elementwise program
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=name)
     kernel = jm.interpolate(pos, quat)  # the compiled kernel: the same motion, to rounding
     np.testing.assert_array_equal(np.asarray(kernel.status), np.asarray(sharded.status))
-    for name in ("quat_control", "numerator_control", "rho1", "sigma0", "sigma2", "lam1"):
+    for name in ("quat_control", "numerator_control", "origins", "rho1", "sigma0", "sigma2", "lam1"):
         # measured: rtol 5.3e-11 needed with this atol (quat_control; the others 6e-13-3.9e-11),
         # the construction's rounding amplified (C++ against XLA)
         np.testing.assert_allclose(np.asarray(getattr(kernel, name)), np.asarray(getattr(sharded, name)),
@@ -61,7 +61,7 @@ SCRIPT = textwrap.dedent(
     # motion on one of the four devices the kernel
     from jaxmotion import _native
     calls, original = [], _native.evaluate
-    _native.evaluate = lambda *a: calls.append(a[3]) or original(*a)
+    _native.evaluate = lambda *a: calls.append(a[4]) or original(*a)
     eager = sharded.position(t)
     assert calls == [] and eager.sharding.is_equivalent_to(shard, eager.ndim), (calls, eager.sharding)
     np.testing.assert_allclose(np.asarray(eager), np.asarray(ref[0]), rtol=0, atol=5e-15)  # measured 8.9e-16
@@ -122,11 +122,13 @@ WORKER = textwrap.dedent(
     del os.environ["JAXMOTION_NATIVE"]
     t = np.linspace(0.0, 20.0, 33)
     for motion, alone in runs:  # measured equal to the bit, but for retime's rounding (2.5e-16)
-        for name in ("quat_control", "numerator_control", "rho1", "lam1", "status"):
+        for name in ("quat_control", "numerator_control", "origins", "rho1", "lam1", "status"):
             rows(getattr(motion, name), getattr(alone, name), name, rtol=0, atol=0)
-        # positions: equal to the bit on one CPU, within 5.5e-16 relative on another (the
-        # evaluation's vector code differs with the shard's shape)
-        rows(motion.position(t), alone.position(t), "position", rtol=2e-15, atol=0)
+        # positions: equal to the bit on one CPU, within 4.4e-16 (|positions| <= 6.4) on another
+        # (the evaluation's vector code differs with the shard's shape: O + w / r may be one
+        # multiply-add or two)
+        ref = alone.position(t)
+        rows(motion.position(t), ref, "position", rtol=0, atol=4e-16 * float(np.abs(np.asarray(ref)).max()))
         with warnings.catch_warnings(record=True) as caught:  # C0 knots, named by their global index
             warnings.simplefilter("always")
             timed, timed_alone = jm.retime(motion, glob(times)), jm.retime(alone, times[mine], warn=False)

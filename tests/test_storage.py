@@ -67,10 +67,10 @@ def test_schema_errors_name_file_and_key(cube, tmp_path):
     path = tmp_path / "m.json"
     jm.write_motion(path, motion, poses)
     doc = json.loads(path.read_text())
-    assert set(doc) >= {"quat_control", "numerator_control", "rho1", "sigma0", "sigma2", "lam1", "admissible",
-                        "positions", "quaternions", "times", "format", "version"}
+    assert set(doc) >= {"quat_control", "numerator_control", "origins", "rho1", "sigma0", "sigma2", "lam1",
+                        "admissible", "positions", "quaternions", "times", "format", "version"}
     assert np.asarray(doc["quat_control"]).shape == (6, 3, 4)
-    assert np.asarray(doc["numerator_control"]).shape == (6, 5, 3)
+    assert np.asarray(doc["numerator_control"]).shape == (6, 5, 3) and np.asarray(doc["origins"]).shape == (6, 3)
     bad = dict(doc, format="other")
     path.write_text(json.dumps(bad))
     with pytest.raises(ValueError, match=r"m.json: expected format 'jaxmotion.motion'"):
@@ -83,7 +83,10 @@ def test_schema_errors_name_file_and_key(cube, tmp_path):
     path.write_text(json.dumps(bad))
     with pytest.raises(ValueError, match=r"m.json: missing key\(s\) lam1"):
         jm.read_motion(path)
-    for key, value, message in (("version", "x", r"m.json: expected schema version 1, got 'x'"),
+    path.write_text(json.dumps({k: v for k, v in doc.items() if k != "origins"}))  # version 2 needs them
+    with pytest.raises(ValueError, match=r"m.json: missing key\(s\) origins"):
+        jm.read_motion(path)
+    for key, value, message in (("version", "x", r"m.json: expected schema version 2 \(or 1\), got 'x'"),
                                 ("dtype", "foo", r"m.json: key 'dtype': expected a float dtype name, got 'foo'"),
                                 ("dtype", "int32", r"m.json: key 'dtype': expected a float dtype name")):
         path.write_text(json.dumps(dict(doc, **{key: value})))
@@ -112,3 +115,24 @@ def test_garbage_and_truncated_motion_files_are_named_errors(tmp_path):
         bad.write_bytes(content)
         with pytest.raises(ValueError, match=rf"{name}: not a readable .npz motion file"):
             jm.read_motion(bad)
+
+
+def test_a_version_1_file_reads_as_the_same_motion(cube, tmp_path):
+    """Version 1 files stored the numerators in world coordinates (w = r O + ŵ) and no
+    origins; read, they give the motion they stored (origins zero), to rounding."""
+    poses, motion = cube
+    path = tmp_path / "m.json"
+    jm.write_motion(path, motion, poses)
+    doc = json.loads(path.read_text())
+    weights = np.asarray(motion.weight_control())[..., None]  # (2m, 5, 1): r's coefficients
+    world = np.asarray(motion.numerator_control) + weights * np.asarray(motion.origins)[:, None, :]
+    old = {k: v for k, v in doc.items() if k != "origins"}
+    old.update(version=1, numerator_control=world.tolist())
+    path.write_text(json.dumps(old))
+    stored = jm.read_motion(path)
+    np.testing.assert_array_equal(np.asarray(stored.motion.origins), 0.0)
+    t = np.linspace(-0.5, 6.5, 141)
+    for name in ("position", "velocity"):
+        a, b = np.asarray(getattr(stored.motion, name)(t)), np.asarray(getattr(motion, name)(t))
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-13 * np.abs(b).max(), err_msg=name)  # need 1e-15
+    np.testing.assert_array_equal(np.asarray(stored.motion.quaternion(t)), np.asarray(motion.quaternion(t)))
