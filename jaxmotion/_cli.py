@@ -9,6 +9,7 @@ malformed command line); outputs are written atomically, so a failed run leaves 
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import sys
 import time
@@ -413,7 +414,7 @@ def _output_format(path: str, ref_fmt: str) -> str:
 
 def cmd_resample(args, reporter: Reporter) -> int:
     """EST's motion (tuned and retimed through its timestamps) at REF's timestamps or a rate."""
-    from ._formats import write_csv, write_euroc, write_kitti, write_tum
+    from ._formats import read_euroc, write_csv, write_euroc, write_kitti, write_tum
     from ._resample import resample
 
     if (args.at is None) == (args.rate is None):
@@ -437,6 +438,10 @@ def cmd_resample(args, reporter: Reporter) -> int:
     except ValueError as err:
         raise UserError(f"{args.input}: {err}") from None
     writer = {"tum": write_tum, "euroc": write_euroc, "kitti": write_kitti, "csv": write_csv}[out_fmt]
+    if out_fmt == "euroc" and args.at is not None and ref_fmt == "euroc":  # REF's integer stamps, exactly
+        _, stamps = read_euroc(args.at, return_nanoseconds=True)
+        kept = np.isin(at, out.times)  # --outside drop leaves some out, in order
+        writer = functools.partial(write_euroc, nanoseconds=stamps[kept])
     with reporter.stage(f"writing {args.output} ({out_fmt})"):
         writer(args.output, out)
     print(f"wrote {len(out.times)} poses to {args.output} ({out_fmt})")

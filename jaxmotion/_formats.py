@@ -13,6 +13,7 @@ from collections.abc import Callable, Iterator
 from typing import NamedTuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ._atomic import atomic_write
 from ._native import switched_off
@@ -133,7 +134,8 @@ def read_tum(path: str | os.PathLike, *, progress: Progress | None = None) -> Po
     return _poses(path, rows, 8, linenos, 0, [1, 2, 3], [7, 4, 5, 6])
 
 
-def read_euroc(path: str | os.PathLike, *, progress: Progress | None = None) -> Poses:
+def read_euroc(path: str | os.PathLike, *, progress: Progress | None = None,
+               return_nanoseconds: bool = False) -> Poses | tuple[Poses, np.ndarray]:
     """Read EuRoC ground truth CSV: ``timestamp, p_x, p_y, p_z, q_w, q_x, q_y, q_z, ...``.
 
     Timestamps in nanoseconds (returned in seconds: an integer count correctly rounded,
@@ -141,9 +143,14 @@ def read_euroc(path: str | os.PathLike, *, progress: Progress | None = None) -> 
     columns (velocities, biases) are ignored; ``#`` lines (the header) and blank lines are
     skipped.
 
+    Float64 seconds resolve epoch times (~1.4e9 s) only to about 240 ns. With
+    ``return_nanoseconds=True`` the integer timestamps come back too, exactly, as an int64
+    array ``(n,)`` (a timestamp written as a non-integer number gives the nearest integer):
+    pass them to :func:`write_euroc` to write the file's stamps back unchanged.
+
     ``progress``, if given, is called with the fraction (0 to 1) of the file read, every
     65536 lines and at the end. Returns :class:`Poses` of float64 NumPy arrays (n = 0 for a
-    file without data lines).
+    file without data lines), or ``(poses, nanoseconds)`` with ``return_nanoseconds``.
 
     Raises:
         OSError: if the file cannot be opened (``FileNotFoundError``, ``IsADirectoryError``,
@@ -152,18 +159,25 @@ def read_euroc(path: str | os.PathLike, *, progress: Progress | None = None) -> 
             columns, a field that is not a number, a NaN or inf, a zero quaternion or one
             whose norm is off 1 by more than 1e-2.
     """
-    rows, linenos = array("d"), array("q")
+    rows, linenos, stamps = array("d"), array("q"), array("q")
     for lineno, text in _data_lines(path, progress):
         fields = [f.strip() for f in text.split(",")]
         if len(fields) < 8:
             raise ValueError(f"{path}:{lineno}: expected at least 8 comma-separated columns "
                              f"'timestamp, p_x, p_y, p_z, q_w, q_x, q_y, q_z', got {len(fields)}")
         values = _numbers(path, lineno, fields[:8], text)
+        exact = fields[0].isdigit()
+        stamp = int(fields[0]) if exact else round(values[0])
+        if return_nanoseconds and not -2**63 <= stamp < 2**63:
+            raise ValueError(f"{path}:{lineno}: timestamp {fields[0]} does not fit in 64-bit nanoseconds")
         # seconds: float(ns) * 1e-9 rounds twice (4 in 10 epoch times came out 1 ulp off)
-        values[0] = int(fields[0]) / 1_000_000_000 if fields[0].isdigit() else values[0] * 1e-9
+        values[0] = stamp / 1_000_000_000 if exact else values[0] * 1e-9
         rows.extend(values)
         linenos.append(lineno)
-    return _poses(path, rows, 8, linenos, 0, [1, 2, 3], [4, 5, 6, 7])
+        if return_nanoseconds:
+            stamps.append(stamp)
+    poses = _poses(path, rows, 8, linenos, 0, [1, 2, 3], [4, 5, 6, 7])
+    return (poses, np.frombuffer(stamps, dtype=np.int64).copy()) if return_nanoseconds else poses
 
 
 ROTATION_TOLERANCE = 1e-6
@@ -412,22 +426,47 @@ def write_tum(path: str | os.PathLike, poses: Poses) -> None:
 EUROC_HEADER = "#timestamp [ns],p_RS_R_x [m],p_RS_R_y [m],p_RS_R_z [m],q_RS_w [],q_RS_x [],q_RS_y [],q_RS_z []"
 
 
-def write_euroc(path: str | os.PathLike, poses: Poses) -> None:
+NANOSECOND_AGREEMENT = 1e-6
+"""How far (seconds) the ``nanoseconds`` given to :func:`write_euroc` may lie from
+``poses.times``: float64 seconds resolve epoch times to ~240 ns; a larger gap means the
+two do not belong together."""
+
+
+def write_euroc(path: str | os.PathLike, poses: Poses, *, nanoseconds: ArrayLike | None = None) -> None:
     """Write poses as EuRoC ground truth CSV: ``timestamp [ns], p_x, p_y, p_z, q_w, q_x, q_y,
-    q_z`` (scalar first), atomically. Timestamps become integer nanoseconds, the nearest to
-    the exact value of each float64 time; :func:`read_euroc` reads the file back bit for bit
-    where the times are below about 9e6 s (where a float64 second resolves 1 ns; epoch
-    times of ~1.4e9 s are resolved to ~240 ns by float64 seconds, so nanosecond timestamps
-    read and written again move by up to that).
+    q_z`` (scalar first), atomically.
+
+    Timestamps are ``nanoseconds`` (integers ``(n,)``, e.g. from
+    ``read_euroc(..., return_nanoseconds=True)``), written exactly; without them, the
+    nearest integer nanoseconds to the exact value of each float64 time, which
+    :func:`read_euroc` reads back bit for bit where the times are below about 9e6 s (where
+    a float64 second resolves 1 ns; epoch times of ~1.4e9 s are resolved to ~240 ns by
+    float64 seconds, so only ``nanoseconds`` keep a file's stamps through a read and a
+    write).
 
     Raises:
         OSError: if the file cannot be created.
-        ValueError: as :func:`write_tum`.
+        ValueError: as :func:`write_tum`; if ``nanoseconds`` is not integers of shape
+            ``(n,)``, or lies further than :data:`NANOSECOND_AGREEMENT` from ``poses.times``
+            (naming the first such index).
     """
     from fractions import Fraction
 
     times, pos, quat = _pose_rows(poses)
-    ns = [round(Fraction(t) * 1_000_000_000) for t in times.tolist()]
+    if nanoseconds is None:
+        ns = [round(Fraction(t) * 1_000_000_000) for t in times.tolist()]
+    else:
+        given = np.asarray(nanoseconds)
+        if given.shape != times.shape or given.dtype.kind not in "iu":
+            raise ValueError(f"nanoseconds: expected integers of shape {times.shape} (one per pose), got "
+                             f"{given.dtype} {given.shape}")
+        ns = given.tolist()
+        whole = np.floor(times)  # seconds and their fractions apart: exact, for epoch times too
+        off = np.abs((given // 1_000_000_000 - whole) + ((given % 1_000_000_000) * 1e-9 - (times - whole)))
+        if np.any(off > NANOSECOND_AGREEMENT):
+            i = int(np.argmax(off > NANOSECOND_AGREEMENT))
+            raise ValueError(f"nanoseconds[{i}] = {ns[i]} is {off[i]:.3g} s from poses.times[{i}] = "
+                             f"{float(times[i])!r}; expected the same times within {NANOSECOND_AGREEMENT:g} s")
     _write_table(path, EUROC_HEADER, np.hstack([pos, quat]), stamps=ns)
 
 

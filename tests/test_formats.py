@@ -245,6 +245,37 @@ def test_euroc_writer_gives_integer_nanoseconds_that_read_back(tmp_path):
     assert k == round(Fraction(float(late.times[0])) * 10**9)
 
 
+def test_euroc_epoch_nanoseconds_are_kept_exactly_through_a_read_and_a_write(tmp_path):
+    """Epoch stamps (~1.4e18 ns) that float64 seconds cannot hold (they resolve ~240 ns):
+    read with ``return_nanoseconds`` and written with ``nanoseconds``, the file's integers
+    come back as they were; without them, they move (by up to half the float64 spacing).
+    Wrong stamps are an error naming the argument and the first index, with no file."""
+    rng = np.random.default_rng(3)
+    ns = 1_403_636_579_758_555_392 + np.cumsum(rng.integers(4_000_000, 6_000_000, size=40))
+    path = tmp_path / "in.csv"
+    positions = rng.normal(size=(40, 3)).tolist()
+    path.write_text("#timestamp [ns],x,y,z,w,x,y,z\n" + "".join(
+        f"{k},{p[0]!r},{p[1]!r},{p[2]!r},1.0,0.0,0.0,0.0\n" for k, p in zip(ns.tolist(), positions)))
+    poses, stamps = jm.read_euroc(path, return_nanoseconds=True)
+    assert stamps.dtype == np.int64 and stamps.tolist() == ns.tolist()
+    for a, b in zip(poses, jm.read_euroc(path)):  # the same poses as without the flag
+        np.testing.assert_array_equal(a, b)
+    jm.write_euroc(tmp_path / "out.csv", poses, nanoseconds=stamps)
+    assert (tmp_path / "out.csv").read_text() == path.read_text().replace("#timestamp [ns],x,y,z,w,x,y,z",
+                                                                        jm._formats.EUROC_HEADER)
+    jm.write_euroc(tmp_path / "rounded.csv", poses)  # float64 seconds alone: not the file's integers
+    rounded = [int(line.split(",")[0]) for line in (tmp_path / "rounded.csv").read_text().splitlines()[1:]]
+    moved = np.abs(np.array(rounded) - ns)
+    assert moved.max() > 0 and moved.max() <= np.spacing(1.4e9) * 1e9 / 2 + 1, moved.max()
+    for bad, message in ((stamps[:3], r"nanoseconds: expected integers of shape \(40,\)"),
+                         (stamps.astype(float), "nanoseconds: expected integers"),
+                         (stamps + np.where(np.arange(40) == 7, 5_000, 0),
+                          r"nanoseconds\[7\] = .* s from poses.times\[7\]")):
+        with pytest.raises(ValueError, match=message):
+            jm.write_euroc(tmp_path / "bad.csv", poses, nanoseconds=bad)
+        assert not (tmp_path / "bad.csv").exists()
+
+
 def test_kitti_round_trip_and_times(tmp_path):
     poses = _random_poses(40, seed=2)
     jm.write_kitti(tmp_path / "poses.txt", poses)

@@ -105,3 +105,24 @@ def test_cli_resample_at_a_rate(split, tmp_path):
     times = jm.read_tum(tmp_path / "out.tum").times
     np.testing.assert_allclose(np.diff(times), 1 / 7, rtol=0, atol=1e-6)
     assert times[0] == est.times[0] and times[-1] <= est.times[-1] < times[-1] + 1 / 7
+
+
+def test_cli_resample_to_euroc_writes_the_references_nanoseconds(split, tmp_path):
+    """EuRoC in, EuRoC out: the output's timestamps are REF's integer nanoseconds as written
+    (epoch stamps that float64 seconds would move by up to ~120 ns), also where
+    ``--outside drop`` leaves some out."""
+    est, ref = split
+    shift = 1_403_636_579_000_000_000 - round(float(est.times[0]) * 1e9)  # EuRoC-like epoch stamps, in ns
+    est_ns = np.round(est.times * 1e9).astype(np.int64) + shift
+    ref_ns = np.round(ref.times * 1e9).astype(np.int64) + shift + 17  # not on float64 seconds' grid
+    ref_ns = np.concatenate([ref_ns, [est_ns[-1] + 10**7]])  # one stamp after EST's span
+    ref_poses = jm.Poses(ref_ns / 1e9, np.vstack([ref.positions, ref.positions[-1:]]),
+                         np.vstack([ref.quaternions, ref.quaternions[-1:]]))
+    jm.write_euroc(tmp_path / "est.csv", jm.Poses(est_ns / 1e9, est.positions, est.quaternions), nanoseconds=est_ns)
+    jm.write_euroc(tmp_path / "ref.csv", ref_poses, nanoseconds=ref_ns)
+    out = tmp_path / "out.csv"
+    assert main(["resample", str(tmp_path / "est.csv"), "--at", str(tmp_path / "ref.csv"), "--outside", "drop",
+                 "-o", str(out)]) == 0
+    written, stamps = jm.read_euroc(out, return_nanoseconds=True)
+    assert stamps.tolist() == ref_ns[:-1].tolist()
+    assert len(written.times) == len(ref.times)
