@@ -302,13 +302,14 @@ def test_root_derivatives_match_finite_differences_in_both_modes(degree):
     r = np.asarray(roots_of(jnp.asarray(c)))
     keep = np.array([row[~np.isnan(row)].size > 0 and np.diff(np.r_[0.0, row[~np.isnan(row)], 1.0]).min() >= 0.02
                      for row in r])
-    c, r = c[keep], r[keep]
-    rev = np.asarray(jax.jit(jax.vmap(jax.jacrev(roots_of)))(jnp.asarray(c)))  # (K, d, d+1)
-    fwd = np.asarray(jax.jit(jax.vmap(jax.jacfwd(roots_of)))(jnp.asarray(c)))
+    # every program runs on all 200 rows (one shape: each compiled once), the kept rows compared
+    rev = np.asarray(jax.jit(jax.vmap(jax.jacrev(roots_of)))(jnp.asarray(c)))[keep]  # (K, d, d+1)
+    fwd = np.asarray(jax.jit(jax.vmap(jax.jacfwd(roots_of)))(jnp.asarray(c)))[keep]
     np.testing.assert_allclose(rev, fwd, rtol=1e-9, atol=1e-13)
     h = 1e-5  # the roots carry rounding noise of ~1e-13 / |p'|: a smaller step amplifies it
     fd = np.stack([(np.asarray(roots_of(jnp.asarray(c + h * e))) - np.asarray(roots_of(jnp.asarray(c - h * e))))
-                   / (2 * h) for e in np.eye(degree + 1)], axis=-1)
+                   / (2 * h) for e in np.eye(degree + 1)], axis=-1)[keep]
+    r = r[keep]
     found = ~np.isnan(r)
     np.testing.assert_allclose(rev[found], fd[found], rtol=1e-5, atol=1e-7)
     assert np.all(rev[~found] == 0)

@@ -94,10 +94,13 @@ def test_gradient_through_tune_matches_finite_differences():
         t = jnp.linspace(0.1, 7.9, 17)
         return jnp.sum(motion.position(t) ** 2) + jnp.sum(motion.quaternion(t) * weights)
 
-    grad = np.asarray(jax.jit(jax.grad(loss))(jnp.asarray(pos)))
+    # one compiled program for the gradient and the values the differences are taken of (the
+    # reverse pass is part of it anyway; a second, forward-only program would cost a compile)
+    value_and_grad = jax.jit(jax.value_and_grad(loss))
+    grad = np.asarray(value_and_grad(jnp.asarray(pos))[1])
     assert np.abs(grad).max() > 1.0
-    jvp_err, vjp_err = check_grads(jax.jit(loss), (pos,), eps=8e-3, rtol=TUNE_RTOL, atol=0, count=3, forward=False,
-                                   compile=False, grads=(grad,))
+    jvp_err, vjp_err = check_grads(lambda p: value_and_grad(p)[0], (pos,), eps=8e-3, rtol=TUNE_RTOL, atol=0, count=3,
+                                   forward=False, compile=False, grads=(grad,))
     print("relative error of the tune gradient along 3 random directions", vjp_err)
 
 

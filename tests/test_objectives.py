@@ -134,11 +134,15 @@ def test_each_residual_depends_only_on_the_tangents_its_support_declares(name):
     objective = {"energy": jm.AccelerationEnergy(), "angular": jm.AngularAcceleration(), "g2": jm.G2Defect(),
                  "barrier": jm.AdmissibilityBarrier(), "closeness": jm.TangentCloseness()}[name]
     poses = load_example(10)
-    pos = jnp.asarray(poses.positions[:11])
-    quat, _, _ = align_quaternions(jnp.asarray(poses.quaternions[:11]))
-    t = jm.BesselPositions()(pos)
-    u = jm.ProjectedBessel()(quat)[::2]
-    jt, ju = jax.jacfwd(lambda tt, uu: objective(tuning_state(pos, quat, tt, uu, t, u)), argnums=(0, 1))(t * 1.1, u)
+
+    @jax.jit  # one program (called eagerly, the jacobian was hundreds of small ones)
+    def jacobians(pos, quat):
+        quat, _, _ = align_quaternions(quat)
+        t = jm.BesselPositions()(pos)
+        u = jm.ProjectedBessel()(quat)[::2]
+        return jax.jacfwd(lambda tt, uu: objective(tuning_state(pos, quat, tt, uu, t, u)), argnums=(0, 1))(t * 1.1, u)
+
+    jt, ju = jacobians(jnp.asarray(poses.positions[:11]), jnp.asarray(poses.quaternions[:11]))
     first, last = objective.support(5)
     assert first.shape == last.shape == (jt.shape[0],)
     uses_t = np.abs(np.asarray(jt)).sum(-1) > 0  # (k, n)

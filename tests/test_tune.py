@@ -153,13 +153,14 @@ def test_smooth_data_gets_smoother():
 
 
 def test_minimisers_plug_in():
+    # (9 poses: the set-up and final check that the test above compiles)
     rng = np.random.default_rng(4)
-    p, q, _, _ = SmoothMotion(rng).samples(0.3, 7)
+    p, q, _, _ = SmoothMotion(rng).samples(0.3, 9)
     estimates = jm.interpolate(p, q)
     mo = jm.tune(p, q, solver=optx.BFGS(rtol=1e-6, atol=1e-8), max_steps=20)
     assert np.all(np.asarray(mo.admissible))
-    # BFGS moved, and downhill: objective 0.975x and energy 0.974x the start's in 20 steps
-    # (Levenberg-Marquardt reaches 0.78x in 12)
+    # BFGS moved, and downhill: objective 0.973x and energy 0.973x the start's in 20 steps
+    # (Levenberg-Marquardt reaches 0.87x in 20)
     assert int(mo.tuning.steps) == 20 and float(mo.tuning.step_fraction) == 1.0
     assert float(mo.tuning.objective_final) < 0.99 * float(mo.tuning.objective_initial)
     energy = [reference_acceleration_energy(m, 1.0, 4) for m in (estimates, mo)]
@@ -277,12 +278,15 @@ def test_barrier_is_finite_with_finite_gradient_across_the_boundary():
 
 
 def test_ragged_batch_equals_each_motion_alone():
+    # three motions of 41 poses (the tum fixture's batch shape: its compiled stages), the
+    # second of them 21 poses padded with NaN
     p41, q41 = _excerpt(10)
     p21, q21 = _excerpt(50)
     p21, q21 = p21[:21], q21[:21]
     pad_p = np.concatenate([p21, np.full((20, 3), np.nan)])
     pad_q = np.concatenate([q21, np.full((20, 4), np.nan)])
-    batch = jm.tune(np.stack([p41, pad_p]), np.stack([q41, pad_q]), lengths=np.array([41, 21]))
+    p1, q1 = _excerpt(1)
+    batch = jm.tune(np.stack([p41, pad_p, p1]), np.stack([q41, pad_q, q1]), lengths=np.array([41, 21, 41]))
     alone = jm.tune(p21, q21)
     np.testing.assert_allclose(batch.quat_control[1, :20], alone.quat_control, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(batch.numerator_control[1, :20], alone.numerator_control, rtol=1e-9, atol=1e-12)
@@ -293,4 +297,4 @@ def test_ragged_batch_equals_each_motion_alone():
     full = jm.tune(p41, q41)
     np.testing.assert_allclose(batch.quat_control[0], full.quat_control, rtol=1e-9, atol=1e-12)
     with pytest.raises(ValueError, match=r"lengths\[1\] = 20"):
-        jm.tune(np.stack([p41, pad_p]), np.stack([q41, pad_q]), lengths=np.array([41, 20]))
+        jm.tune(np.stack([p41, pad_p, p1]), np.stack([q41, pad_q, q1]), lengths=np.array([41, 20, 41]))
