@@ -75,6 +75,7 @@ nav:
       - Batch timings: notebooks/04_batch_timings.ipynb
       - First contact: notebooks/05_first_contact.ipynb
       - Retiming: notebooks/06_retiming.ipynb
+      - IMU-style derivatives: notebooks/07_imu_derivatives.ipynb
   - API reference:
       - Construction: api/construction.md
       - Tuning: api/tuning.md

@@ -87,7 +87,7 @@ def test_every_notebook_in_the_site_keeps_its_figures():
 
     nav = (ROOT / "mkdocs.yml").read_text()
     notebooks = sorted((ROOT / "notebooks").glob("*.ipynb"))
-    assert len(notebooks) == 6
+    assert len(notebooks) == 7
     for path in notebooks:
         assert f"notebooks/{path.name}" in nav, path.name
         cells = json.loads(path.read_text())["cells"]
