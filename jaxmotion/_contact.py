@@ -196,7 +196,7 @@ def _plane_point_coefficients(motion: Motion, points: Array, normal: Array, offs
     bez = _point_bezier_at(qc, jnp.zeros_like(w), jnp.zeros_like(cc), normal)  # (*batch, 2m, 5, 4)
     mn = bez[..., :3]  # Bernstein coefficients of M(s) n̂ = r R n̂
     r = bez[..., 3]  # (*batch, 2m, 5)
-    rel = points - jnp.expand_dims(cc, -2)  # (*batch, 2m, P, 3): X - O per segment
+    rel = points.reshape((1,) * (cc.ndim - 1) + points.shape) - jnp.expand_dims(cc, -2)  # (*batch, 2m, P, 3): X - O
     mn_x = jnp.einsum("...ck,...pk->...pc", mn, rel)  # (*batch, 2m, P, 5)
     mn_x = jnp.moveaxis(mn_x, -2, nb)  # (*batch, P, 2m, 5)
     r_p = jnp.expand_dims(r, nb)

@@ -98,8 +98,8 @@ class PositionEstimator(eqx.Module):
     or float64) to the tangents ``(*batch, n, 3)`` in the same dtype, traceable under jit,
     vmap and grad (it is called inside the construction's compiled program).
 
-    The construction passes the positions relative to the first one of each motion
-    (C_j - C_0, :func:`relative_estimate`): tangents do not depend on where the origin is,
+    The construction passes the positions relative to the first finite one of each motion
+    (C_j - C_f, :func:`relative_estimate`): tangents do not depend on where the origin is,
     and relative positions keep their digits far from it (geo-referenced data), where a
     rule such as the ghost extrapolation 4 C_0 - 6 C_1 + ... would round at the scale of
     |C|.
@@ -112,9 +112,19 @@ class PositionEstimator(eqx.Module):
 
 def relative_estimate(estimator: PositionEstimator,
                       positions: Float[Array, "*batch n 3"]) -> Float[Array, "*batch n 3"]:
-    """``estimator`` on the positions relative to each motion's first one (exact for data far
-    from the origin, where every C_j - C_0 is a difference of nearby numbers)."""
-    return estimator(positions - positions[..., :1, :])
+    """``estimator`` on the positions relative to each motion's first finite one (exact for
+    data far from the origin, where every C_j - C_f is a difference of nearby numbers; a
+    missing first pose does not spoil the others; zero where none is finite)."""
+    return estimator(positions - reference_position(positions))
+
+
+def reference_position(positions: Float[Array, "*batch n 3"]) -> Float[Array, "*batch 1 3"]:
+    """The first position of each motion whose coordinates are all finite, ``(*batch, 1, 3)``
+    (zero where there is none)."""
+    finite = jnp.all(jnp.isfinite(positions), axis=-1)  # (*batch, n)
+    first = jnp.argmax(finite, axis=-1)[..., None, None]
+    ref = jnp.take_along_axis(positions, first, axis=-2)
+    return jnp.where(jnp.any(finite, axis=-1)[..., None, None], ref, 0.0)
 
 
 class QuaternionEstimator(eqx.Module):

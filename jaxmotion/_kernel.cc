@@ -20,7 +20,7 @@
 //        rho1, sigma0, sigma2, lam1 (B, m), admissible (B, m) bool, status (B, m) int8
 //        (PairStatus).
 //   construct_estimated: in pos (B, n, 3), quat (B, n, 4) of any norm and sign; out the
-//        same, then its scratch qhat (B, n, 4), sign (B, n), ghost (B, 2, 7).
+//        same, then its scratch qhat (B, n, 4), sign (B, n), ghost (B, 2, 7), reference (B, 3).
 #include <Python.h>
 
 #include <algorithm>
@@ -426,6 +426,7 @@ struct Job {
   T* qhat;
   T* sign;
   T* ghost;
+  T* reference;  // (B, 3): each motion's first finite position (_estimate.reference_position)
   T *quat_control, *numerator_control, *origins, *rho1, *sigma0, *sigma2, *lam1;
   bool* admissible;
   int8_t* status;
@@ -518,7 +519,7 @@ JM_INLINE void estimate_at(const typename Lanes<E>::P (*qw)[4], const typename L
 // construct_estimated: aligned unit quaternions and positions at poses 2k-2 .. 2k+4 of
 // each lane's pair (the rows _estimate._stencil reads: ghosts at -1 and n, NaN beyond),
 // then BesselPositions and ProjectedBessel at 2k, 2k+1, 2k+2 (of the positions relative to
-// the motion's first, _estimate.relative_estimate); at 2k from carry where it holds them
+// the motion's first finite one, _estimate.relative_estimate); at 2k from carry where it holds them
 // (the same operations on the same rows: the same numbers), and carry updated.
 template <typename E>
 JM_INLINE PackInputs<E> load_estimated(const Job<E>& job, const int64_t* idx, const int64_t* motion,
@@ -537,11 +538,11 @@ JM_INLINE PackInputs<E> load_estimated(const Job<E>& job, const int64_t* idx, co
   // lanes 0 .. W-1 are W consecutive pairs of one motion, so lane l's last pose is lane
   // l+1's first
   const bool chained = owned == W && motion[0] == motion[W - 1];
-  P qw[7][4], cw[7][3], cr[7][3];  // cr: cw relative to the motion's first position
+  P qw[7][4], cw[7][3], cr[7][3];  // cr: cw relative to the motion's reference position
   P x0[3];
   {
     const E* c0[W];
-    for (int l = 0; l < W; ++l) c0[l] = job.pos + first[l] * 3;
+    for (int l = 0; l < W; ++l) c0[l] = job.reference + motion[l] * 3;
     L::template load_rows<3>(c0, x0);
   }
   if (interior) {  // each lane's 7 rows are consecutive poses of its motion
@@ -765,7 +766,8 @@ JM_INLINE void run_unit_body(const Job<E>& job, int64_t lo, int64_t hi) {
 }
 
 // Second half, motions [lo, hi): the running product of the flips, then the ghosts of
-// _estimate._ghosts from the aligned end poses (positions relative to the first).
+// _estimate._ghosts from the aligned end poses (positions relative to the motion's first
+// finite one, which it stores in job.reference).
 template <typename E>
 void run_signs(const Job<E>& job, int64_t lo, int64_t hi) {
   const int64_t n = 2 * job.m + 1;
@@ -776,11 +778,21 @@ void run_signs(const Job<E>& job, int64_t lo, int64_t hi) {
       negative = negative != (f[j] < E(0));
       f[j] = negative ? E(-1) : E(1);
     }
-    // aligned pose j: quaternion (c < 4), position relative to the first (c >= 4; what
+    // the first finite position, zero if there is none (_estimate.reference_position)
+    E* ref = job.reference + b * 3;
+    ref[0] = ref[1] = ref[2] = E(0);
+    for (int64_t j = 0; j < n; ++j) {
+      const E* c = job.pos + (b * n + j) * 3;
+      if (std::isfinite(c[0]) && std::isfinite(c[1]) && std::isfinite(c[2])) {
+        ref[0] = c[0], ref[1] = c[1], ref[2] = c[2];
+        break;
+      }
+    }
+    // aligned pose j: quaternion (c < 4), position relative to the reference (c >= 4; what
     // _interpolate._complete_inputs gives the estimator, _estimate.relative_estimate)
     auto x = [&](int64_t j, int c) {
       return c < 4 ? f[j] * job.qhat[(b * n + j) * 4 + c]  // exact: a sign
-                   : job.pos[(b * n + j) * 3 + c - 4] - job.pos[b * n * 3 + c - 4];
+                   : job.pos[(b * n + j) * 3 + c - 4] - ref[c - 4];
     };
     E* g = job.ghost + b * 14;
     for (int c = 0; c < 7; ++c) {
@@ -1088,7 +1100,7 @@ ffi::Error construct_estimated(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Bu
                                Out<D> quat_control, Out<D> numerator_control, Out<D> origins, Out<D> rho1,
                                Out<D> sigma0, Out<D> sigma2, Out<D> lam1, Out<ffi::PRED> admissible,
                                Out<ffi::S8> status,
-                               Out<D> qhat, Out<D> sign, Out<D> ghost) {
+                               Out<D> qhat, Out<D> sign, Out<D> ghost, Out<D> reference) {
   using T = ffi::NativeType<D>;
   Job<T> job{};
   int64_t total = 0;
@@ -1097,10 +1109,11 @@ ffi::Error construct_estimated(ffi::ThreadPool pool, ffi::Buffer<D> pos, ffi::Bu
   if (err.failure() || total == 0) return err;
   const int64_t m = job.m, n = 2 * m + 1, motions = total / m;
   if (qhat->element_count() != motions * n * 4 || sign->element_count() != motions * n ||
-      ghost->element_count() != motions * 14)
+      ghost->element_count() != motions * 14 || reference->element_count() != motions * 3)
     return ffi::Error::InvalidArgument("jaxmotion construct_estimated: inconsistent sizes");
   job.given_mid = false, job.zero_norm = T(zero_norm);
   job.qhat = qhat->typed_data(), job.sign = sign->typed_data(), job.ghost = ghost->typed_data();
+  job.reference = reference->typed_data();
   advise_huge_pages(job.qhat, size_t(motions * n) * 4 * sizeof(T));
   advise_huge_pages(job.sign, size_t(motions * n) * sizeof(T));
   parallel_for(motions * n, 2 * kMinPairsPerTask, pool, [&](int64_t lo, int64_t hi) { run_unit<T>(job, lo, hi); });
@@ -1157,7 +1170,7 @@ ffi::Error evaluate(ffi::ThreadPool pool, ffi::Buffer<D> quat_control, ffi::Buff
 
 // The handlers' signatures: the thread pool, then buffers and attributes in the order of
 // the functions above (construct: 6 inputs, given_mid, the 9 Motion fields; estimated: 2
-// inputs, zero_norm, the fields and 3 scratch buffers; evaluate: 5 inputs, mode, t_per_motion,
+// inputs, zero_norm, the fields and 4 scratch buffers; evaluate: 5 inputs, mode, t_per_motion,
 // 3 outputs).
 #define JM_ARGS2(D) .Arg<ffi::Buffer<D>>().Arg<ffi::Buffer<D>>()
 #define JM_RETS3(D) .Ret<ffi::Buffer<D>>().Ret<ffi::Buffer<D>>().Ret<ffi::Buffer<D>>()
@@ -1166,7 +1179,8 @@ ffi::Error evaluate(ffi::ThreadPool pool, ffi::Buffer<D> quat_control, ffi::Buff
 #define JM_BIND(D) \
   ffi::Ffi::Bind().Ctx<ffi::ThreadPool>() JM_ARGS2(D) JM_ARGS2(D) JM_ARGS2(D).Attr<bool>("given_mid") JM_FIELDS(D)
 #define JM_BIND_ESTIMATED(D) \
-  ffi::Ffi::Bind().Ctx<ffi::ThreadPool>() JM_ARGS2(D).Attr<double>("zero_norm") JM_FIELDS(D) JM_RETS3(D)
+  ffi::Ffi::Bind().Ctx<ffi::ThreadPool>() JM_ARGS2(D).Attr<double>("zero_norm") JM_FIELDS(D) JM_RETS3(D) \
+      .Ret<ffi::Buffer<D>>()
 #define JM_BIND_EVALUATE(D) \
   ffi::Ffi::Bind().Ctx<ffi::ThreadPool>() JM_ARGS2(D) JM_ARGS2(D).Arg<ffi::Buffer<D>>().Attr<int64_t>("mode") \
       .Attr<bool>("t_per_motion") \

@@ -168,10 +168,11 @@ def _field_shapes(batch: tuple, m: int, dtype) -> tuple:
 @jax.jit
 def _construct_estimated(pos, quat) -> tuple:
     batch, n, dtype = pos.shape[:-2], pos.shape[-2], pos.dtype
-    scratch = (  # the kernel's own: unit quaternions, their signs, ghost poses
+    scratch = (  # the kernel's own: unit quaternions, their signs, ghost poses, reference positions
         jax.ShapeDtypeStruct(batch + (n, 4), dtype),
         jax.ShapeDtypeStruct(batch + (n,), dtype),
         jax.ShapeDtypeStruct(batch + (2, 7), dtype),
+        jax.ShapeDtypeStruct(batch + (3,), dtype),
     )
     shapes = _field_shapes(batch, (n - 1) // 2, dtype) + scratch
     call = jax.ffi.ffi_call(_TARGETS_ESTIMATED[jnp.dtype(dtype)][0], shapes)

@@ -57,9 +57,9 @@ def test_bench_speed_prints_its_tables_and_writes_json_and_a_plot(tmp_path, nati
         for key in ("eval", "scipy_eval", "points", "scipy_points"):
             assert (r["peer_timings"][key]["warmup"], r["peer_timings"][key]["repeat"]) == (1, 15), key
         # the copy baseline's bytes: 2N+1 poses of 7 numbers in; per pair 2 segments of 12 + 15
-        # control points, 4 parameters, a flag and a status byte out
+        # control points and a 3-vector origin, 4 parameters, a flag and a status byte out
         size = np.dtype(r["dtype"]).itemsize
-        assert r["bytes"] == size * (7 * 201 + (24 + 30 + 4) * 100) + 2 * 100
+        assert r["bytes"] == size * (7 * 201 + (24 + 30 + 6 + 4) * 100) + 2 * 100
         assert r["eval_bytes"] == size * (1 + 3 + 4) * 200  # parameters in, positions and quaternions out
     assert "construction on a batch of motions" in out
     batches = data["batches"]  # B motions of n poses, B·m = 100 pairs in all
@@ -68,7 +68,7 @@ def test_bench_speed_prints_its_tables_and_writes_json_and_a_plot(tmp_path, nati
         assert b["dtype"] == "float64"
         for key in ("build_s", "copy_s", "copy_warm_s", "checked_s", "stages_s", "ratio_copy", "ratio_copy_checked"):
             assert np.isfinite(b[key]) and b[key] > 0, (b["poses"], key, b[key])
-        assert b["bytes"] == 8 * (7 * b["motions"] * b["poses"] + (24 + 30 + 4) * 100) + 2 * 100
+        assert b["bytes"] == 8 * (7 * b["motions"] * b["poses"] + (24 + 30 + 6 + 4) * 100) + 2 * 100
     assert (tmp_path / "speed.png").stat().st_size > 10_000
 
 
