@@ -65,6 +65,23 @@ def describe_status(status) -> list[str]:
     flattened in C order, for reports: a list of ``status.size`` strings such as ``"OK"``.
 
     Raises:
-        ValueError: if an entry is not a :class:`PairStatus` code (0-11).
+        ValueError: if an entry is not a :class:`PairStatus` code (0-11), e.g. a fraction or
+            a value out of range, naming the first such entry and its index.
     """
-    return [PairStatus(int(s)).name for s in np.asarray(status).ravel()]
+    codes = np.asarray(status)
+    flat = codes.ravel()
+    names = []
+    for i, s in enumerate(flat.tolist()):
+        try:
+            if isinstance(s, bool):
+                code = None
+            else:
+                code = PairStatus(s) if isinstance(s, int) else PairStatus(int(s)) if float(s).is_integer() else None
+        except (TypeError, ValueError):
+            code = None
+        if code is None:
+            index = tuple(int(k) for k in np.unravel_index(i, codes.shape)) if codes.ndim else ()
+            raise ValueError(f"status: entry {s!r} at index {index} is not a PairStatus code "
+                             f"(integers {min(PairStatus)}-{max(PairStatus)})")
+        names.append(code.name)
+    return names

@@ -198,8 +198,9 @@ def tune(
             integer array.
         ValueError: as :func:`jaxmotion.interpolate` for the shapes and, with ``throw=True``
             and concrete inputs, the values of the arrays (repeated poses only among the
-            first ``lengths`` poses); if ``window < 1``, ``passes < 0``, ``max_steps < 1`` or
-            ``chunk < 1``; if ``lengths`` does not have the batch shape, or an entry is even,
+            first ``lengths`` poses); if ``window``, ``passes``, ``max_steps`` or ``chunk``
+            is not an integer, or ``window < 1``, ``passes < 0``, ``max_steps < 1`` or
+            ``chunk < 1`` (naming it); if ``lengths`` does not have the batch shape, or an entry is even,
             below 3 or above n; if ``times`` is given with ``lengths``; for ``times`` as
             :func:`jaxmotion.retime` checks them (last axis of length n, finite, strictly
             increasing, distinct in the motion's dtype).
@@ -228,10 +229,10 @@ def tune(
         raise TypeError(f"solver must be an optimistix least-squares solver or minimiser, got {solver!r}")
     if chunk is None:
         chunk = 8 if jax.default_backend() == "cpu" else 64
-    if int(window) < 1 or int(passes) < 0 or int(max_steps) < 1 or int(chunk) < 1:
-        raise ValueError(
-            f"need window >= 1, passes >= 0, max_steps >= 1, chunk >= 1; got {window}, {passes}, {max_steps}, {chunk}"
-        )
+    for name, value, least in (("window", window, 1), ("passes", passes, 0), ("max_steps", max_steps, 1),
+                               ("chunk", chunk, 1)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
+            raise ValueError(f"{name}: expected an integer >= {least}, got {value!r}")
     batch = pos.shape[:-2]
     if times is not None:
         _check_time_rounding(times, pos.dtype)

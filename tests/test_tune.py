@@ -1,5 +1,7 @@
 """tune: admissibility on real data, exactness, objective decrease, batching, gradients."""
 
+import re
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -225,6 +227,9 @@ def test_bad_options_are_rejected():
         jm.tune(p, q, solver="lm")
     with pytest.raises(ValueError, match="window"):
         jm.tune(p, q, window=0)
+    for name, value in (("window", "a"), ("passes", 1.5), ("max_steps", None), ("chunk", True), ("passes", -1)):
+        with pytest.raises(ValueError, match=rf"^{name}: expected an integer >= [01], got {re.escape(repr(value))}$"):
+            jm.tune(p, q, **{name: value})
 
 
 # --- gradients of the tuning objectives, through the construction ------------------------

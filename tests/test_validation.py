@@ -1,4 +1,5 @@
 import functools
+import re
 
 import jax
 import jax.numpy as jnp
@@ -150,6 +151,20 @@ def test_throw_false_gives_status_eagerly():
     # pose 3 (odd) belongs to pair 1 alone
     np.testing.assert_array_equal(np.asarray(motion.status) == jm.PairStatus.NONFINITE_INPUT, [False, True, False])
     assert jm.describe_status(motion.status)[1] == "NONFINITE_INPUT"
+
+
+
+def test_describe_status_names_codes_and_rejects_anything_else():
+    """Integer codes (any integer dtype, or floats holding integers) get their names; a
+    fraction, a bool or a value outside 0-11 is an error naming the entry and its index
+    (int(1.7) would have named code 1)."""
+    assert jm.describe_status(np.array([[0, 3], [11, 4]], np.int8)) == [
+        "OK", "POSES_IN_SUBSPACE", "PARAMETER_OUT_OF_RANGE", "NONFINITE_INPUT"]
+    assert jm.describe_status(np.array([2.0, 11.0])) == ["CONSTANT_ORIENTATION", "PARAMETER_OUT_OF_RANGE"]
+    for bad, shown in ((1.7, "1.7 at index ()"), (np.array([[0, 12]]), "12 at index (0, 1)"),
+                       (True, "True at index ()"), ([0, -1], "-1 at index (1,)")):
+        with pytest.raises(ValueError, match=re.escape(f"status: entry {shown} is not a PairStatus code")):
+            jm.describe_status(bad)
 
 
 def test_integer_inputs_are_promoted():
