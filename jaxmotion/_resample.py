@@ -41,7 +41,8 @@ def resample(
 
     Raises:
         ValueError: if ``outside`` is not one of ``"error"``, ``"drop"``, ``"hold"``; if
-            ``at`` is not a 1-D array of finite numbers; with ``outside="error"``, naming the
+            ``at`` is not a 1-D array of finite numbers; if ``times`` is not ``(n,)`` with n
+            the number of positions (n >= 3); with ``outside="error"``, naming the
             first timestamp of ``at`` outside the span; and what :func:`jaxmotion.tune` /
             :func:`jaxmotion.retime` raise for the data.
     """
@@ -57,8 +58,10 @@ def resample(
     if bad.size:
         raise ValueError(f"at[{int(bad[0])}]: expected a finite timestamp, got {at[bad[0]]}")
     span = np.asarray(times, dtype=np.float64)
-    if span.ndim != 1:
-        raise ValueError(f"times: expected the timestamps of one motion, shape (n,), got shape {span.shape}")
+    n = np.shape(positions)[-2] if np.ndim(positions) >= 2 else -1
+    if span.ndim != 1 or span.shape[0] != n or n < 3:
+        raise ValueError(f"times: expected the timestamps of one motion, shape (n,) with n = len(positions) >= 3, "
+                         f"got shape {span.shape} for positions of shape {np.shape(positions)}")
     first, last = float(span[0]), float(span[-1])
     out = np.flatnonzero((at < first) | (at > last))
     if out.size and outside == "error":

@@ -98,6 +98,15 @@ def test_outside_the_span_is_an_error_with_no_file_unless_a_policy_is_given(spli
         jm.resample(est.positions, est.quaternions, est.times, ref.times, outside="clip")
 
 
+def test_times_that_do_not_fit_the_positions_are_a_named_error():
+    """Empty, too short or batched timestamps: one ValueError naming ``times`` and both
+    shapes (an empty array was an IndexError)."""
+    quat = np.tile([1.0, 0.0, 0.0, 0.0], (3, 1))
+    for times, pos in (([], np.zeros((0, 3))), ([0.0, 1.0], np.zeros((3, 3))), ([[0.0, 1.0, 2.0]], np.zeros((3, 3)))):
+        with pytest.raises(ValueError, match=r"^times: expected the timestamps of one motion, shape \(n,\)"):
+            jm.resample(pos, quat[: len(pos)], times, [0.5])
+
+
 def test_cli_resample_at_a_rate(split, tmp_path):
     est, _ = split
     jm.write_tum(tmp_path / "est.txt", est)
