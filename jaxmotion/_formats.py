@@ -349,12 +349,11 @@ def write_csv(path: str | os.PathLike, poses: Poses) -> None:
     Raises:
         OSError: if the file cannot be created in its directory (missing directory, no
             permission).
-        ValueError: if ``times``, ``positions`` and ``quaternions`` do not have the same
-            number of rows, or have batch axes (NumPy's message).
+        ValueError: if ``times``, ``positions`` and ``quaternions`` are not ``(n,)``,
+            ``(n, 3)`` and ``(n, 4)`` with one n (naming the field), before any file is made.
     """
-    times = np.asarray(poses.times, dtype=np.float64).reshape(-1, 1)
-    data = np.hstack([times, np.asarray(poses.positions, np.float64), np.asarray(poses.quaternions, np.float64)])
-    _write_table(path, CSV_HEADER, data)
+    times, pos, quat = _pose_arrays(poses)
+    _write_table(path, CSV_HEADER, np.hstack([times[:, None], pos, quat]))
 
 
 def _write_table(path, header: str | None, data: np.ndarray, separator: str = ",", stamps: list | None = None) -> None:
@@ -371,9 +370,9 @@ def _write_table(path, header: str | None, data: np.ndarray, separator: str = ",
             fh.write(text if separator == "," else text.replace(",", separator))
 
 
-def _pose_rows(poses: Poses) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """float64 times (n,), positions (n, 3), unit quaternions (n, 4) of one motion's poses,
-    checked: same n, finite (a file the readers reject is never written)."""
+def _pose_arrays(poses: Poses) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """float64 times (n,), positions (n, 3), quaternions (n, 4) of one motion's poses, their
+    shapes checked (naming the field)."""
     times = np.asarray(poses.times, dtype=np.float64)
     pos = np.asarray(poses.positions, dtype=np.float64)
     quat = np.asarray(poses.quaternions, dtype=np.float64)
@@ -382,6 +381,14 @@ def _pose_rows(poses: Poses) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if x.shape != shape or n < 0:
             raise ValueError(f"poses.{name}: expected shape {shape if n >= 0 else '(n,)'} (one motion's poses), "
                              f"got {x.shape}")
+    return times, pos, quat
+
+
+def _pose_rows(poses: Poses) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """float64 times (n,), positions (n, 3), unit quaternions (n, 4) of one motion's poses,
+    checked: same n, finite (a file the readers reject is never written)."""
+    times, pos, quat = _pose_arrays(poses)
+    for name, x in (("times", times), ("positions", pos), ("quaternions", quat)):
         bad = np.argwhere(~np.isfinite(x))
         if len(bad):
             raise ValueError(f"poses.{name}: not finite at index {tuple(int(i) for i in bad[0])}; "

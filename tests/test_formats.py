@@ -127,6 +127,22 @@ def test_readers_reject_nonfinite_and_zero_quaternions_by_line(tmp_path):
         jm.read_euroc(f)
 
 
+def test_csv_writer_rejects_arrays_of_the_wrong_shape_and_writes_nothing(tmp_path):
+    """Positions of 4 columns (which np.hstack wrote as 9-column rows) and times that do not
+    match: a ValueError naming the field, and no file."""
+    good = jm.Poses(np.arange(3.0), np.zeros((3, 3)), np.tile([1.0, 0.0, 0.0, 0.0], (3, 1)))
+    for field, value, shape in (("positions", np.zeros((3, 4)), r"\(3, 3\)"), ("times", np.arange(4.0), r"\(3,\)"),
+                                ("quaternions", np.zeros((3, 3)), r"\(3, 4\)")):
+        if field == "times":  # the times set n: the others are then the wrong size
+            field, shape = "positions", r"\(4, 3\)"
+            bad = good._replace(times=value)
+        else:
+            bad = good._replace(**{field: value})
+        with pytest.raises(ValueError, match=rf"^poses.{field}: expected shape {shape}"):
+            jm.write_csv(tmp_path / "out.csv", bad)
+        assert not (tmp_path / "out.csv").exists()
+
+
 def test_csv_writer_round_trips_exactly(tmp_path):
     rng = np.random.default_rng(0)
     q = rng.normal(size=(9, 4))
