@@ -9,6 +9,7 @@ from jaxtyping import Array, ArrayLike, Float
 
 from ._motion import Motion, _frame, _knot_derivatives, _unit
 from ._small import scaled_norm
+from ._validate import check_motion
 
 
 class G1Check(eqx.Module):
@@ -29,7 +30,12 @@ class G1Check(eqx.Module):
 def g1_check(motion: Motion) -> G1Check:
     """G1 factor and relative defect at every interior knot of ``motion`` (see :class:`G1Check`):
     arrays ``(*batch, 2m-1)`` for a motion of batch shape ``*batch``, in its dtype.
-    Traceable under jit and vmap."""
+    Traceable under jit and vmap.
+
+    Raises:
+        TypeError: if ``motion`` is not a :class:`Motion`.
+    """
+    check_motion(motion)
     return _g1_check(motion.quat_control, motion.numerator_control)
 
 
@@ -62,10 +68,24 @@ def interpolation_error(
     before squaring (no overflow for positions near 1e200).
 
     Raises:
-        TypeError: if ``positions`` or ``quaternions`` is not numeric, or their shapes do
-            not broadcast against the motion's ``(*batch, 2m+1, 3)`` and
-            ``(*batch, 2m+1, 4)`` (JAX's message, which does not name the argument).
+        TypeError: if ``motion`` is not a :class:`Motion`, or ``positions`` or
+            ``quaternions`` is not numeric.
+        ValueError: if ``positions`` is not ``(..., 2m+1, 3)`` or ``quaternions`` not
+            ``(..., 2m+1, 4)`` for the motion's 2m+1 poses (naming the argument), or their
+            batch axes do not broadcast against the motion's.
     """
+    check_motion(motion)
+    n = motion.num_segments + 1
+    for name, x, d in (("positions", positions, 3), ("quaternions", quaternions, 4)):
+        shape = jnp.shape(x)
+        if len(shape) < 2 or shape[-2:] != (n, d):
+            raise ValueError(f"{name}: expected shape (..., {n}, {d}) for the motion's {n} poses, got {shape}")
+    try:
+        jnp.broadcast_shapes(motion.batch_shape, jnp.shape(positions)[:-2], jnp.shape(quaternions)[:-2])
+    except ValueError:
+        raise ValueError(f"positions, quaternions: batch shapes {jnp.shape(positions)[:-2]}, "
+                         f"{jnp.shape(quaternions)[:-2]} do not broadcast against the motion's "
+                         f"{motion.batch_shape}") from None
     return _interpolation_error(motion.quat_control, motion.numerator_control, motion.origins,
                                 jnp.asarray(positions), jnp.asarray(quaternions))
 

@@ -212,8 +212,14 @@ class Motion(eqx.Module):
         of |O_j|, where the evaluation methods do not); the
         returned last axis is (N_k, r_k). Body points ``(*p, 3)``; p̂ = 0 gives the origin.
         Shape ``(*batch, *p, 2m, 5, 4)``, in the motion's dtype.
+
+        Raises:
+            ValueError: if ``body_points`` does not have a last axis of length 3.
         """
-        return _point_bezier_at(self.quat_control, self.numerator_control, self.origins, _as_array(body_points))
+        body_points = _as_array(body_points)
+        if jnp.ndim(body_points) < 1 or jnp.shape(body_points)[-1] != 3:
+            raise ValueError(f"body_points: expected shape (..., 3), got {jnp.shape(body_points)}")
+        return _point_bezier_at(self.quat_control, self.numerator_control, self.origins, body_points)
 
     # --- one-sided derivatives at the knots -----------------------------------------------
     @pytree_method

@@ -41,6 +41,7 @@ from ._atomic import atomic_write
 from ._formats import Poses
 from ._motion import Motion
 from ._precision import PrecisionWarning
+from ._validate import check_motion
 
 FORMAT = "jaxmotion.motion"
 VERSION = 2
@@ -81,6 +82,7 @@ def write_motion(path: str | os.PathLike, motion: Motion, poses: Poses | None = 
     report is not stored.
 
     Raises:
+        TypeError: if ``motion`` is not a :class:`Motion`.
         ValueError: if ``path`` does not end in ``.npz`` or ``.json``; if an array of
             ``motion`` or ``poses`` spans several processes (``jax.distributed``: gather it
             first); if a field of ``poses`` does not have the shape above for the motion's
@@ -89,6 +91,7 @@ def write_motion(path: str | os.PathLike, motion: Motion, poses: Poses | None = 
         OSError: if the file cannot be created in its directory.
     """
     kind = _kind(path)
+    check_motion(motion)
     _check_local(motion, "motion")
     arrays = {name: np.asarray(getattr(motion, name)) for name in _FIELDS}
     if poses is not None:

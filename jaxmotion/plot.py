@@ -20,12 +20,14 @@ except ImportError as err:  # pragma: no cover - exercised only without matplotl
 from ._examples import CUBE_EDGES, CUBE_VERTICES
 from ._motion import Motion
 from ._status import PairStatus
+from ._validate import check_motion
 
 ADMISSIBLE_COLOR = "tab:green"
 INADMISSIBLE_COLOR = "tab:red"
 
 
 def _single(motion: Motion) -> None:
+    check_motion(motion)
     if motion.batch_shape:
         raise ValueError(f"motion: expected one motion (no batch axes), got batch shape {motion.batch_shape}; "
                          "index it first, e.g. jax.tree.map(lambda x: x[0], motion)")
@@ -151,7 +153,10 @@ def plot_speeds(ax, motion, *, samples: int = 1000, times=None):
     lines ``(speed, angular speed)``.
 
     Raises:
-        ValueError: if ``motion`` (or the motion of a TimedMotion) has batch axes.
+        TypeError: if ``motion`` is neither a :class:`jaxmotion.Motion` nor a
+            :class:`jaxmotion.TimedMotion`.
+        ValueError: if ``motion`` (or the motion of a TimedMotion) has batch axes, or
+            ``times`` is not ``(n,)`` for its n = 2m+1 poses.
     """
     from ._retime import TimedMotion
 
@@ -170,6 +175,9 @@ def plot_speeds(ax, motion, *, samples: int = 1000, times=None):
         x, unit, timed = t, "per unit t", times is not None
         if times is not None:
             times = np.asarray(times, dtype=np.float64)
+            if times.shape != (motion.num_segments + 1,):
+                raise ValueError(f"times: expected the {motion.num_segments + 1} timestamps of the poses, shape "
+                                 f"({motion.num_segments + 1},), got shape {times.shape}")
             knots = np.arange(times.size)
             x = np.interp(t, knots, times - times[0])
             dt = np.diff(times)[np.minimum(t.astype(int), times.size - 2)]

@@ -1,4 +1,5 @@
 import functools
+import os
 import re
 
 import jax
@@ -457,3 +458,39 @@ def test_tune_checks_its_inputs_like_interpolate_before_compiling():
     p[3, 0] = np.inf
     with pytest.raises(ValueError, match=r"positions: non-finite value inf at index \(3, 0\)"):
         jm.tune(p, q, quat_norm_tolerance=None)
+
+
+def test_functions_of_a_motion_name_a_wrong_argument():
+    """Each public function that takes a motion says so when given something else (it was
+    an AttributeError), and the checks and plots name arrays of the wrong shape."""
+    matplotlib = pytest.importorskip("matplotlib")
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from jaxmotion import plot
+
+    p, q = _poses()
+    motion = jm.interpolate(p, q)
+    not_a_motion = {"quat_control": motion.quat_control}
+    _, ax = plt.subplots()
+    try:
+        for call in (lambda: jm.g1_check(not_a_motion), lambda: jm.interpolation_error(not_a_motion, p, q),
+                     lambda: jm.write_motion("never.npz", not_a_motion), lambda: plot.plot_status(ax, not_a_motion),
+                     lambda: plot.plot_speeds(ax, not_a_motion), lambda: plot.plot_bodies(ax, not_a_motion, [0.5])):
+            with pytest.raises(TypeError, match=r"^motion: expected a jaxmotion.Motion \(from interpolate or tune\), "
+                                                r"got dict$"):
+                call()
+        n = motion.num_segments + 1
+        with pytest.raises(ValueError, match=rf"^positions: expected shape \(\.\.\., {n}, 3\)"):
+            jm.interpolation_error(motion, p[:-1], q)
+        with pytest.raises(ValueError, match=rf"^quaternions: expected shape \(\.\.\., {n}, 4\)"):
+            jm.interpolation_error(motion, p, q[..., :3])
+        with pytest.raises(ValueError, match=r"^positions, quaternions: batch shapes \(2,\), \(3,\) do not broadcast"):
+            jm.interpolation_error(motion, np.stack([p] * 2), np.stack([q] * 3))
+        with pytest.raises(ValueError, match=r"^body_points: expected shape \(\.\.\., 3\), got \(4,\)"):
+            motion.point_bezier(np.zeros(4))
+        with pytest.raises(ValueError, match=rf"^times: expected the {n} timestamps of the poses"):
+            plot.plot_speeds(ax, motion, times=np.arange(n - 1.0))
+    finally:
+        plt.close("all")
+    assert not os.path.exists("never.npz")
