@@ -110,6 +110,16 @@ class PositionEstimator(eqx.Module):
         raise NotImplementedError
 
 
+def check_estimators(position_estimator, quaternion_estimator) -> None:
+    """TypeError naming the argument unless each is an instance of its base class."""
+    for name, value, base, example in (("position_estimator", position_estimator, PositionEstimator, "BesselPositions"),
+                                       ("quaternion_estimator", quaternion_estimator, QuaternionEstimator,
+                                        "ProjectedBessel")):
+        if not isinstance(value, base):
+            raise TypeError(f"{name}: expected a jaxmotion.{base.__name__} (e.g. jaxmotion.{example}()), "
+                            f"got {type(value).__name__}")
+
+
 def relative_estimate(estimator: PositionEstimator,
                       positions: Float[Array, "*batch n 3"]) -> Float[Array, "*batch n 3"]:
     """``estimator`` on the positions relative to each motion's first finite one (exact for

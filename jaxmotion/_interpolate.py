@@ -9,13 +9,20 @@ from jaxtyping import Array, ArrayLike, Float
 
 from . import _bernstein as bz
 from . import _native
-from ._estimate import BesselPositions, PositionEstimator, ProjectedBessel, QuaternionEstimator, relative_estimate
+from ._estimate import (
+    BesselPositions,
+    PositionEstimator,
+    ProjectedBessel,
+    QuaternionEstimator,
+    check_estimators,
+    relative_estimate,
+)
 from ._motion import Motion, from_fields
 from ._pair import fence_array, pair_fields, solve_pairs, tolerances
 from ._quaternion import align_quaternions
 from ._small import all_axis, cdot, components, dot
 from ._status import ADMISSIBLE_MAX, PairStatus
-from ._validate import QUAT_NORM_TOLERANCE, check_finite, prepare_inputs, repeated_neighbours
+from ._validate import QUAT_NORM_TOLERANCE, as_float_array, check_finite, prepare_inputs, repeated_neighbours
 
 
 def interpolate(
@@ -85,8 +92,11 @@ def interpolate(
     precise far from the origin (geo-referenced data) as near it.
 
     Raises:
-        TypeError: if an array argument is not an array of real numbers: not numeric,
-            complex or bool, or a float with fewer than 32 bits (float16, bfloat16).
+        TypeError: if an array argument (``numerator_offsets`` included) is not an array of
+            real numbers: not numeric, complex or bool, or a float with fewer than 32 bits
+            (float16, bfloat16); if ``position_estimator`` is not a
+            :class:`PositionEstimator` or ``quaternion_estimator`` not a
+            :class:`QuaternionEstimator`.
         ValueError: if ``positions`` is not ``(*batch, n, 3)`` with n odd and >= 3, if
             ``quaternions`` is not ``(*batch, n, 4)`` with the same n, if ``tangents``,
             ``quat_tangents`` or ``mid_tangents`` does not end in ``(m+1, 3)``,
@@ -111,9 +121,10 @@ def interpolate(
         positions, quaternions, tangents, quat_tangents, mid_tangents, throw=throw,
         quat_norm_tolerance=quat_norm_tolerance,
     )
+    check_estimators(position_estimator, quaternion_estimator)
     motion = _build(pos, quat, t_even, u_even, t_mid, position_estimator, quaternion_estimator)
     if numerator_offsets is not None:
-        offsets = jnp.asarray(numerator_offsets, motion.numerator_control.dtype)
+        offsets = as_float_array(numerator_offsets, "numerator_offsets", motion.numerator_control.dtype)
         shape = motion.numerator_control.shape[:-2] + (3,)
         if offsets.shape[-2:] != shape[-2:]:
             raise ValueError(f"numerator_offsets: expected shape (..., {shape[-2]}, 3) (one offset per segment), "

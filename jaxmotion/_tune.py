@@ -43,6 +43,7 @@ from ._estimate import (
     ProjectedBessel,
     QuaternionEstimator,
     _ghosts,
+    check_estimators,
     relative_estimate,
 )
 from ._feasibility import sweep_quat_tangents
@@ -192,8 +193,9 @@ def tune(
     (non-finite data, a degenerate subspace that the sweep could not leave).
 
     Raises:
-        TypeError: as :func:`jaxmotion.interpolate` for the arrays; if ``objectives`` is
-            empty or holds something that is not an :class:`Objective`; if ``solver`` is not
+        TypeError: as :func:`jaxmotion.interpolate` for the arrays and the estimators; if
+            ``objectives`` is empty or holds something that is not an :class:`Objective`;
+            if ``solver`` is not
             an optimistix least-squares solver or minimiser; if ``lengths`` is not an
             integer array.
         ValueError: as :func:`jaxmotion.interpolate` for the shapes and, with ``throw=True``
@@ -223,6 +225,7 @@ def tune(
     objectives = tuple(objectives)
     if not objectives or not all(isinstance(o, Objective) for o in objectives):
         raise TypeError(f"objectives must be a non-empty sequence of jaxmotion.Objective, got {objectives!r}")
+    check_estimators(position_estimator, quaternion_estimator)
     if solver is None:
         solver = default_solver()
     if not isinstance(solver, (optx.AbstractLeastSquaresSolver, optx.AbstractMinimiser)):

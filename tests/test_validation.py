@@ -494,3 +494,19 @@ def test_functions_of_a_motion_name_a_wrong_argument():
     finally:
         plt.close("all")
     assert not os.path.exists("never.npz")
+
+
+def test_estimators_and_offsets_of_the_wrong_kind_are_named():
+    """A string or an estimator of the other kind is a TypeError naming the argument, in
+    interpolate and tune (it was "'str' object is not callable", or no error at all for a
+    position estimator given as the quaternion estimator); offsets that are not numbers name
+    numerator_offsets."""
+    p, q = _poses()
+    for build in (jm.interpolate, jm.tune):
+        with pytest.raises(TypeError, match=r"^position_estimator: expected a jaxmotion.PositionEstimator .*got str$"):
+            build(p, q, position_estimator="bessel")
+        with pytest.raises(TypeError, match=r"^quaternion_estimator: expected a jaxmotion.QuaternionEstimator "
+                                            r".*got BesselPositions$"):
+            build(p, q, quaternion_estimator=jm.BesselPositions())
+    with pytest.raises(TypeError, match=r"^numerator_offsets: expected an array of numbers, got str"):
+        jm.interpolate(p, q, numerator_offsets="x")
