@@ -439,7 +439,10 @@ def cmd_resample(args, reporter: Reporter) -> int:
         raise UserError(f"{args.input}: {err}") from None
     writer = {"tum": write_tum, "euroc": write_euroc, "kitti": write_kitti, "csv": write_csv}[out_fmt]
     if out_fmt == "euroc" and args.at is not None and ref_fmt == "euroc":  # REF's integer stamps, exactly
-        _, stamps = read_euroc(args.at, return_nanoseconds=True)
+        try:
+            _, stamps = read_euroc(args.at, return_nanoseconds=True)
+        except ValueError as err:
+            raise UserError(str(err)) from None
         kept = np.isin(at, out.times)  # --outside drop leaves some out, in order
         writer = functools.partial(write_euroc, nanoseconds=stamps[kept])
     with reporter.stage(f"writing {args.output} ({out_fmt})"):

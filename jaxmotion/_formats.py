@@ -145,7 +145,8 @@ def read_euroc(path: str | os.PathLike, *, progress: Progress | None = None,
 
     Float64 seconds resolve epoch times (~1.4e9 s) only to about 240 ns. With
     ``return_nanoseconds=True`` the integer timestamps come back too, exactly, as an int64
-    array ``(n,)`` (a timestamp written as a non-integer number gives the nearest integer):
+    array ``(n,)`` (a timestamp written as a non-integer number gives the integer nearest
+    to its float64 value):
     pass them to :func:`write_euroc` to write the file's stamps back unchanged.
 
     ``progress``, if given, is called with the fraction (0 to 1) of the file read, every
@@ -464,9 +465,13 @@ def write_euroc(path: str | os.PathLike, poses: Poses, *, nanoseconds: ArrayLike
         ns = [round(Fraction(t) * 1_000_000_000) for t in times.tolist()]
     else:
         given = np.asarray(nanoseconds)
+        if given.size == 0 and given.shape == times.shape:
+            given = given.astype(np.int64)  # [] for no poses
         if given.shape != times.shape or given.dtype.kind not in "iu":
             raise ValueError(f"nanoseconds: expected integers of shape {times.shape} (one per pose), got "
                              f"{given.dtype} {given.shape}")
+        if given.dtype != np.uint64:
+            given = given.astype(np.int64)  # no overflow in the check below for small integer types
         ns = given.tolist()
         whole = np.floor(times)  # seconds and their fractions apart: exact, for epoch times too
         off = np.abs((given // 1_000_000_000 - whole) + ((given % 1_000_000_000) * 1e-9 - (times - whole)))

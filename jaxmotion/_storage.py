@@ -87,7 +87,7 @@ def write_motion(path: str | os.PathLike, motion: Motion, poses: Poses | None = 
             ``motion`` or ``poses`` spans several processes (``jax.distributed``: gather it
             first); if a field of ``poses`` does not have the shape above for the motion's
             batch shape and n; for JSON, if an array holds NaN or inf (a
-            ``NONFINITE_INPUT`` pair; ``json``'s message; NPZ stores them).
+            ``NONFINITE_INPUT`` pair; naming the key and index; NPZ stores them).
         OSError: if the file cannot be created in its directory.
     """
     kind = _kind(path)
@@ -108,6 +108,11 @@ def write_motion(path: str | os.PathLike, motion: Motion, poses: Poses | None = 
         with atomic_write(path, "wb") as fh:
             np.savez(fh, format=np.asarray(FORMAT), version=np.asarray(VERSION), **arrays)
     else:
+        for name, value in arrays.items():  # JSON has no NaN or inf: name the first, before any file is made
+            if value.dtype.kind == "f" and not np.isfinite(value).all():
+                index = tuple(int(i) for i in np.argwhere(~np.isfinite(value))[0])
+                raise ValueError(f"{path}: key {name!r}: {value[index]} at index {index} (a NONFINITE_INPUT pair?) "
+                                 "cannot be written to JSON; write .npz, which stores it")
         doc = {"format": FORMAT, "version": VERSION, "dtype": str(arrays["quat_control"].dtype)}
         doc.update({k: v.tolist() for k, v in arrays.items()})
         text = json.dumps(doc, allow_nan=False, separators=(",", ":"))

@@ -26,6 +26,7 @@ C2 cubic spline's position halfway through every segment in time.
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Sequence
 
 import equinox as eqx
@@ -44,7 +45,7 @@ from ._estimate import (
     QuaternionEstimator,
     _ghosts,
     check_estimators,
-    relative_estimate,
+    reference_position,
 )
 from ._feasibility import sweep_quat_tangents
 from ._interpolate import align_quat_tangents, assemble
@@ -234,7 +235,11 @@ def tune(
         chunk = 8 if jax.default_backend() == "cpu" else 64
     for name, value, least in (("window", window, 1), ("passes", passes, 0), ("max_steps", max_steps, 1),
                                ("chunk", chunk, 1)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
+        try:
+            number = None if isinstance(value, bool) else operator.index(value)
+        except TypeError:
+            number = None
+        if number is None or number < least:
             raise ValueError(f"{name}: expected an integer >= {least}, got {value!r}")
     batch = pos.shape[:-2]
     if times is not None:
@@ -475,16 +480,19 @@ def _setup(pos, quat, t_even_fixed, u_even_fixed, t_mid_fixed, length, times, es
     pose_valid = jnp.arange(n) <= last
     quat, signs, norm = align_quaternions(quat)
     # Past the end: the estimators' own end ghost, then a mirror image (finite, non-degenerate).
+    # The estimates see the positions relative to the first finite one, extended as such (the
+    # ghost 4 C - 6 C + ... of world positions would round at the scale of |C|).
+    rel = _extend_past(pos - reference_position(pos), last)
     pos = _extend_past(pos, last)
     quat_ext = _extend_past(quat, last)
     position_estimator, quaternion_estimator = estimators
     quat_unit = quat_ext / jnp.linalg.norm(quat_ext, axis=-1, keepdims=True)
     if times is None:
-        t_est = relative_estimate(position_estimator, pos)
+        t_est = position_estimator(rel)
         u_est = quaternion_estimator(quat_ext)
         data = None
     else:  # derivatives in time, per unit of the knot parameter (the mean of the two steps at a pose)
-        velocity, dq = velocity_estimates(times, pos, quat_unit)
+        velocity, dq = velocity_estimates(times, rel, quat_unit)
         h = jnp.diff(times)
         scale = (0.5 * (jnp.concatenate([h[:1], h]) + jnp.concatenate([h, h[-1:]])))[:, None]
         t_est, u_est = scale * velocity, scale * dq

@@ -283,6 +283,9 @@ def test_euroc_epoch_nanoseconds_are_kept_exactly_through_a_read_and_a_write(tmp
     rounded = [int(line.split(",")[0]) for line in (tmp_path / "rounded.csv").read_text().splitlines()[1:]]
     moved = np.abs(np.array(rounded) - ns)
     assert moved.max() > 0 and moved.max() <= np.spacing(1.4e9) * 1e9 / 2 + 1, moved.max()
+    jm.write_euroc(tmp_path / "small.csv", jm.Poses(np.arange(3) * 1e-9, poses.positions[:3], poses.quaternions[:3]),
+                   nanoseconds=np.arange(3, dtype=np.int16))  # small integer types: no overflow in the check
+    assert [int(x.split(",")[0]) for x in (tmp_path / "small.csv").read_text().splitlines()[1:]] == [0, 1, 2]
     for bad, message in ((stamps[:3], r"nanoseconds: expected integers of shape \(40,\)"),
                          (stamps.astype(float), "nanoseconds: expected integers"),
                          (stamps + np.where(np.arange(40) == 7, 5_000, 0),

@@ -315,7 +315,7 @@ UTM_SHIFT = np.array([5.4e6, 4.2e5, 120.0])
 spaces numbers 9.3e-10 apart."""
 
 
-@pytest.mark.parametrize("build", ["interpolate", "interpolate, pure JAX", "tune with times"])
+@pytest.mark.parametrize("build", ["interpolate", "interpolate, pure JAX", "tune with times", "tune, ragged batch"])
 def test_far_from_the_origin_a_motion_is_as_precise_as_at_it(build, monkeypatch):
     """The bundled TUM trajectory moved by UTM_SHIFT (``far``) against the same numbers moved
     back, exactly (``near``): each segment's numerator is stored relative to its first
@@ -325,8 +325,13 @@ def test_far_from_the_origin_a_motion_is_as_precise_as_at_it(build, monkeypatch)
     by the rounding of the far coordinates only. With the numerators in world coordinates
     (as before) the defect was 4.3e-8 at the median knot against 1.9e-14 near the origin
     and velocities differed by 2e-8 relative; with the estimators on world coordinates
-    velocities still differed by 5e-10 (the end ghosts, 4 C_0 - 6 C_1 + ..., round at |C|)."""
+    velocities still differed by 5e-10 (the end ghosts, 4 C_0 - 6 C_1 + ..., round at |C|),
+    and in a ragged batch the padding's ghost did the same at the last pose of a shorter
+    motion (3e-7 relative in its tangent)."""
     poses = load_example()
+    if build == "tune, ragged batch":  # test_tune's ragged batch: 3 x 41 poses, the second 21 of them
+        _far_ragged_batch(poses)
+        return
     if build == "tune with times":  # every fifth pose: the shape of test_timing's tuned excerpt
         times, pos, quat = poses.times[::5][:101], poses.positions[::5][:101], poses.quaternions[::5][:101]
     else:  # 100 Hz: steps of about 1 mm, the hardest for rounding at 5.4e6 m
@@ -350,10 +355,29 @@ def test_far_from_the_origin_a_motion_is_as_precise_as_at_it(build, monkeypatch)
     for name in ("velocity", "angular_velocity", "acceleration", "body_angular_velocity"):
         a, b = (np.asarray(getattr(tm, name)(tau)) for tm in timed)
         scale = np.linalg.norm(a, axis=-1).max()
-        assert np.linalg.norm(b - a, axis=-1).max() <= 1e-10 * scale, name  # need 0
+        assert np.linalg.norm(b - a, axis=-1).max() <= 1e-14 * scale, name  # need 0 (the target is 1e-10)
     ulp = np.spacing(np.abs(UTM_SHIFT))
     moved = np.asarray(timed[1].position(tau)) - UTM_SHIFT
     assert (np.abs(moved - np.asarray(timed[0].position(tau))) <= 2 * ulp).all()
     assert np.array_equal(np.asarray(motions[1].origins), far[:-1])  # the data themselves, not rounded
     pos_err, _ = jm.interpolation_error(motions[1], far, quat)
     assert float(pos_err.max()) <= ulp.max()  # need 0 at the segments' first poses, rounding at the last
+
+
+def _far_ragged_batch(poses):
+    """tune(lengths=) far from the origin and near it: the same tangents and velocities."""
+    excerpts = [(poses.positions[::10][:41], poses.quaternions[::10][:41]),
+                (poses.positions[::50][:21], poses.quaternions[::50][:21]),
+                (poses.positions[:41], poses.quaternions[:41])]
+    pad = lambda x: np.concatenate([x, np.full((41 - len(x), x.shape[1]), np.nan)])  # noqa: E731
+    far = np.stack([pad(p + UTM_SHIFT) for p, _ in excerpts])
+    near = far - UTM_SHIFT
+    quat = np.stack([pad(q) for _, q in excerpts])
+    lengths = np.array([41, 21, 41])
+    motions = [jm.tune(x, quat, lengths=lengths) for x in (near, far)]
+    t = np.linspace(0.0, 40.0, 801)
+    a, b = (np.asarray(m.velocity(t)) for m in motions)
+    for k, length in enumerate(lengths):  # each motion over its own poses
+        inside = t <= length - 1
+        scale = np.linalg.norm(a[k, inside], axis=-1).max()
+        assert np.linalg.norm(b[k, inside] - a[k, inside], axis=-1).max() <= 1e-14 * scale, k  # need 0

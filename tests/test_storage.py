@@ -134,5 +134,24 @@ def test_a_version_1_file_reads_as_the_same_motion(cube, tmp_path):
     t = np.linspace(-0.5, 6.5, 141)
     for name in ("position", "velocity"):
         a, b = np.asarray(getattr(stored.motion, name)(t)), np.asarray(getattr(motion, name)(t))
-        np.testing.assert_allclose(a, b, rtol=0, atol=1e-13 * np.abs(b).max(), err_msg=name)  # need 1e-15
+        # need 1.3e-15 (positions) and 1.5e-14 (velocities: world numerators lose digits there)
+        np.testing.assert_allclose(a, b, rtol=0, atol={"position": 1e-14, "velocity": 1e-13}[name] * np.abs(b).max(),
+                                   err_msg=name)
     np.testing.assert_array_equal(np.asarray(stored.motion.quaternion(t)), np.asarray(motion.quaternion(t)))
+
+
+def test_json_cannot_hold_nan_and_says_which_key_npz_can(tmp_path):
+    """A NONFINITE_INPUT pair's control points are NaN: JSON refuses them, naming the key and
+    index, and leaves no file; NPZ stores and reads them back."""
+    poses = cube_poses(2)
+    positions = poses.positions.copy()
+    positions[3, 1] = np.nan
+    motion = jm.interpolate(positions, poses.quaternions, throw=False)
+    assert not bool(np.all(np.asarray(motion.admissible)))
+    with pytest.raises(ValueError, match=r"m.json: key 'quat_control': nan at index \(2, 0, 0\)|"
+                                         r"m.json: key '\w+': (nan|inf|-inf) at index"):
+        jm.write_motion(tmp_path / "m.json", motion)
+    assert not (tmp_path / "m.json").exists()
+    jm.write_motion(tmp_path / "m.npz", motion)
+    np.testing.assert_array_equal(np.asarray(jm.read_motion(tmp_path / "m.npz").motion.origins),
+                                  np.asarray(motion.origins))

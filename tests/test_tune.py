@@ -227,7 +227,8 @@ def test_bad_options_are_rejected():
         jm.tune(p, q, solver="lm")
     with pytest.raises(ValueError, match="window"):
         jm.tune(p, q, window=0)
-    for name, value in (("window", "a"), ("passes", 1.5), ("max_steps", None), ("chunk", True), ("passes", -1)):
+    for name, value in (("window", "a"), ("passes", 1.5), ("max_steps", None), ("chunk", True), ("passes", -1),
+                        ("window", jnp.int32(0))):
         with pytest.raises(ValueError, match=rf"^{name}: expected an integer >= [01], got {re.escape(repr(value))}$"):
             jm.tune(p, q, **{name: value})
 
