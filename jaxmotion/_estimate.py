@@ -56,6 +56,14 @@ def _stencil(
     return jnp.concatenate([head, interior, end], axis=-2)
 
 
+def _samples(x, name: str, d: int) -> None:
+    """ValueError naming ``name`` unless ``x`` is ``(..., n, d)`` with n >= 3 (the estimators'
+    stencils need three samples)."""
+    shape = jnp.shape(x)
+    if len(shape) < 2 or shape[-1] != d or shape[-2] < 3:
+        raise ValueError(f"{name}: expected shape (..., n, {d}) with n >= 3 samples, got {shape}")
+
+
 def _bessel(x: Float[Array, "*batch n d"]) -> Float[Array, "*batch n d"]:
     """Local-parabola (Bessel) derivatives at uniform knots, m_j = (x_{j+1} - x_{j-1}) / 2.
 
@@ -157,9 +165,14 @@ class BesselPositions(PositionEstimator):
     """Bessel (local parabola) tangents of the positions, O(h^2): t_j = (C_{j+1} - C_{j-1}) / 2
     inside, the same central rule on a ghost sample (the cubic through the four end
     samples) at the ends, a one-sided three-point rule next to a NaN/inf sample.
-    ``positions (*batch, n, 3)`` (a JAX or NumPy array, n >= 3) to ``(*batch, n, 3)``."""
+    ``positions (*batch, n, 3)`` (a JAX or NumPy array, n >= 3) to ``(*batch, n, 3)``.
+
+    Raises:
+        ValueError: if ``positions`` is not ``(..., n, 3)`` with n >= 3.
+    """
 
     def __call__(self, positions: Float[Array, "*batch n 3"]) -> Float[Array, "*batch n 3"]:
+        _samples(positions, "positions", 3)
         return _bessel(positions)
 
 
@@ -170,6 +183,7 @@ class ProjectedBessel(QuaternionEstimator):
     sign-aligned, scalar first; n >= 3) to ``(*batch, n, 4)``."""
 
     def __call__(self, quaternions: Float[Array, "*batch n 4"]) -> Float[Array, "*batch n 4"]:
+        _samples(quaternions, "quaternions", 4)
         m = _bessel(quaternions)
         return m - dot(m, quaternions, keepdims=True) * quaternions
 
@@ -186,6 +200,7 @@ class LogBessel(QuaternionEstimator):
     """
 
     def __call__(self, quaternions: Float[Array, "*batch n 4"]) -> Float[Array, "*batch n 4"]:
+        _samples(quaternions, "quaternions", 4)
         q = quaternions
         half = 2.0 * log_unit(multiply(q[..., 1:, :], conjugate(q[..., :-1, :])))  # (..., n-1, 3)
         if half.shape[-2] >= 3:  # ghost chords, quadratic through three chords

@@ -153,3 +153,17 @@ def test_estimators_match_their_rules_row_by_row_with_missing_samples(n, jit):
             got = np.asarray(estimator(jnp.asarray(data)))
             np.testing.assert_array_equal(np.isfinite(got), np.isfinite(reference), err_msg=f"{estimator}, {missing}")
             np.testing.assert_allclose(got, reference, rtol=1e-12, atol=1e-14, err_msg=f"{estimator}, {missing}")
+
+
+@pytest.mark.parametrize("estimator", [jm.BesselPositions(), jm.ProjectedBessel(), jm.LogBessel()],
+                         ids=lambda e: type(e).__name__)
+def test_estimators_need_three_samples_of_the_right_width(estimator):
+    """One or two samples (an empty array or a broadcasting error before), or the wrong last
+    axis: a ValueError naming the argument."""
+    d, name = (3, "positions") if isinstance(estimator, jm.PositionEstimator) else (4, "quaternions")
+    unit = np.eye(d)[0]
+    for shape in ((1, d), (2, d), (5,), (4, d + 1)):
+        x = np.random.default_rng(0).normal(size=shape)
+        with pytest.raises(ValueError, match=rf"^{name}: expected shape \(\.\.\., n, {d}\) with n >= 3 samples"):
+            estimator(x)
+    assert np.asarray(estimator(np.broadcast_to(unit, (3, d)) + 0.01 * np.arange(3)[:, None])).shape == (3, d)
